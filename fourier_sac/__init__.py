@@ -1,0 +1,70 @@
+"""fourier_sac: the linear theory of band-limited Soft Actor-Critic.
+
+The modules follow the paper's argument: an MDP with a discretised action axis
+(:mod:`~fourier_sac.mdp`, :mod:`~fourier_sac.generators`), a Fourier action basis
+(:mod:`~fourier_sac.basis`), policies and the densities they visit
+(:mod:`~fourier_sac.policies`, :mod:`~fourier_sac.densities`), the exact soft Bellman
+ground truth (:mod:`~fourier_sac.bellman`), the target critics and action-axis filters
+(:mod:`~fourier_sac.targets`, :mod:`~fourier_sac.filters`) and the projected fixed points
+(:mod:`~fourier_sac.fixed_point`).
+"""
+
+from ._linalg import IllConditionedWarning, SingularSystemError, SolveInfo
+from .basis import FourierBasis, angular_cutoff, cutoff_from_std
+from .bellman import (
+    SoftValueIteration,
+    exact_soft_q,
+    exact_soft_v,
+    soft_bellman,
+    soft_optimal_bellman,
+    soft_reward,
+    soft_value_iteration,
+)
+from .densities import (
+    behaviour_density,
+    discounted_density,
+    replay_density,
+    resolve_density,
+    state_chain,
+    stationary_density,
+    stationary_state_distribution,
+)
+from .fixed_point import (
+    FixedPoint,
+    ProjectedBlocks,
+    ProjectedSystem,
+    block_closed_form,
+    chain_radius,
+    dense_fixed_point,
+    projected_blocks,
+    projected_system,
+    solve_fixed_point,
+)
+from .mdp import TabularMDP, action_grid
+from .policies import (
+    boltzmann_policy,
+    entropy,
+    gaussian_policy,
+    mix_policy,
+    normalized_entropy,
+    policy_std,
+    uniform_policy,
+)
+from .targets import Target
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "TabularMDP", "action_grid",
+    "FourierBasis", "angular_cutoff", "cutoff_from_std",
+    "uniform_policy", "boltzmann_policy", "gaussian_policy", "mix_policy", "entropy",
+    "normalized_entropy", "policy_std",
+    "state_chain", "stationary_state_distribution", "stationary_density", "discounted_density",
+    "behaviour_density", "replay_density", "resolve_density",
+    "soft_reward", "soft_bellman", "exact_soft_v", "exact_soft_q", "soft_optimal_bellman",
+    "soft_value_iteration", "SoftValueIteration",
+    "Target",
+    "FixedPoint", "ProjectedSystem", "projected_system", "solve_fixed_point", "ProjectedBlocks",
+    "projected_blocks", "dense_fixed_point", "block_closed_form", "chain_radius",
+    "SingularSystemError", "IllConditionedWarning", "SolveInfo",
+]

@@ -1,0 +1,157 @@
+"""State-action densities ``n(s, a)``: the diagonal of the paper's ``N``."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ._linalg import DENSE_MAX, SingularSystemError, solve_linear
+from ._validation import as_float_array, check_density, check_policy
+from .mdp import TabularMDP
+
+__all__ = [
+    "state_chain",
+    "stationary_state_distribution",
+    "stationary_density",
+    "discounted_density",
+    "behaviour_density",
+    "replay_density",
+    "resolve_density",
+]
+
+
+def state_chain(mdp: TabularMDP, policy: np.ndarray):
+    """The state chain ``P_pi[s, s'] = sum_a pi(a|s) p(s'|s, a)``, (S, S), sparse if the MDP is."""
+    pi = check_policy(policy, mdp.n_states, mdp.n_actions)
+    return mdp.state_matrix(pi)
+
+
+def stationary_state_distribution(mdp: TabularMDP, policy: np.ndarray) -> np.ndarray:
+    """The stationary distribution ``d`` of the state chain under ``policy``, (S,).
+
+    Solves ``(I - P_pi^T + 1 1^T / S) d = 1 / S``, which is nonsingular exactly when the
+    chain has a single closed class, and whose solution is then the stationary law.
+
+    Raises
+    ------
+    ValueError
+        If the chain has several closed classes (no unique stationary distribution).
+
+    Examples
+    --------
+    >>> P = np.array([[[0.0, 1.0]], [[0.5, 0.5]]])   # S=2, A=1
+    >>> mdp = TabularMDP(P, np.zeros((2, 1)), 0.9)
+    >>> stationary_state_distribution(mdp, np.ones((2, 1))).round(6)
+    array([0.333333, 0.666667])
+    """
+    S = mdp.n_states
+    Ppi = state_chain(mdp, policy)
+    rhs = np.full(S, 1.0 / S)
+    if sp.issparse(Ppi) and S > DENSE_MAX:
+        PT = Ppi.T.tocsr()
+        op = spla.LinearOperator((S, S), matvec=lambda x: x - PT @ x + x.sum() / S,
+                                 dtype=float)
+        try:
+            d, _ = solve_linear(op, rhs, "the stationary system I - P_pi^T + 11^T/S",
+                                method="gmres")
+        except SingularSystemError:
+            B = (sp.identity(S, format="csc") - PT.tocsc()).tolil()
+            B[0, :] = 1.0  # replace one balance equation by the normalisation
+            d, _ = solve_linear(B.tocsc(), np.eye(S)[0], "the stationary system", method="splu")
+    else:
+        Pd = Ppi.toarray() if sp.issparse(Ppi) else Ppi
+        B = np.eye(S) - Pd.T + 1.0 / S
+        try:
+            d, _ = solve_linear(B, rhs, "the stationary system I - P_pi^T + 11^T/S",
+                                method="dense")
+        except SingularSystemError as exc:
+            raise ValueError(
+                "policy's state chain has several closed classes, so its stationary "
+                f"distribution is not unique ({exc}); use discounted_density instead"
+            ) from exc
+    if d.min() < -1e-8 * max(1.0, d.max()):
+        raise ValueError(
+            f"stationary distribution came out negative (min {d.min():.3g}): the state chain is "
+            "reducible or numerically degenerate"
+        )
+    d = np.clip(d, 0.0, None)
+    return d / d.sum()
+
+
+def stationary_density(mdp: TabularMDP, policy: np.ndarray) -> np.ndarray:
+    """On-policy stationary state-action density ``d(s) pi(a|s)``, (S, A).
+
+    Examples
+    --------
+    >>> P = np.full((3, 2, 3), 1 / 3)
+    >>> mdp = TabularMDP(P, np.zeros((3, 2)), 0.9)
+    >>> stationary_density(mdp, np.full((3, 2), 0.5)).sum()
+    np.float64(1.0)
+    """
+    pi = check_policy(policy, mdp.n_states, mdp.n_actions)
+    return stationary_state_distribution(mdp, pi)[:, None] * pi
+
+
+def discounted_density(mdp: TabularMDP, policy: np.ndarray, initial=None) -> np.ndarray:
+    """Normalised discounted occupancy ``(1 - gamma) sum_t gamma^t Pr(s_t = s, a_t = a)``, (S, A).
+
+    Starts from ``initial`` (default: the MDP's initial distribution). States never
+    reached get zero density, which :func:`~fourier_sac.solve_fixed_point` rejects.
+    """
+    pi = check_policy(policy, mdp.n_states, mdp.n_actions)
+    mu = mdp.initial if initial is None else as_float_array(initial, "initial", ndim=1)
+    Ppi = mdp.state_matrix(pi)
+    S = mdp.n_states
+    Id = sp.identity(S, format="csr") if sp.issparse(Ppi) else np.eye(S)
+    d, _ = solve_linear((Id - mdp.discount * Ppi.T), (1 - mdp.discount) * mu,
+                        "I - discount * P_pi^T")
+    d = np.clip(d, 0.0, None)
+    return (d / d.sum())[:, None] * pi
+
+
+def behaviour_density(mdp: TabularMDP, behaviour: np.ndarray) -> np.ndarray:
+    """Stationary state-action density of a behaviour policy (off-policy learning)."""
+    return stationary_density(mdp, check_policy(behaviour, mdp.n_states, mdp.n_actions,
+                                                "behaviour"))
+
+
+def replay_density(mdp: TabularMDP, policies, weights=None) -> np.ndarray:
+    """A replay buffer's density: a mixture of the stationary densities of ``policies``.
+
+    Parameters
+    ----------
+    policies : sequence of (S, A) ndarrays, or an (m, S, A) ndarray
+    weights : (m,) array_like, optional
+        Mixture weights (uniform by default), e.g. how long each policy was run.
+    """
+    pols = [check_policy(p, mdp.n_states, mdp.n_actions, f"policies[{i}]")
+            for i, p in enumerate(policies)]
+    if not pols:
+        raise ValueError("policies must hold at least one policy")
+    w = np.full(len(pols), 1.0 / len(pols)) if weights is None else as_float_array(
+        weights, "weights", ndim=1)
+    if w.shape != (len(pols),) or (w < 0).any() or w.sum() <= 0:
+        raise ValueError(f"weights must be {len(pols)} nonnegative numbers with a positive sum, "
+                         f"got {w}")
+    w = w / w.sum()
+    return sum(wi * stationary_density(mdp, p) for wi, p in zip(w, pols, strict=True))
+
+
+def resolve_density(mdp: TabularMDP, policy: np.ndarray, density) -> np.ndarray:
+    """Turn a density specification into a validated ``(S, A)`` array.
+
+    ``None`` or ``"on-policy"``: :func:`stationary_density` of ``policy``;
+    ``"discounted"``: :func:`discounted_density`; an array: validated as given.
+    """
+    if density is None or (isinstance(density, str) and density == "on-policy"):
+        n = stationary_density(mdp, policy)
+    elif isinstance(density, str) and density == "discounted":
+        n = discounted_density(mdp, policy)
+    elif isinstance(density, str):
+        raise ValueError(
+            f"density must be None, 'on-policy', 'discounted' or an (S, A) array, got {density!r}"
+        )
+    else:
+        n = density
+    return check_density(n, mdp.n_states, mdp.n_actions)

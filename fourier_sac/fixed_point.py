@@ -1,0 +1,590 @@
+"""Projected soft-Bellman fixed points: classic, band-limited and filtered targets.
+
+For a target map ``G`` (see :mod:`fourier_sac.targets`) the projected fixed point solves
+
+    Phi^T N (r + discount P_pi (G omega - Omega) - Phi omega) = 0   <=>   M(G) omega = r_soft
+
+with ``M(G) = Phi^T N (Phi - discount P_pi G)`` and ``r_soft = Phi^T N (r - discount P_pi Omega)``.
+``V = Phi^T N Phi`` is block diagonal (one ``K x K`` block ``V_s`` per state) and the target
+enters only through the next-state value ``v(s') = m_{s'} . omega_{s'}``, so eliminating
+``omega`` leaves the ``S x S`` system (theory notes, "Structure that makes it fast")::
+
+    w_s = n_s * (phi V_s^{-1} m_s)             K[s, s'] = sum_a w_s[a] p(s'|s, a)
+    (I - discount K) v = b,   b_s = w_s . rs_s,   rs = r - discount P_pi Omega
+    omega_s = V_s^{-1} phi^T (n_s * (rs_s + discount E[v](s, .)))
+
+Cost: ``O(S A K^2)`` for the blocks, two passes over the transitions and one ``S x S``
+solve. No ``SA x SA`` or ``SA x SK`` matrix is formed. The low-resolution solution
+(basis restricted to the low band, the same target) comes from the same pass.
+
+:func:`projected_blocks` forms the paper's dense matrices ``V``, ``U``, ``Delta``, ``M`` and
+``r_soft`` for small problems, and :func:`block_closed_form` evaluates the paper's
+closed forms (eqs. WL_1, WH_2 and their classic versions) on them: an independent route
+to the same numbers.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ._linalg import (
+    DENSE_MAX,
+    RCOND_SINGULAR,
+    RCOND_WARN,
+    IllConditionedWarning,
+    SingularSystemError,
+    SolveInfo,
+    solve_linear,
+)
+from ._validation import check_policy, check_temperature
+from .basis import FourierBasis
+from .bellman import soft_reward
+from .densities import resolve_density
+from .mdp import TabularMDP
+from .targets import Target
+
+__all__ = [
+    "FixedPoint",
+    "chain_radius",
+    "ProjectedSystem",
+    "projected_system",
+    "solve_fixed_point",
+    "ProjectedBlocks",
+    "projected_blocks",
+    "dense_fixed_point",
+    "block_closed_form",
+]
+
+
+def _check_basis(mdp: TabularMDP, basis: FourierBasis) -> None:
+    if not isinstance(basis, FourierBasis):
+        raise TypeError(f"basis must be a FourierBasis, got {type(basis).__name__}")
+    if basis.n_actions != mdp.n_actions:
+        raise ValueError(
+            f"basis has {basis.n_actions} actions but the MDP has {mdp.n_actions}; "
+            "they must match"
+        )
+
+
+def _gram_inverse(V: np.ndarray, what: str):
+    """Inverse of SPD blocks ``(S, k, k)`` with a per-block condition check."""
+    lam, Q = np.linalg.eigh(V)
+    lo, hi = lam[:, 0], lam[:, -1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(lo > 0, hi / lo, np.inf)
+    bad = np.flatnonzero(~(cond < 1.0 / RCOND_SINGULAR))
+    if bad.size:
+        shown = ", ".join(map(str, bad[:8])) + (", ..." if bad.size > 8 else "")
+        raise SingularSystemError(
+            f"{what} is singular at {bad.size} state(s) [{shown}]: condition "
+            f"{cond[bad[0]]:.3g} at state {bad[0]} (the density has too little support "
+            f"on the action grid for the {V.shape[-1]} basis columns)"
+        )
+    worst = float(cond.max())
+    if worst > 1.0 / RCOND_WARN:
+        warnings.warn(
+            f"{what} is ill-conditioned: condition {worst:.3g} at state {int(cond.argmax())}",
+            IllConditionedWarning,
+            stacklevel=4,
+        )
+    return (Q / lam[:, None, :]) @ np.swapaxes(Q, 1, 2), worst
+
+
+def _gram_blocks(n: np.ndarray, phi: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """``V_s = phi^T diag(n_s) phi`` for all states, (S, K, K), in chunks to bound memory."""
+    S = n.shape[0]
+    K = phi.shape[1]
+    V = np.empty((S, K, K))
+    for lo in range(0, S, chunk):
+        blk = n[lo : lo + chunk]
+        V[lo : lo + chunk] = np.einsum("ak,sa,al->skl", phi, blk, phi, optimize=True)
+    return V
+
+
+@dataclass(eq=False)
+class ProjectedSystem:
+    """The projected system of one (MDP, policy, basis, temperature, target, density).
+
+    Holds the per-state pieces of the ``S x S`` formulation and applies the blocks of
+    ``M(G)`` as operators; :func:`solve_fixed_point` and the analyses build on it.
+    Arrays: ``n`` (S, A) density, ``soft_reward`` (S, A), ``gram`` (S, K, K) the blocks
+    ``V_s``, ``gram_inv`` their inverses, ``gram_low_inv`` (S, L, L) inverses of the low
+    blocks, ``mean_features`` (S, K) the vectors ``m_s``; ``chain`` and ``chain_low`` the
+    ``S x S`` matrices ``K`` of the full and low-resolution problems.
+    """
+
+    mdp: TabularMDP
+    policy: np.ndarray
+    basis: FourierBasis
+    temperature: float
+    target: Target
+    n: np.ndarray
+    soft_reward: np.ndarray
+    gram: np.ndarray
+    gram_inv: np.ndarray
+    gram_low_inv: np.ndarray
+    mean_features: np.ndarray
+    chain: object
+    chain_low: object
+    condition_blocks: float
+    _lu_low: object = field(default=None, repr=False)
+
+    @property
+    def discount(self) -> float:
+        return self.mdp.discount
+
+    @property
+    def n_states(self) -> int:
+        return self.mdp.n_states
+
+    @property
+    def n_low(self) -> int:
+        return self.basis.n_low
+
+    def system_matrix(self, low: bool = False):
+        """``I - discount * K`` (or its low-resolution twin), dense or sparse."""
+        Kmat = self.chain_low if low else self.chain
+        S = self.n_states
+        Id = sp.identity(S, format="csr") if sp.issparse(Kmat) else np.eye(S)
+        return Id - self.discount * Kmat
+
+    # ------------------------------------------------- solves of the S x S form
+    def _solve_low(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
+        """Solve ``(I - discount K_L) u = rhs`` (or the transpose), reusing one factorisation."""
+        A = self.system_matrix(low=True)
+        if self.n_states <= DENSE_MAX:
+            if self._lu_low is None:
+                Ad = A.toarray() if sp.issparse(A) else A
+                self._lu_low = sla.lu_factor(Ad)
+            return sla.lu_solve(self._lu_low, rhs, trans=1 if transpose else 0)
+        At = A.T.tocsr() if transpose else A
+        x, _ = solve_linear(At, rhs, "I - discount * K_low", method="gmres")
+        return x
+
+    # ------------------------------------------------------- block operators
+    def _x_low(self, u: np.ndarray) -> np.ndarray:
+        """``X_L u``: ``phi_L^T (n_s * E[u](s, .))`` for ``u`` (S,) or (S, m) -> (S, L[, m])."""
+        Eu = self.mdp.expect_next(u)
+        nE = self.n[..., None] * Eu if Eu.ndim == 3 else self.n * Eu
+        return np.einsum("ak,sa...->sk...", self.basis.low, nE)
+
+    def _x_low_t(self, z: np.ndarray) -> np.ndarray:
+        """``X_L^T z`` for ``z`` (S, L[, m]) -> (S[, m])."""
+        g = np.einsum("ak,sk...->sa...", self.basis.low, z)
+        g = self.n[..., None] * g if g.ndim == 3 else self.n * g
+        S, A = self.n.shape
+        flat = g.reshape((S * A,) + g.shape[2:])
+        return np.asarray(self.mdp.flat_transitions.T @ flat)
+
+    def apply_mll_inv(self, y: np.ndarray) -> np.ndarray:
+        """``M_LL^{-1} y`` for ``y`` (S, L[, m]) by Woodbury through the ``S x S`` system."""
+        L = self.n_low
+        Vi = self.gram_low_inv
+        mL = self.mean_features[:, :L]
+        z0 = np.einsum("skl,sl...->sk...", Vi, y)
+        t = np.einsum("sk,sk...->s...", mL, z0)
+        u = self._solve_low(t)
+        return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, self._x_low(u))
+
+    def apply_mll_inv_t(self, y: np.ndarray) -> np.ndarray:
+        """``M_LL^{-T} y`` for ``y`` (S, L[, m])."""
+        L = self.n_low
+        Vi = self.gram_low_inv  # symmetric blocks
+        mL = self.mean_features[:, :L]
+        z0 = np.einsum("skl,sl...->sk...", Vi, y)
+        u = self._solve_low(self._x_low_t(z0), transpose=True)
+        mu = mL[..., None] * u[:, None, ...] if u.ndim == 2 else mL * u[:, None]
+        return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, mu)
+
+    def apply_mlh(self, x: np.ndarray) -> np.ndarray:
+        """``M_LH x`` for ``x`` (S, H[, m]) -> (S, L[, m])."""
+        L = self.n_low
+        VLH = self.gram[:, :L, L:]
+        mH = self.mean_features[:, L:]
+        t = np.einsum("sk,sk...->s...", mH, x)
+        return np.einsum("skl,sl...->sk...", VLH, x) - self.discount * self._x_low(t)
+
+    def apply_mlh_t(self, z: np.ndarray) -> np.ndarray:
+        """``M_LH^T z`` for ``z`` (S, L[, m]) -> (S, H[, m])."""
+        L = self.n_low
+        VHL = np.swapaxes(self.gram[:, :L, L:], 1, 2)
+        mH = self.mean_features[:, L:]
+        t = self._x_low_t(z)
+        tm = mH[..., None] * t[:, None, ...] if t.ndim == 2 else mH * t[:, None]
+        return np.einsum("skl,sl...->sk...", VHL, z) - self.discount * tm
+
+    def coupling_operator(self) -> spla.LinearOperator:
+        """``Gamma^LH = M_LL^{-1} M_LH`` as a LinearOperator on state-major vectors."""
+        S, L = self.n_states, self.n_low
+        H = self.basis.n_high
+
+        def mv(x):
+            X = np.asarray(x).reshape((S, H) + np.shape(x)[1:])
+            return self.apply_mll_inv(self.apply_mlh(X)).reshape((S * L,) + np.shape(x)[1:])
+
+        def rmv(z):
+            Z = np.asarray(z).reshape((S, L) + np.shape(z)[1:])
+            return self.apply_mlh_t(self.apply_mll_inv_t(Z)).reshape((S * H,) + np.shape(z)[1:])
+
+        return spla.LinearOperator((S * L, S * H), matvec=mv, rmatvec=rmv, matmat=mv,
+                                   rmatmat=rmv, dtype=float)
+
+
+def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
+                     temperature: float, target="classic", density=None) -> ProjectedSystem:
+    """Validate the inputs and build the per-state pieces of the projected system.
+
+    Parameters are those of :func:`solve_fixed_point`.
+    """
+    if not isinstance(mdp, TabularMDP):
+        raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
+    pi = check_policy(policy, mdp.n_states, mdp.n_actions)
+    temperature = check_temperature(temperature)
+    _check_basis(mdp, basis)
+    tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
+    n = resolve_density(mdp, pi, density)
+    phi = basis.matrix
+    L = basis.n_low
+    rs = soft_reward(mdp, pi, temperature)
+    V = _gram_blocks(n, phi)
+    Vinv, cond = _gram_inverse(V, "the Gram block V_s = phi^T diag(n_s) phi")
+    VLinv, _ = _gram_inverse(np.ascontiguousarray(V[:, :L, :L]), "the low Gram block V_LL,s")
+    m = tgt.mean_features(pi, basis)
+    w = n * (np.einsum("skl,sl->sk", Vinv, m) @ phi.T)
+    wL = n * (np.einsum("skl,sl->sk", VLinv, m[:, :L]) @ basis.low.T)
+    both = mdp.state_matrix(np.stack([w, wL]))  # one pass over the transitions for both
+    S = mdp.n_states
+    chain, chain_low = both[:S], both[S:]
+    return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, rs, V, Vinv, VLinv, m,
+                           chain, chain_low, cond)
+
+
+@dataclass(frozen=True, eq=False)
+class FixedPoint:
+    """A projected soft-Bellman fixed point.
+
+    Attributes
+    ----------
+    omega : (S, K) ndarray
+        Coefficients, columns ``[low | high]``.
+    q : (S, A) ndarray
+        The critic ``Phi omega``.
+    omega_lowres : (S, n_low) ndarray
+        The low-resolution solution ``M_LL^{-1} r_soft^L`` (low band only, same target).
+    n_low : int
+    target : Target
+    residual : float
+        Relative projected Bellman residual ``|Phi^T N (T_G q - q)| / |Phi^T N rs|``.
+    condition_blocks : float
+        Largest condition number of the Gram blocks ``V_s``.
+    condition_system : float or None
+        1-norm condition estimate of ``I - discount K`` (dense solves only).
+    solve_info : SolveInfo
+    system : ProjectedSystem
+        The pieces, for operators and analyses.
+
+    Notes
+    -----
+    ``coupling`` (dense), ``coupling_operator``, ``radius`` and ``coupling_norm`` are
+    computed on first access, so large problems never build the dense coupling.
+    """
+
+    omega: np.ndarray
+    q: np.ndarray
+    omega_lowres: np.ndarray
+    n_low: int
+    target: Target
+    residual: float
+    condition_blocks: float
+    condition_system: float | None
+    solve_info: SolveInfo
+    system: ProjectedSystem = field(repr=False)
+
+    @property
+    def omega_low(self) -> np.ndarray:
+        """``omega^L``, (S, n_low)."""
+        return self.omega[:, : self.n_low]
+
+    @property
+    def omega_high(self) -> np.ndarray:
+        """``omega^H``, (S, K - n_low)."""
+        return self.omega[:, self.n_low :]
+
+    @property
+    def value(self) -> np.ndarray:
+        """The value the actor sees, ``E_{a ~ pi}[q(s, a)]``, (S,)."""
+        return (self.system.policy * self.q).sum(axis=1)
+
+    @cached_property
+    def coupling_operator(self) -> spla.LinearOperator:
+        """``Gamma^LH`` as a LinearOperator (state-major rows and columns)."""
+        return self.system.coupling_operator()
+
+    @cached_property
+    def coupling(self) -> np.ndarray:
+        """Dense ``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*(K - n_low)), state-major."""
+        S, H = self.system.n_states, self.system.basis.n_high
+        need = 8.0 * S * self.n_low * S * H
+        if need > 4e9:
+            raise MemoryError(f"the dense coupling would need {need / 1e9:.1f} GB; use "
+                              "coupling_operator or coupling_norm instead")
+        return self.coupling_operator.matmat(np.eye(S * H))
+
+    @cached_property
+    def coupling_norm(self) -> float:
+        """Spectral norm of ``Gamma^LH`` (dense SVD when small, else ``svds`` on the operator)."""
+        S, L, H = self.system.n_states, self.n_low, self.system.basis.n_high
+        if H == 0:
+            return 0.0
+        if S * H <= 3000:
+            return float(np.linalg.norm(self.coupling, 2))
+        s = spla.svds(self.coupling_operator, k=1, return_singular_vectors=False,
+                      tol=1e-8, random_state=0)
+        return float(s[0])
+
+    @cached_property
+    def radius(self) -> float:
+        """Spectral radius of projected value iteration, ``rho(discount * K)``."""
+        return chain_radius(self.system.chain, self.system.discount)
+
+    @property
+    def diverges(self) -> bool:
+        """Whether projected value iteration on this target diverges (``radius >= 1``)."""
+        return self.radius >= 1.0
+
+
+def chain_radius(Kmat, discount: float) -> float:
+    """Spectral radius of ``discount * K`` (dense eigenvalues when small, ARPACK when large)."""
+    S = Kmat.shape[0]
+    if S <= DENSE_MAX:
+        Kd = Kmat.toarray() if sp.issparse(Kmat) else Kmat
+        return float(discount * np.abs(np.linalg.eigvals(Kd)).max())
+    vals = spla.eigs(sp.csr_matrix(Kmat), k=1, which="LM", tol=1e-8,
+                     return_eigenvectors=False, v0=np.ones(S))
+    return float(discount * np.abs(vals).max())
+
+
+def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
+                      temperature: float, target="classic", density=None, *,
+                      method: str = "auto") -> FixedPoint:
+    """Solve the projected soft Bellman equation ``M(G) omega = r_soft``.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+    policy : (S, A) ndarray
+        Row-stochastic policy being evaluated.
+    basis : FourierBasis
+        Per-state action basis ``phi``; must have ``mdp.n_actions`` actions.
+    temperature : float, >= 0
+        Entropy temperature (the paper's alpha); 0 gives hard evaluation.
+    target : {"classic", "bandlimited"}, (A, A) or (S, A, A) ndarray, or Target
+        The target critic: ``Phi omega``, the ideal low-pass ``Phi^L omega^L``, or a
+        filter ``H`` applied along the action axis to ``Phi omega``.
+    density : None, "on-policy", "discounted" or (S, A) ndarray
+        The state-action weighting ``N`` (default: on-policy stationary ``d(s) pi(a|s)``).
+    method : {"auto", "dense", "gmres", "splu"}
+        How to solve the ``S x S`` system.
+
+    Returns
+    -------
+    FixedPoint
+
+    Raises
+    ------
+    ValueError
+        On invalid input (shapes, stochasticity, temperature, density, target).
+    SingularSystemError
+        If a Gram block ``V_s`` or ``I - discount K`` is singular to working precision
+        (the target has no unique fixed point); an ``IllConditionedWarning`` is issued
+        when they are merely ill-conditioned.
+
+    Examples
+    --------
+    >>> from fourier_sac import garnet, FourierBasis, uniform_policy, exact_soft_q
+    >>> mdp = garnet(20, 16, rng=0)
+    >>> basis = FourierBasis(16, cutoff=2, max_frequency=5)
+    >>> pi = uniform_policy(20, 16)
+    >>> fp = solve_fixed_point(mdp, pi, basis, temperature=0.3, target="classic")
+    >>> fp.omega_low.shape, fp.omega_high.shape, fp.coupling.shape
+    ((20, 5), (20, 6), (100, 120))
+    >>> fp.residual < 1e-10
+    True
+
+    At the uniform policy the band-limited target gives the same fixed point:
+
+    >>> bl = solve_fixed_point(mdp, pi, basis, 0.3, target="bandlimited")
+    >>> bool(np.abs(bl.q - fp.q).max() < 1e-10)
+    True
+    """
+    system = projected_system(mdp, policy, basis, temperature, target, density)
+    return _solve(system, method)
+
+
+def _solve(system: ProjectedSystem, method: str = "auto") -> FixedPoint:
+    mdp, basis, n, rs = system.mdp, system.basis, system.n, system.soft_reward
+    gamma = mdp.discount
+    phi, L = basis.matrix, basis.n_low
+    m = system.mean_features
+    # b_s = w_s . rs_s with w_s = n_s * (phi V_s^{-1} m_s), recomputed from the blocks
+    b = np.einsum("sk,sk->s", np.einsum("skl,sl->sk", system.gram_inv, m), (n * rs) @ phi)
+    bL = np.einsum("sk,sk->s", np.einsum("skl,sl->sk", system.gram_low_inv, m[:, :L]),
+                   (n * rs) @ basis.low)
+    v, info = solve_linear(system.system_matrix(), b, "I - discount * K (the projected system)",
+                           method=method)
+    vL, _ = solve_linear(system.system_matrix(low=True), bL,
+                         "I - discount * K_low (the low-resolution system)", method=method)
+    Ev = mdp.expect_next(np.column_stack([v, vL]))
+    omega = np.einsum("skl,sl->sk", system.gram_inv, (n * (rs + gamma * Ev[..., 0])) @ phi)
+    lowres = np.einsum("skl,sl->sk", system.gram_low_inv,
+                       (n * (rs + gamma * Ev[..., 1])) @ basis.low)
+    q = omega @ phi.T
+    # End-to-end check of the projected equation from omega alone.
+    v_check = np.einsum("sk,sk->s", m, omega)
+    resid = (n * (rs + gamma * mdp.expect_next(v_check) - q)) @ phi
+    scale = np.linalg.norm((n * rs) @ phi) + np.linalg.norm((n * q) @ phi) or 1.0
+    residual = float(np.linalg.norm(resid) / scale)
+    if not np.isfinite(residual) or residual > 1e-6:
+        raise SingularSystemError(
+            f"the projected fixed point failed its residual check: relative residual "
+            f"{residual:.3g} (condition of the Gram blocks {system.condition_blocks:.3g})"
+        )
+    cond_sys = None if info.rcond is None else 1.0 / info.rcond
+    return FixedPoint(omega, q, lowres, L, system.target, residual, system.condition_blocks,
+                      cond_sys, info, system)
+
+
+# --------------------------------------------------------------------------
+# Dense reference: the paper's matrices, formed explicitly (small problems).
+# --------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class ProjectedBlocks:
+    """The paper's dense matrices for one problem, in the paper's ordering.
+
+    Rows and columns are band-major then state-major: the first ``S * n_low`` indices
+    are ``(s, k)`` for the low columns (``s * n_low + k``), the rest ``(s, k)`` for the
+    high columns. ``V = Phi^T N Phi``, ``U = discount Phi^T N P_pi Phi``, ``Delta = V - U``
+    (the classic system), ``M = Phi^T N (Phi - discount P_pi G)`` (the target's system),
+    ``r_soft = Phi^T N (r - discount P_pi Omega)``.
+    """
+
+    V: np.ndarray
+    U: np.ndarray
+    Delta: np.ndarray
+    M: np.ndarray
+    r_soft: np.ndarray
+    n_states: int
+    n_low: int
+    n_high: int
+    target: Target
+
+    def block(self, name: str, part: str) -> np.ndarray:
+        """A sub-block, e.g. ``block("V", "LH")`` for ``V_LH``."""
+        mat = getattr(self, name)
+        cut = self.n_states * self.n_low
+        rows = slice(0, cut) if part[0] == "L" else slice(cut, None)
+        if mat.ndim == 1:
+            return mat[rows]
+        cols = slice(0, cut) if part[1] == "L" else slice(cut, None)
+        return mat[rows, cols]
+
+    def to_state_major(self, x: np.ndarray) -> np.ndarray:
+        """Band-major coefficient vector ``(S*K,)`` -> ``(S, K)`` array."""
+        S, L = self.n_states, self.n_low
+        return np.hstack([x[: S * L].reshape(S, L), x[S * L :].reshape(S, self.n_high)])
+
+
+def projected_blocks(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
+                     temperature: float, target="classic", density=None, *,
+                     max_bytes: float = 4e9) -> ProjectedBlocks:
+    """Form ``V``, ``U``, ``Delta``, ``M`` and ``r_soft`` densely (explicit ``P_pi`` and ``Phi``).
+
+    An independent reference for :func:`solve_fixed_point`: it builds the
+    ``SA x SA`` matrix ``P_pi`` and the ``SA x SK`` matrix ``Phi``, so it is only for
+    small problems (refused above ``max_bytes`` of memory).
+
+    Examples
+    --------
+    >>> from fourier_sac import garnet, FourierBasis, uniform_policy
+    >>> mdp = garnet(5, 8, rng=1)
+    >>> blk = projected_blocks(mdp, uniform_policy(5, 8), FourierBasis(8, 1, 3), 0.5)
+    >>> blk.V.shape, blk.block("V", "LH").shape
+    ((30, 30), (15, 15))
+    >>> float(np.abs(blk.block("V", "LH")).max()) < 1e-14    # uniform policy, on-policy
+    True
+    """
+    pi = check_policy(policy, mdp.n_states, mdp.n_actions)
+    temperature = check_temperature(temperature)
+    _check_basis(mdp, basis)
+    tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
+    S, A = mdp.n_states, mdp.n_actions
+    need = 8.0 * (S * A) ** 2 * 2
+    if need > max_bytes:
+        raise ValueError(f"projected_blocks would need {need / 1e9:.1f} GB for P_pi at "
+                         f"S*A = {S * A}; it is a dense reference for small problems")
+    n = resolve_density(mdp, pi, density).ravel()
+    P = mdp.to_dense().transitions.reshape(S * A, S)
+    P_pi = (P[:, :, None] * pi[None, :, :]).reshape(S * A, S * A)
+    phi, L = basis.matrix, basis.n_low
+    eye = np.eye(S)
+    # Columns band-major: [kron(I, phi_L) | kron(I, phi_H)].
+    Phi = np.hstack([np.kron(eye, basis.low), np.kron(eye, basis.high)])
+    Gs = tgt.action_map(basis, S)
+    G = np.zeros((S * A, S * basis.n_columns))
+    for s in range(S):
+        rows = slice(s * A, (s + 1) * A)
+        G[rows, s * L : (s + 1) * L] = Gs[s][:, :L]
+        G[rows, S * L + s * basis.n_high : S * L + (s + 1) * basis.n_high] = Gs[s][:, L:]
+    # Omega = temperature * log pi; entries with pi = 0 never matter (P_pi weights them by 0).
+    with np.errstate(divide="ignore"):
+        Omega = np.where(pi > 0, temperature * np.log(np.where(pi > 0, pi, 1.0)), 0.0).ravel()
+    PhiTN = Phi.T * n[None, :]
+    V = PhiTN @ Phi
+    U = mdp.discount * PhiTN @ (P_pi @ Phi)
+    M = PhiTN @ (Phi - mdp.discount * (P_pi @ G))
+    r_soft = PhiTN @ (mdp.rewards.ravel() - mdp.discount * (P_pi @ Omega))
+    return ProjectedBlocks(V, U, V - U, M, r_soft, S, L, basis.n_high, tgt)
+
+
+def dense_fixed_point(blocks: ProjectedBlocks) -> np.ndarray:
+    """``omega = M^{-1} r_soft`` by ``numpy.linalg.solve``; returns ``(S, K)``."""
+    return blocks.to_state_major(np.linalg.solve(blocks.M, blocks.r_soft))
+
+
+def block_closed_form(blocks: ProjectedBlocks) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's block closed forms; returns ``(omega_low (S, L), omega_high (S, H))``.
+
+    Classic (eqs. WH_2_classic, WL_1_classic)::
+
+        omega^H = (Delta_HH - Delta_HL Delta_LL^{-1} Delta_LH)^{-1}
+                  (r^H - Delta_HL Delta_LL^{-1} r^L)
+        omega^L = Delta_LL^{-1} (r^L - Delta_LH omega^H)
+
+    Band-limited (eqs. WH_2, WL_1): the same with ``V_HH`` for ``Delta_HH`` and
+    ``V_LH`` for ``Delta_LH``. A filtered target uses the Schur complement of its ``M``.
+    """
+    b = blocks
+    r_L, r_H = b.block("r_soft", "L"), b.block("r_soft", "H")
+    D_LL, D_HL = b.block("Delta", "LL"), b.block("Delta", "HL")
+    if b.target.kind == "classic":
+        M_LH, M_HH = b.block("Delta", "LH"), b.block("Delta", "HH")
+        M_LL, M_HL = D_LL, D_HL
+    elif b.target.kind == "bandlimited":
+        M_LH, M_HH = b.block("V", "LH"), b.block("V", "HH")
+        M_LL, M_HL = D_LL, D_HL
+    else:
+        M_LL, M_LH = b.block("M", "LL"), b.block("M", "LH")
+        M_HL, M_HH = b.block("M", "HL"), b.block("M", "HH")
+    lu = sla.lu_factor(M_LL)
+    schur = M_HH - M_HL @ sla.lu_solve(lu, M_LH)
+    omega_H = np.linalg.solve(schur, r_H - M_HL @ sla.lu_solve(lu, r_L))
+    omega_L = sla.lu_solve(lu, r_L - M_LH @ omega_H)
+    S = b.n_states
+    return omega_L.reshape(S, b.n_low), omega_H.reshape(S, b.n_high)

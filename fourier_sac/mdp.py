@@ -1,0 +1,341 @@
+"""Tabular MDPs with a discretised one-dimensional action axis.
+
+A :class:`TabularMDP` holds ``p(s' | s, a)`` either as a dense ``(S, A, S)`` array or as
+a ``scipy.sparse`` matrix of shape ``(S*A, S)`` whose row ``s*A + a`` is
+``p(. | s, a)``. Every solver in the package touches the transitions only through
+two operations, :meth:`TabularMDP.expect_next` (``sum_s' p(s'|s,a) v(s')``) and
+:meth:`TabularMDP.state_matrix` (``sum_a w(s,a) p(s'|s,a)``), so the sparse form stays
+sparse all the way through.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ._validation import (
+    STOCHASTIC_TOL,
+    as_float_array,
+    as_rng,
+    check_discount,
+    check_finite,
+    check_nonnegative,
+    check_row_stochastic,
+    check_shape,
+)
+
+__all__ = ["TabularMDP", "action_grid", "GRIDS"]
+
+#: The two action-grid geometries: a circle (wrap-around) or a closed interval.
+GRIDS = ("periodic", "interval")
+
+
+def action_grid(n_actions: int, grid: str = "periodic") -> np.ndarray:
+    """Coordinates of the action grid in ``[-1, 1]``.
+
+    Parameters
+    ----------
+    n_actions : int
+        Number of grid points ``A``.
+    grid : {"periodic", "interval"}
+        ``"periodic"``: ``A`` equispaced points on the circle ``[-1, 1)``,
+        ``x_a = -1 + 2a/A`` (the real DFT's natural grid). ``"interval"``: the cell
+        centres ``x_a = -1 + (2a + 1)/A`` of ``A`` equal cells of ``[-1, 1]`` (the
+        DCT-II's natural grid).
+
+    Returns
+    -------
+    x : (A,) ndarray
+
+    Examples
+    --------
+    >>> action_grid(4, "periodic")
+    array([-1. , -0.5,  0. ,  0.5])
+    >>> action_grid(4, "interval")
+    array([-0.75, -0.25,  0.25,  0.75])
+    """
+    if grid not in GRIDS:
+        raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
+    a = np.arange(n_actions)
+    if grid == "periodic":
+        return -1.0 + 2.0 * a / n_actions
+    return -1.0 + (2.0 * a + 1.0) / n_actions
+
+
+@dataclass(frozen=True, eq=False)
+class TabularMDP:
+    """A finite discounted MDP whose actions sit on a grid along one axis.
+
+    Parameters
+    ----------
+    transitions : (S, A, S) ndarray or scipy.sparse matrix of shape (S*A, S)
+        ``p(s' | s, a)``. Sparse input is stored as CSR and never densified.
+    rewards : (S, A) ndarray
+        Expected reward ``r(s, a)``.
+    discount : float
+        The paper's ``gamma``, in ``[0, 1)``.
+    initial : (S,) ndarray, optional
+        Initial state distribution (uniform by default).
+    grid : {"periodic", "interval"}
+        Geometry of the action axis; see :func:`action_grid`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> P = np.full((2, 3, 2), 0.5)
+    >>> mdp = TabularMDP(transitions=P, rewards=np.zeros((2, 3)), discount=0.9)
+    >>> mdp.n_states, mdp.n_actions, mdp.is_sparse
+    (2, 3, False)
+    >>> mdp.expect_next(np.array([1.0, 3.0]))
+    array([[2., 2., 2.],
+           [2., 2., 2.]])
+    """
+
+    transitions: np.ndarray | sp.csr_matrix
+    rewards: np.ndarray
+    discount: float
+    initial: np.ndarray | None = None
+    grid: str = "periodic"
+    _flat: object = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        rewards = as_float_array(self.rewards, "rewards", ndim=2)
+        S, A = rewards.shape
+        if S < 1 or A < 1:
+            raise ValueError(f"rewards must have at least one state and action, got {rewards.shape}")
+        P = self.transitions
+        if sp.issparse(P):
+            P = sp.csr_matrix(P, dtype=float)
+            check_shape(P, (S * A, S), "transitions (sparse, rows s*A + a)")
+            P.sum_duplicates()
+            check_finite(P.data, "transitions.data")
+            if (P.data < 0).any():
+                k = int(np.flatnonzero(P.data < 0)[0])
+                row = int(np.searchsorted(P.indptr, k, side="right") - 1)
+                raise ValueError(
+                    f"transitions[{row // A}, {row % A}, {P.indices[k]}] is {P.data[k]:.6g}, "
+                    "expected >= 0"
+                )
+            sums = np.asarray(P.sum(axis=1)).reshape(S, A)
+            flat = P
+        else:
+            P = as_float_array(P, "transitions", ndim=3)
+            check_shape(P, (S, A, S), "transitions")
+            check_nonnegative(P, "transitions")
+            sums = P.sum(axis=2)
+            flat = P.reshape(S * A, S)
+        check_row_stochastic(sums, "transitions")
+        discount = check_discount(self.discount)
+        if self.initial is None:
+            initial = np.full(S, 1.0 / S)
+        else:
+            initial = as_float_array(self.initial, "initial", ndim=1)
+            check_shape(initial, (S,), "initial")
+            check_nonnegative(initial, "initial")
+            total = initial.sum()
+            if abs(total - 1.0) > STOCHASTIC_TOL:
+                raise ValueError(f"initial sums to {total:.6g}, expected 1")
+        if self.grid not in GRIDS:
+            raise ValueError(f"grid must be one of {GRIDS}, got {self.grid!r}")
+        object.__setattr__(self, "transitions", P)
+        object.__setattr__(self, "rewards", rewards)
+        object.__setattr__(self, "discount", discount)
+        object.__setattr__(self, "initial", initial)
+        object.__setattr__(self, "_flat", flat)
+
+    # ------------------------------------------------------------------ shape
+    @property
+    def n_states(self) -> int:
+        return self.rewards.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.rewards.shape[1]
+
+    @property
+    def is_sparse(self) -> bool:
+        return sp.issparse(self.transitions)
+
+    @property
+    def actions(self) -> np.ndarray:
+        """(A,) coordinates of the action grid in ``[-1, 1]``."""
+        return action_grid(self.n_actions, self.grid)
+
+    @property
+    def flat_transitions(self):
+        """Transitions as an ``(S*A, S)`` matrix (a view for dense, CSR for sparse)."""
+        return self._flat
+
+    @property
+    def nnz(self) -> int:
+        """Number of stored transition entries (``S*A*S`` when dense)."""
+        return int(self._flat.nnz) if self.is_sparse else int(self._flat.size)
+
+    # ---------------------------------------------------- the two operations
+    def expect_next(self, values: np.ndarray) -> np.ndarray:
+        """``E[values(s') | s, a]`` for every state-action pair.
+
+        Parameters
+        ----------
+        values : (S,) or (S, m) ndarray
+
+        Returns
+        -------
+        (S, A) or (S, A, m) ndarray
+        """
+        values = np.asarray(values, dtype=float)
+        out = self._flat @ values
+        return np.asarray(out).reshape((self.n_states, self.n_actions) + values.shape[1:])
+
+    def state_matrix(self, weights: np.ndarray):
+        """``K[s, s'] = sum_a weights[s, a] p(s' | s, a)``.
+
+        With ``weights = policy`` this is the state chain ``P_pi``. Stacked weights of
+        shape ``(m, S, A)`` give ``m`` such matrices from one pass over the transitions,
+        returned stacked as an ``(m*S, S)`` matrix.
+
+        Returns
+        -------
+        (S, S) or (m*S, S) ndarray or CSR matrix
+            Sparse when the transitions are sparse.
+        """
+        w = np.asarray(weights, dtype=float)
+        S, A = self.n_states, self.n_actions
+        w = w.reshape(-1, S, A)
+        m = w.shape[0]
+        if self.is_sparse:
+            # Row (j, s) of B holds w[j, s, :] in columns s*A .. s*A + A - 1.
+            cols = np.tile(np.arange(S * A), m)
+            indptr = np.arange(0, m * S * A + 1, A)
+            B = sp.csr_matrix((w.ravel(), cols, indptr), shape=(m * S, S * A))
+            out = (B @ self._flat).tocsr()
+        else:
+            out = np.einsum("jsa,sat->jst", w, self.transitions).reshape(m * S, S)
+        return out
+
+    # --------------------------------------------------------------- sampling
+    def sample_next(self, states, actions, rng=None) -> np.ndarray:
+        """Draw ``s' ~ p(. | s, a)`` for arrays of states and actions (seeded)."""
+        rng = as_rng(rng)
+        states = np.asarray(states, dtype=int)
+        actions = np.asarray(actions, dtype=int)
+        rows = (states * self.n_actions + actions).ravel()
+        u = rng.random(rows.size)
+        if self.is_sparse:
+            P = self._flat
+            out = np.empty(rows.size, dtype=int)
+            for i, r in enumerate(rows):
+                lo, hi = P.indptr[r], P.indptr[r + 1]
+                c = np.cumsum(P.data[lo:hi])
+                j = min(int(np.searchsorted(c, u[i] * c[-1], side="right")), hi - lo - 1)
+                out[i] = P.indices[lo + j]
+        else:
+            c = np.cumsum(self._flat[rows], axis=1)
+            out = np.minimum((c < (u * c[:, -1])[:, None]).sum(axis=1), self.n_states - 1)
+        return out.reshape(states.shape)
+
+    # ------------------------------------------------------------- converters
+    def to_sparse(self) -> TabularMDP:
+        """The same MDP with CSR transitions of shape ``(S*A, S)``."""
+        if self.is_sparse:
+            return self
+        return TabularMDP(sp.csr_matrix(self._flat), self.rewards, self.discount,
+                          self.initial, self.grid)
+
+    def to_dense(self, max_bytes: float = 2e9) -> TabularMDP:
+        """The same MDP with dense ``(S, A, S)`` transitions (refused above ``max_bytes``)."""
+        if not self.is_sparse:
+            return self
+        need = 8.0 * self.n_states**2 * self.n_actions
+        if need > max_bytes:
+            raise ValueError(
+                f"dense transitions would need {need / 1e9:.1f} GB, above max_bytes="
+                f"{max_bytes / 1e9:.1f} GB; keep the sparse form"
+            )
+        P = self._flat.toarray().reshape(self.n_states, self.n_actions, self.n_states)
+        return TabularMDP(P, self.rewards, self.discount, self.initial, self.grid)
+
+    @classmethod
+    def from_mdptoolbox(cls, transitions, rewards, discount: float, **kwargs) -> TabularMDP:
+        """Build from pymdptoolbox's layout.
+
+        Parameters
+        ----------
+        transitions : (A, S, S) ndarray or sequence of A sparse (S, S) matrices
+            ``transitions[a][s, s'] = p(s' | s, a)``.
+        rewards : (S, A), (S,) or (A, S, S) ndarray
+            pymdptoolbox's reward forms; ``(A, S, S)`` holds ``R[a, s, s']`` and is
+            reduced to its expectation under the transitions.
+        """
+        if isinstance(transitions, np.ndarray) and transitions.ndim == 3 and not sp.issparse(
+            transitions
+        ):
+            Pa = as_float_array(transitions, "transitions", ndim=3)
+            A, S, S2 = Pa.shape
+            if S != S2:
+                raise ValueError(f"transitions must have shape (A, S, S), got {Pa.shape}")
+            P = np.transpose(Pa, (1, 0, 2))
+            sparse = False
+        else:
+            mats = [sp.csr_matrix(m, dtype=float) for m in transitions]
+            A = len(mats)
+            S = mats[0].shape[0]
+            for a, m in enumerate(mats):
+                if m.shape != (S, S):
+                    raise ValueError(f"transitions[{a}] must have shape ({S}, {S}), got {m.shape}")
+            # Interleave rows so that row s*A + a is p(.|s, a).
+            stacked = sp.vstack(mats).tocsr()
+            order = (np.arange(A)[None, :] * S + np.arange(S)[:, None]).ravel()
+            P = stacked[order]
+            sparse = True
+        R = np.asarray(rewards if not sp.issparse(rewards) else rewards.toarray(), dtype=float)
+        if R.shape == (S,):
+            R = np.repeat(R[:, None], A, axis=1)
+        elif R.shape == (A, S, S):
+            if sparse:
+                R = np.stack([np.asarray(mats[a].multiply(R[a]).sum(axis=1)).ravel()
+                              for a in range(A)], axis=1)
+            else:
+                R = np.einsum("ast,sat->sa", R, P)
+        elif R.shape != (S, A):
+            raise ValueError(f"rewards must have shape (S, A), (S,) or (A, S, S), got {R.shape}")
+        return cls(P, R, discount, **kwargs)
+
+    def to_mdptoolbox(self):
+        """Return ``(P, R)`` in pymdptoolbox's layout: P ``(A, S, S)`` (list of CSR if sparse)."""
+        S, A = self.n_states, self.n_actions
+        if self.is_sparse:
+            P = [self._flat[np.arange(S) * A + a] for a in range(A)]
+        else:
+            P = np.transpose(self.transitions, (1, 0, 2)).copy()
+        return P, self.rewards.copy()
+
+    # -------------------------------------------------------------------- I/O
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the MDP to an ``.npz`` file (no pickles)."""
+        arrays = dict(rewards=self.rewards, discount=np.float64(self.discount),
+                      initial=self.initial, grid=np.array(self.grid))
+        if self.is_sparse:
+            P = self._flat
+            arrays.update(format=np.array("csr"), data=P.data, indices=P.indices,
+                          indptr=P.indptr, shape=np.array(P.shape))
+        else:
+            arrays.update(format=np.array("dense"), transitions=self.transitions)
+        np.savez_compressed(path, **arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> TabularMDP:
+        """Read an MDP written by :meth:`save` (``allow_pickle=False``)."""
+        with np.load(path, allow_pickle=False) as f:
+            fmt = str(f["format"])
+            if fmt == "csr":
+                P = sp.csr_matrix((f["data"], f["indices"], f["indptr"]),
+                                  shape=tuple(int(v) for v in f["shape"]))
+            elif fmt == "dense":
+                P = f["transitions"]
+            else:
+                raise ValueError(f"{path}: unknown transitions format {fmt!r}")
+            return cls(P, f["rewards"], float(f["discount"]), f["initial"], str(f["grid"]))

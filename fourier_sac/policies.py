@@ -1,0 +1,170 @@
+"""Stochastic policies on the action grid, as ``(S, A)`` row-stochastic arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import logsumexp
+
+from ._validation import as_float_array, check_policy, check_temperature
+from .mdp import GRIDS, action_grid
+
+__all__ = [
+    "uniform_policy",
+    "boltzmann_policy",
+    "gaussian_policy",
+    "mix_policy",
+    "entropy",
+    "normalized_entropy",
+    "policy_std",
+]
+
+
+def uniform_policy(n_states: int, n_actions: int) -> np.ndarray:
+    """The uniform policy, ``(S, A)``.
+
+    Examples
+    --------
+    >>> uniform_policy(1, 4)
+    array([[0.25, 0.25, 0.25, 0.25]])
+    """
+    return np.full((n_states, n_actions), 1.0 / n_actions)
+
+
+def boltzmann_policy(q: np.ndarray, temperature: float) -> np.ndarray:
+    """``pi(a|s) ∝ exp(q(s, a) / temperature)``, stable at any temperature.
+
+    ``temperature = 0`` gives the greedy policy (uniform over exact ties). Large
+    temperatures approach the uniform policy without overflow.
+
+    Parameters
+    ----------
+    q : (S, A) ndarray
+    temperature : float, >= 0
+
+    Returns
+    -------
+    (S, A) ndarray
+
+    Examples
+    --------
+    >>> q = np.array([[0.0, 1.0, 1.0]])
+    >>> boltzmann_policy(q, 0.0)
+    array([[0. , 0.5, 0.5]])
+    >>> bool(np.allclose(boltzmann_policy(q, 1e12), 1 / 3))
+    True
+    >>> boltzmann_policy(q, 1e-300)
+    array([[0. , 0.5, 0.5]])
+    """
+    q = as_float_array(q, "q", ndim=2)
+    temperature = check_temperature(temperature)
+    qmax = q.max(axis=1, keepdims=True)
+    if temperature == 0.0:
+        greedy = (q == qmax).astype(float)
+        return greedy / greedy.sum(axis=1, keepdims=True)
+    with np.errstate(over="ignore"):
+        z = (q - qmax) / temperature  # <= 0; -inf at tiny temperatures is harmless
+    z = np.where(np.isfinite(z), z, -np.inf)
+    z[q == qmax] = 0.0
+    p = np.exp(z - logsumexp(z, axis=1, keepdims=True))
+    return p / p.sum(axis=1, keepdims=True)
+
+
+def gaussian_policy(mean, std, n_actions: int, grid: str = "periodic") -> np.ndarray:
+    """A Gaussian with per-state mean and std, discretised on the action grid.
+
+    The weight of grid point ``x_a`` is ``exp(-d(x_a, mean)^2 / (2 std^2))`` with ``d``
+    the distance on the grid's geometry (wrapped on a periodic grid), normalised per
+    state. ``std = 0`` puts all mass on the nearest grid point.
+
+    Parameters
+    ----------
+    mean, std : (S,) array_like or float
+    n_actions : int
+    grid : {"periodic", "interval"}
+
+    Returns
+    -------
+    (S, A) ndarray
+
+    Examples
+    --------
+    >>> p = gaussian_policy([0.0], [0.0], 5, grid="interval")
+    >>> p
+    array([[0., 0., 1., 0., 0.]])
+    """
+    if grid not in GRIDS:
+        raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
+    mean = np.atleast_1d(as_float_array(mean, "mean"))
+    std = np.atleast_1d(as_float_array(std, "std"))
+    mean, std = np.broadcast_arrays(mean, std)
+    if (std < 0).any():
+        i = int(np.flatnonzero(std < 0)[0])
+        raise ValueError(f"std[{i}] is {std[i]:.6g}, expected >= 0")
+    x = action_grid(n_actions, grid)
+    d = x[None, :] - mean[:, None]
+    if grid == "periodic":
+        d = (d + 1.0) % 2.0 - 1.0
+    d2 = d**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logw = -d2 / (2.0 * std[:, None] ** 2)
+    sharp = std == 0
+    if sharp.any():
+        nearest = np.argmin(d2[sharp], axis=1)
+        logw[sharp] = -np.inf
+        logw[np.flatnonzero(sharp), nearest] = 0.0
+    p = np.exp(logw - logsumexp(logw, axis=1, keepdims=True))
+    return p / p.sum(axis=1, keepdims=True)
+
+
+def mix_policy(policy: np.ndarray, floor: float) -> np.ndarray:
+    """Mix with the uniform policy: ``(1 - floor) pi + floor / A`` (an exploration floor).
+
+    Examples
+    --------
+    >>> mix_policy(np.array([[1.0, 0.0]]), 0.5)
+    array([[0.75, 0.25]])
+    """
+    pi = as_float_array(policy, "policy", ndim=2)
+    check_policy(pi, *pi.shape)
+    floor = float(floor)
+    if not 0.0 <= floor <= 1.0:
+        raise ValueError(f"floor must lie in [0, 1], got {floor}")
+    return (1.0 - floor) * pi + floor / pi.shape[1]
+
+
+def entropy(policy: np.ndarray) -> np.ndarray:
+    """Shannon entropy per state, ``H(s) = -sum_a pi log pi`` with ``0 log 0 = 0``.
+
+    Examples
+    --------
+    >>> entropy(np.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]]))
+    array([0.69314718, 0.        ])
+    """
+    pi = np.asarray(policy, dtype=float)
+    pos = pi > 0
+    plogp = np.zeros_like(pi)
+    plogp[pos] = pi[pos] * np.log(pi[pos])
+    return -plogp.sum(axis=-1)
+
+
+def normalized_entropy(policy: np.ndarray) -> np.ndarray:
+    """Entropy per state divided by ``log A`` (1 for uniform, 0 for deterministic)."""
+    pi = np.asarray(policy, dtype=float)
+    A = pi.shape[-1]
+    return entropy(pi) / np.log(A) if A > 1 else np.zeros(pi.shape[:-1])
+
+
+def policy_std(policy: np.ndarray, grid: str = "interval") -> np.ndarray:
+    """Standard deviation of the action coordinate under ``policy``, per state.
+
+    On a periodic grid the circular standard deviation ``sqrt(-2 log R) / pi`` (in
+    action units, the circle having length 2) is used.
+    """
+    pi = np.asarray(policy, dtype=float)
+    x = action_grid(pi.shape[-1], grid)
+    if grid == "periodic":
+        z = pi @ np.exp(1j * np.pi * x)
+        R = np.clip(np.abs(z), 1e-300, 1.0)
+        return np.sqrt(-2.0 * np.log(R)) / np.pi
+    m = pi @ x
+    return np.sqrt(np.maximum(pi @ x**2 - m**2, 0.0))
