@@ -29,6 +29,18 @@ from .densities import (
     stationary_density,
     stationary_state_distribution,
 )
+from .filters import (
+    frequency_response,
+    gaussian_kernel_filter,
+    gaussian_response,
+    ideal_lowpass,
+    mode_angular_frequency,
+    response_matrix,
+    sinc_filter,
+    sinc_response,
+    sinc_shifts,
+    sinc_weights,
+)
 from .fixed_point import (
     FixedPoint,
     ProjectedBlocks,
@@ -40,6 +52,7 @@ from .fixed_point import (
     projected_system,
     solve_fixed_point,
 )
+from .generators import chain_world, garnet, inverted_pendulum, reward_shape
 from .mdp import TabularMDP, action_grid
 from .policies import (
     boltzmann_policy,
@@ -56,6 +69,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "TabularMDP", "action_grid",
+    "garnet", "chain_world", "inverted_pendulum", "reward_shape",
     "FourierBasis", "angular_cutoff", "cutoff_from_std",
     "uniform_policy", "boltzmann_policy", "gaussian_policy", "mix_policy", "entropy",
     "normalized_entropy", "policy_std",
@@ -64,6 +78,9 @@ __all__ = [
     "soft_reward", "soft_bellman", "exact_soft_v", "exact_soft_q", "soft_optimal_bellman",
     "soft_value_iteration", "SoftValueIteration",
     "Target",
+    "sinc_weights", "sinc_shifts", "sinc_filter", "gaussian_kernel_filter", "ideal_lowpass",
+    "frequency_response", "response_matrix", "sinc_response", "gaussian_response",
+    "mode_angular_frequency",
     "FixedPoint", "ProjectedSystem", "projected_system", "solve_fixed_point", "ProjectedBlocks",
     "projected_blocks", "dense_fixed_point", "block_closed_form", "chain_radius",
     "SingularSystemError", "IllConditionedWarning", "SolveInfo",

@@ -53,11 +53,14 @@ def _dense_solve(A: np.ndarray, b: np.ndarray, name: str):
     anorm = np.linalg.norm(A, 1)
     lu, piv, info = sla.lapack.dgetrf(A)
     if info > 0:
-        raise SingularSystemError(f"{name} is exactly singular (zero pivot {info})")
+        raise SingularSystemError(
+            f"{name} is singular: zero pivot in row {info}, condition estimate inf"
+        )
     rcond, _ = sla.lapack.dgecon(lu, anorm, norm="1")
     if not rcond > RCOND_SINGULAR:
         raise SingularSystemError(
-            f"{name} is singular to working precision: condition estimate {1 / max(rcond, 1e-300):.3g}"
+            f"{name} is singular to working precision: condition estimate "
+            f"{1 / max(rcond, 1e-300):.3g}"
         )
     if rcond < RCOND_WARN:
         warnings.warn(
@@ -69,7 +72,8 @@ def _dense_solve(A: np.ndarray, b: np.ndarray, name: str):
     return x, rcond
 
 
-def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto", tol: float = 1e-12):
+def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto",
+                 tol: float = 1e-12):
     """Solve ``A x = b`` for an ``(n, n)`` dense or sparse ``A``.
 
     Parameters
@@ -78,7 +82,9 @@ def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto"
     b : (n,) or (n, m) ndarray
     name : str
         Used in error messages, e.g. ``"I - discount * K"``.
-    method : {"auto", "dense", "gmres", "splu"}
+    method : {"auto", "dense", "krylov", "gmres", "splu"}
+        ``"krylov"``: BiCGSTAB, then GMRES, then a sparse LU, each checked by its true
+        residual.
     tol : float
         Relative residual target for GMRES.
 
@@ -97,7 +103,7 @@ def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto"
     b = np.asarray(b, dtype=float)
     if method == "auto":
         method = "dense" if n <= DENSE_MAX or not (sp.issparse(A) or isinstance(
-            A, spla.LinearOperator)) else "gmres"
+            A, spla.LinearOperator)) else "krylov"
     bnorm = np.linalg.norm(b) or 1.0
     if method == "dense":
         Ad = A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float)
@@ -108,21 +114,27 @@ def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto"
         cols = [solve_linear(A, b[:, j], name, method=method, tol=tol) for j in range(b.shape[1])]
         info = max((c[1] for c in cols), key=lambda i: i.residual)
         return np.column_stack([c[0] for c in cols]), info
-    if method == "gmres":
-        count = [0]
+    if method in ("krylov", "gmres"):
+        # BiCGSTAB first (short recurrences, little overhead per iteration), then
+        # restarted GMRES, which cannot break down, then a sparse LU.
+        for name_k, solver, kw in (("bicgstab", spla.bicgstab, dict(maxiter=2000)),
+                                   ("gmres", spla.gmres, dict(restart=30, maxiter=100,
+                                                               callback_type="pr_norm"))):
+            if method == "gmres" and name_k == "bicgstab":
+                continue
+            count = [0]
 
-        def cb(_):
-            count[0] += 1
+            def cb(_, count=count):
+                count[0] += 1
 
-        x, code = spla.gmres(A, b, rtol=tol, atol=0.0, restart=60, maxiter=40,
-                             callback=cb, callback_type="pr_norm")
-        res = float(np.linalg.norm(A @ x - b) / bnorm)
-        if code == 0 and np.all(np.isfinite(x)) and res < 1e-8:
-            return x, SolveInfo("gmres", res, None, count[0])
+            x, code = solver(A, b, rtol=tol, atol=0.0, callback=cb, **kw)
+            res = float(np.linalg.norm(A @ x - b) / bnorm)
+            if code == 0 and np.all(np.isfinite(x)) and res < 1e-8:
+                return x, SolveInfo(name_k, res, None, count[0])
         if not sp.issparse(A):
             raise SingularSystemError(
-                f"GMRES on {name} did not converge: relative residual {res:.3g} after "
-                f"{count[0]} iterations (the system is singular or badly conditioned)"
+                f"Krylov solvers on {name} did not converge: relative residual {res:.3g} "
+                f"after {count[0]} GMRES iterations (the system is singular or badly conditioned)"
             )
         method = "splu"
     if method == "splu":
@@ -136,4 +148,6 @@ def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto"
                 f"{name} is singular or badly conditioned: sparse LU residual {res:.3g}"
             )
         return x, SolveInfo("splu", res, None)
-    raise ValueError(f"method must be 'auto', 'dense', 'gmres' or 'splu', got {method!r}")
+    raise ValueError(
+        f"method must be 'auto', 'dense', 'krylov', 'gmres' or 'splu', got {method!r}"
+    )

@@ -40,8 +40,12 @@ def check_finite(arr: np.ndarray, name: str) -> None:
     """Raise if ``arr`` holds a NaN or an infinity, naming the first such entry."""
     bad = ~np.isfinite(arr)
     if bad.any():
+        if arr.ndim == 0:
+            raise ValueError(f"{name} is {arr}, expected a finite number")
         idx = np.argwhere(bad)[0]
-        raise ValueError(f"{name}[{_index_str(idx)}] is {arr[tuple(idx)]}, expected a finite number")
+        raise ValueError(
+            f"{name}[{_index_str(idx)}] is {arr[tuple(idx)]}, expected a finite number"
+        )
 
 
 def check_nonnegative(arr: np.ndarray, name: str) -> None:

@@ -28,8 +28,12 @@ def angular_cutoff(std):
     6.283185307179586
     """
     std = np.asarray(std, dtype=float)
-    if np.any(~np.isfinite(std)) or np.any(std <= 0):
-        raise ValueError(f"std must be finite and > 0, got {std}")
+    bad = ~(np.isfinite(std) & (std > 0))
+    if bad.any():
+        if std.ndim == 0:
+            raise ValueError(f"std must be finite and > 0, got {std}")
+        i = tuple(int(j) for j in np.argwhere(bad)[0])
+        raise ValueError(f"std{list(i)} is {std[i]}, expected finite and > 0")
     out = np.pi / (2.0 * std)
     return float(out) if out.ndim == 0 else out
 

@@ -99,9 +99,14 @@ def exact_soft_q(mdp: TabularMDP, policy: np.ndarray, temperature: float) -> np.
 
 
 def _soft_max(q: np.ndarray, temperature: float) -> np.ndarray:
+    qmax = q.max(axis=1)
     if temperature == 0.0:
-        return q.max(axis=1)
-    return temperature * logsumexp(q / temperature, axis=1)
+        return qmax
+    # Shifted so that tiny temperatures give -inf (not overflow) away from the maximum.
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        z = (q - qmax[:, None]) / temperature
+    z = np.where(q == qmax[:, None], 0.0, np.nan_to_num(z, nan=-np.inf))
+    return qmax + temperature * logsumexp(z, axis=1)
 
 
 def soft_optimal_bellman(mdp: TabularMDP, temperature: float, q: np.ndarray) -> np.ndarray:
@@ -181,7 +186,9 @@ def soft_value_iteration(mdp: TabularMDP, temperature: float, *, tol: float = 1e
     q = np.zeros((mdp.n_states, mdp.n_actions)) if q0 is None else as_float_array(q0, "q0", 2)
     residual = np.inf
     prev_pi = None
-    for it in range(1, max_iter + 1):
+    it = 0
+    while it < max_iter:
+        it += 1
         tq = soft_optimal_bellman(mdp, temperature, q)
         residual = float(np.abs(tq - q).max())
         scale = 1.0 + float(np.abs(tq).max())
@@ -197,7 +204,7 @@ def soft_value_iteration(mdp: TabularMDP, temperature: float, *, tol: float = 1e
             else:
                 q = exact_soft_q(mdp, pi, temperature)
             prev_pi = pi
-    else:
+    else:  # while-else: the loop ran out of iterations
         raise RuntimeError(
             f"soft_value_iteration ({method}) did not converge in {max_iter} iterations: "
             f"Bellman residual {residual:.3g} > tol {tol:.3g}"

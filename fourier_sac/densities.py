@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
 from ._linalg import DENSE_MAX, SingularSystemError, solve_linear
@@ -45,20 +46,58 @@ def stationary_state_distribution(mdp: TabularMDP, policy: np.ndarray) -> np.nda
     >>> stationary_state_distribution(mdp, np.ones((2, 1))).round(6)
     array([0.333333, 0.666667])
     """
+    pi = check_policy(policy, mdp.n_states, mdp.n_actions)
+    return _stationary(mdp, pi)
+
+
+def _power_stationary(PT, S: int, max_iter: int = 200):
+    """Power iteration ``d <- P^T d``; returns ``d`` if it converged, else None.
+
+    Cheap for the fast-mixing chains of random MDPs (tens of sparse products); slowly
+    mixing or periodic chains fall through to a Krylov solve.
+    """
+    d = np.full(S, 1.0 / S)
+    for _ in range(max_iter):
+        dn = PT @ d
+        dn /= dn.sum()
+        if np.abs(dn - d).sum() < 1e-14:
+            return dn
+        d = dn
+    return None
+
+
+def _closed_classes(Ppi) -> int:
+    """Number of closed communicating classes of a sparse chain (one means a unique law)."""
+    n, labels = csgraph.connected_components(Ppi, directed=True, connection="strong")
+    coo = Ppi.tocoo()
+    leaving = labels[coo.row] != labels[coo.col]
+    has_exit = np.zeros(n, bool)
+    has_exit[labels[coo.row[leaving]]] = True
+    return int(n - has_exit.sum())
+
+
+def _several_classes(detail: str) -> ValueError:
+    return ValueError(
+        "policy's state chain has several closed classes, so its stationary distribution "
+        f"is not unique ({detail}); use discounted_density instead"
+    )
+
+
+def _stationary(mdp: TabularMDP, pi: np.ndarray) -> np.ndarray:
     S = mdp.n_states
-    Ppi = state_chain(mdp, policy)
+    Ppi = mdp.state_matrix(pi)
     rhs = np.full(S, 1.0 / S)
     if sp.issparse(Ppi) and S > DENSE_MAX:
+        classes = _closed_classes(Ppi)
+        if classes > 1:
+            raise _several_classes(f"{classes} closed classes")
         PT = Ppi.T.tocsr()
-        op = spla.LinearOperator((S, S), matvec=lambda x: x - PT @ x + x.sum() / S,
-                                 dtype=float)
-        try:
+        d = _power_stationary(PT, S)
+        if d is None:
+            op = spla.LinearOperator((S, S), matvec=lambda x: x - PT @ x + x.sum() / S,
+                                     dtype=float)
             d, _ = solve_linear(op, rhs, "the stationary system I - P_pi^T + 11^T/S",
-                                method="gmres")
-        except SingularSystemError:
-            B = (sp.identity(S, format="csc") - PT.tocsc()).tolil()
-            B[0, :] = 1.0  # replace one balance equation by the normalisation
-            d, _ = solve_linear(B.tocsc(), np.eye(S)[0], "the stationary system", method="splu")
+                                method="krylov")
     else:
         Pd = Ppi.toarray() if sp.issparse(Ppi) else Ppi
         B = np.eye(S) - Pd.T + 1.0 / S
@@ -66,10 +105,7 @@ def stationary_state_distribution(mdp: TabularMDP, policy: np.ndarray) -> np.nda
             d, _ = solve_linear(B, rhs, "the stationary system I - P_pi^T + 11^T/S",
                                 method="dense")
         except SingularSystemError as exc:
-            raise ValueError(
-                "policy's state chain has several closed classes, so its stationary "
-                f"distribution is not unique ({exc}); use discounted_density instead"
-            ) from exc
+            raise _several_classes(str(exc)) from exc
     if d.min() < -1e-8 * max(1.0, d.max()):
         raise ValueError(
             f"stationary distribution came out negative (min {d.min():.3g}): the state chain is "
@@ -90,7 +126,7 @@ def stationary_density(mdp: TabularMDP, policy: np.ndarray) -> np.ndarray:
     np.float64(1.0)
     """
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
-    return stationary_state_distribution(mdp, pi)[:, None] * pi
+    return _stationary(mdp, pi)[:, None] * pi
 
 
 def discounted_density(mdp: TabularMDP, policy: np.ndarray, initial=None) -> np.ndarray:

@@ -389,7 +389,7 @@ def frequency_response(H, basis: FourierBasis) -> np.ndarray:
     >>> bool(np.allclose(h, sinc_response(mode_angular_frequency(b), 2, 0.25)))
     True
     >>> h.round(4)
-    array([1.    , 0.8951, 0.8951, 0.6259, 0.6259, 0.2944, 0.2944])
+    array([1.    , 0.836 , 0.836 , 0.4399, 0.4399, 0.0439, 0.0439])
     """
     basis = _check_basis(basis)
     H = _check_filter(H, basis)
@@ -432,7 +432,9 @@ def sinc_response(omega, taps: int, std, normalize: bool = True) -> np.ndarray:
 
     Examples
     --------
-    >>> sinc_response([0.0, np.pi], 2, 0.25, normalize=False).round(4)
+    At ``w_cutoff = pi / (2 std)`` every raw tap but the centre one has ``cos = 0``:
+
+    >>> sinc_response([0.0, np.pi / 0.5], 2, 0.25, normalize=False).round(4)
     array([2.2732, 1.    ])
     >>> sinc_response(0.0, 4, [0.1, 0.5]).round(12)
     array([1., 1.])

@@ -13,9 +13,10 @@ enters only through the next-state value ``v(s') = m_{s'} . omega_{s'}``, so eli
     (I - discount K) v = b,   b_s = w_s . rs_s,   rs = r - discount P_pi Omega
     omega_s = V_s^{-1} phi^T (n_s * (rs_s + discount E[v](s, .)))
 
-Cost: ``O(S A K^2)`` for the blocks, two passes over the transitions and one ``S x S``
-solve. No ``SA x SA`` or ``SA x SK`` matrix is formed. The low-resolution solution
-(basis restricted to the low band, the same target) comes from the same pass.
+Cost: ``O(S A K^2)`` for the blocks, two passes over the transitions (building ``K``,
+then ``E[v]``) and one ``S x S`` solve. No ``SA x SA`` or ``SA x SK`` matrix is formed.
+The low-resolution solution (basis restricted to the low band, the same target) costs
+the same again and is computed when first asked for.
 
 :func:`projected_blocks` forms the paper's dense matrices ``V``, ``U``, ``Delta``, ``M`` and
 ``r_soft`` for small problems, and :func:`block_closed_form` evaluates the paper's
@@ -34,6 +35,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ._batched import cho_solve_t, cholesky_t, gram_blocks_t
 from ._linalg import (
     DENSE_MAX,
     RCOND_SINGULAR,
@@ -48,6 +50,7 @@ from .basis import FourierBasis
 from .bellman import soft_reward
 from .densities import resolve_density
 from .mdp import TabularMDP
+from .policies import entropy
 from .targets import Target
 
 __all__ = [
@@ -73,39 +76,43 @@ def _check_basis(mdp: TabularMDP, basis: FourierBasis) -> None:
         )
 
 
-def _gram_inverse(V: np.ndarray, what: str):
-    """Inverse of SPD blocks ``(S, k, k)`` with a per-block condition check."""
-    lam, Q = np.linalg.eigh(V)
-    lo, hi = lam[:, 0], lam[:, -1]
+def _gram_condition(Vt: np.ndarray, pivots: np.ndarray, what: str) -> float:
+    """Check the Gram blocks ``(K, K, S)`` and return the largest condition number.
+
+    The Cholesky pivots bound each block's condition number from below,
+    ``max_j p_j / min_j p_j``; the blocks with the largest bounds, and any block with a
+    non-positive pivot, get an exact eigenvalue check. Singular blocks are named.
+    """
     with np.errstate(divide="ignore", invalid="ignore"):
-        cond = np.where(lo > 0, hi / lo, np.inf)
-    bad = np.flatnonzero(~(cond < 1.0 / RCOND_SINGULAR))
-    if bad.size:
+        bound = np.where(pivots.min(axis=0) > 0, pivots.max(axis=0) / pivots.min(axis=0),
+                         np.inf)
+    bound = np.nan_to_num(bound, nan=np.inf)
+    suspects = np.flatnonzero(~(bound < 1.0 / RCOND_SINGULAR))
+    worst = np.union1d(np.argsort(bound)[-16:], suspects)
+    lam = np.linalg.eigvalsh(np.moveaxis(Vt[:, :, worst], -1, 0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(lam[:, 0] > 0, lam[:, -1] / lam[:, 0], np.inf)
+    # a block is singular if its exact condition, or a failed Cholesky, says so
+    singular = ~(cond < 1.0 / RCOND_SINGULAR) | np.isin(worst, suspects)
+    cond = np.where(singular & (cond < 1.0 / RCOND_SINGULAR), np.inf, cond)
+    if singular.any():
+        bad = worst[singular]
         shown = ", ".join(map(str, bad[:8])) + (", ..." if bad.size > 8 else "")
+        i = int(np.flatnonzero(singular)[0])
         raise SingularSystemError(
             f"{what} is singular at {bad.size} state(s) [{shown}]: condition "
-            f"{cond[bad[0]]:.3g} at state {bad[0]} (the density has too little support "
-            f"on the action grid for the {V.shape[-1]} basis columns)"
+            f"{cond[i]:.3g} at state {bad[0]} (the density has too little support "
+            f"on the action grid for the {Vt.shape[0]} basis columns)"
         )
-    worst = float(cond.max())
-    if worst > 1.0 / RCOND_WARN:
+    top = float(cond.max())
+    if top > 1.0 / RCOND_WARN:
         warnings.warn(
-            f"{what} is ill-conditioned: condition {worst:.3g} at state {int(cond.argmax())}",
+            f"{what} is ill-conditioned: condition {top:.3g} at state "
+            f"{int(worst[cond.argmax()])}",
             IllConditionedWarning,
             stacklevel=4,
         )
-    return (Q / lam[:, None, :]) @ np.swapaxes(Q, 1, 2), worst
-
-
-def _gram_blocks(n: np.ndarray, phi: np.ndarray, chunk: int = 2048) -> np.ndarray:
-    """``V_s = phi^T diag(n_s) phi`` for all states, (S, K, K), in chunks to bound memory."""
-    S = n.shape[0]
-    K = phi.shape[1]
-    V = np.empty((S, K, K))
-    for lo in range(0, S, chunk):
-        blk = n[lo : lo + chunk]
-        V[lo : lo + chunk] = np.einsum("ak,sa,al->skl", phi, blk, phi, optimize=True)
-    return V
+    return top
 
 
 @dataclass(eq=False)
@@ -114,10 +121,12 @@ class ProjectedSystem:
 
     Holds the per-state pieces of the ``S x S`` formulation and applies the blocks of
     ``M(G)`` as operators; :func:`solve_fixed_point` and the analyses build on it.
-    Arrays: ``n`` (S, A) density, ``soft_reward`` (S, A), ``gram`` (S, K, K) the blocks
-    ``V_s``, ``gram_inv`` their inverses, ``gram_low_inv`` (S, L, L) inverses of the low
-    blocks, ``mean_features`` (S, K) the vectors ``m_s``; ``chain`` and ``chain_low`` the
-    ``S x S`` matrices ``K`` of the full and low-resolution problems.
+    Arrays: ``n`` (S, A) density, ``entropy`` (S,) the policy's entropy, ``gram_t``
+    (K, K, S) the blocks ``V_s`` stored state-last and ``chol_t`` their Cholesky factors,
+    ``mean_features`` (S, K) the vectors ``m_s``, ``gram_solved`` (S, K)
+    ``V_s^{-1} m_s``; ``chain`` the ``S x S`` matrix ``K``. The low-resolution twins
+    ``gram_low_solved`` and ``chain_low`` are built on first use (one more pass over
+    the transitions).
     """
 
     mdp: TabularMDP
@@ -126,13 +135,12 @@ class ProjectedSystem:
     temperature: float
     target: Target
     n: np.ndarray
-    soft_reward: np.ndarray
-    gram: np.ndarray
-    gram_inv: np.ndarray
-    gram_low_inv: np.ndarray
+    entropy: np.ndarray
+    gram_t: np.ndarray
+    chol_t: np.ndarray
     mean_features: np.ndarray
+    gram_solved: np.ndarray
     chain: object
-    chain_low: object
     condition_blocks: float
     _lu_low: object = field(default=None, repr=False)
 
@@ -148,12 +156,58 @@ class ProjectedSystem:
     def n_low(self) -> int:
         return self.basis.n_low
 
+    @cached_property
+    def gram_low_solved(self) -> np.ndarray:
+        """``V_LL,s^{-1} m^L_s``, (S, L)."""
+        return self.solve_gram(self.mean_features[:, : self.n_low], low=True)
+
+    @cached_property
+    def chain_low(self):
+        """The ``S x S`` matrix ``K_L`` of the low-resolution problem."""
+        wL = self.n * (self.gram_low_solved @ self.basis.low.T)
+        return self.mdp.state_matrix(wL)
+
+    @property
+    def gram(self) -> np.ndarray:
+        """The Gram blocks ``V_s = phi^T diag(n_s) phi``, (S, K, K) (a view)."""
+        return np.moveaxis(self.gram_t, -1, 0)
+
+    def solve_gram(self, b: np.ndarray, low: bool = False) -> np.ndarray:
+        """``V_s^{-1} b_s`` (or ``V_LL,s^{-1} b_s``) for ``b`` (S, k) -> (S, k)."""
+        k = self.n_low if low else self.basis.n_columns
+        return cho_solve_t(self.chol_t, np.ascontiguousarray(b.T), k).T
+
+    @cached_property
+    def gram_low_inv(self) -> np.ndarray:
+        """Inverses of the low Gram blocks ``V_LL,s^{-1}``, (S, L, L), built on first use."""
+        L = self.n_low
+        return np.linalg.inv(np.ascontiguousarray(self.gram[:, :L, :L]))
+
+    @cached_property
+    def soft_reward(self) -> np.ndarray:
+        """``r - discount P_pi Omega``, (S, A)."""
+        return soft_reward(self.mdp, self.policy, self.temperature)
+
     def system_matrix(self, low: bool = False):
         """``I - discount * K`` (or its low-resolution twin), dense or sparse."""
         Kmat = self.chain_low if low else self.chain
         S = self.n_states
         Id = sp.identity(S, format="csr") if sp.issparse(Kmat) else np.eye(S)
         return Id - self.discount * Kmat
+
+    def lowres_solution(self, method: str = "auto") -> np.ndarray:
+        """``omega^lowres = M_LL^{-1} r_soft^L``, (S, L), through the low ``S x S`` system."""
+        mdp, n = self.mdp, self.n
+        gamma, alpha = self.discount, self.temperature
+        low = self.basis.low
+        c = (n * mdp.rewards) @ low
+        b = np.einsum("sk,sk->s", self.gram_low_solved, c)
+        if alpha > 0:
+            b = b + gamma * alpha * (self.chain_low @ self.entropy)
+        vL, _ = solve_linear(self.system_matrix(low=True), b,
+                             "I - discount * K_low (the low-resolution system)", method=method)
+        rhs = c + gamma * ((n * mdp.expect_next(alpha * self.entropy + vL)) @ low)
+        return self.solve_gram(rhs, low=True)
 
     # ------------------------------------------------- solves of the S x S form
     def _solve_low(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
@@ -165,7 +219,7 @@ class ProjectedSystem:
                 self._lu_low = sla.lu_factor(Ad)
             return sla.lu_solve(self._lu_low, rhs, trans=1 if transpose else 0)
         At = A.T.tocsr() if transpose else A
-        x, _ = solve_linear(At, rhs, "I - discount * K_low", method="gmres")
+        x, _ = solve_linear(At, rhs, "I - discount * K_low", method="krylov")
         return x
 
     # ------------------------------------------------------- block operators
@@ -251,19 +305,16 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
     n = resolve_density(mdp, pi, density)
     phi = basis.matrix
-    L = basis.n_low
-    rs = soft_reward(mdp, pi, temperature)
-    V = _gram_blocks(n, phi)
-    Vinv, cond = _gram_inverse(V, "the Gram block V_s = phi^T diag(n_s) phi")
-    VLinv, _ = _gram_inverse(np.ascontiguousarray(V[:, :L, :L]), "the low Gram block V_LL,s")
+    Vt = gram_blocks_t(n, phi)
+    chol, pivots = cholesky_t(Vt)
+    cond = _gram_condition(Vt, pivots, "the Gram block V_s = phi^T diag(n_s) phi")
     m = tgt.mean_features(pi, basis)
-    w = n * (np.einsum("skl,sl->sk", Vinv, m) @ phi.T)
-    wL = n * (np.einsum("skl,sl->sk", VLinv, m[:, :L]) @ basis.low.T)
-    both = mdp.state_matrix(np.stack([w, wL]))  # one pass over the transitions for both
-    S = mdp.n_states
-    chain, chain_low = both[:S], both[S:]
-    return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, rs, V, Vinv, VLinv, m,
-                           chain, chain_low, cond)
+    mt = np.ascontiguousarray(m.T)
+    Vm = cho_solve_t(chol, mt).T
+    w = n * (Vm @ phi.T)
+    chain = mdp.state_matrix(w)
+    return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, entropy(pi), Vt, chol, m, Vm,
+                           chain, cond)
 
 
 @dataclass(frozen=True, eq=False)
@@ -276,12 +327,12 @@ class FixedPoint:
         Coefficients, columns ``[low | high]``.
     q : (S, A) ndarray
         The critic ``Phi omega``.
-    omega_lowres : (S, n_low) ndarray
-        The low-resolution solution ``M_LL^{-1} r_soft^L`` (low band only, same target).
     n_low : int
     target : Target
     residual : float
-        Relative projected Bellman residual ``|Phi^T N (T_G q - q)| / |Phi^T N rs|``.
+        Bound on the relative projected Bellman residual
+        ``|Phi^T N (T_G q - q)| / |Phi^T N T_G q|``, computed from the ``S x S`` solution
+        without another pass over the transitions.
     condition_blocks : float
         Largest condition number of the Gram blocks ``V_s``.
     condition_system : float or None
@@ -292,13 +343,13 @@ class FixedPoint:
 
     Notes
     -----
-    ``coupling`` (dense), ``coupling_operator``, ``radius`` and ``coupling_norm`` are
-    computed on first access, so large problems never build the dense coupling.
+    ``omega_lowres``, ``coupling`` (dense), ``coupling_operator``, ``radius`` and
+    ``coupling_norm`` are computed on first access, so large problems never build the
+    dense coupling and pay for the low-resolution system only when asked.
     """
 
     omega: np.ndarray
     q: np.ndarray
-    omega_lowres: np.ndarray
     n_low: int
     target: Target
     residual: float
@@ -306,6 +357,14 @@ class FixedPoint:
     condition_system: float | None
     solve_info: SolveInfo
     system: ProjectedSystem = field(repr=False)
+
+    @cached_property
+    def omega_lowres(self) -> np.ndarray:
+        """The low-resolution solution ``M_LL^{-1} r_soft^L``, (S, n_low).
+
+        The same target on the low band alone (eq. WL_1_OLS); computed on first access.
+        """
+        return self.system.lowres_solution()
 
     @property
     def omega_low(self) -> np.ndarray:
@@ -340,7 +399,7 @@ class FixedPoint:
     @cached_property
     def coupling_norm(self) -> float:
         """Spectral norm of ``Gamma^LH`` (dense SVD when small, else ``svds`` on the operator)."""
-        S, L, H = self.system.n_states, self.n_low, self.system.basis.n_high
+        S, H = self.system.n_states, self.system.basis.n_high
         if H == 0:
             return 0.0
         if S * H <= 3000:
@@ -390,7 +449,7 @@ def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
         filter ``H`` applied along the action axis to ``Phi omega``.
     density : None, "on-policy", "discounted" or (S, A) ndarray
         The state-action weighting ``N`` (default: on-policy stationary ``d(s) pi(a|s)``).
-    method : {"auto", "dense", "gmres", "splu"}
+    method : {"auto", "dense", "krylov", "gmres", "splu"}
         How to solve the ``S x S`` system.
 
     Returns
@@ -429,35 +488,36 @@ def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
 
 
 def _solve(system: ProjectedSystem, method: str = "auto") -> FixedPoint:
-    mdp, basis, n, rs = system.mdp, system.basis, system.n, system.soft_reward
-    gamma = mdp.discount
+    mdp, basis, n = system.mdp, system.basis, system.n
+    gamma, alpha = mdp.discount, system.temperature
     phi, L = basis.matrix, basis.n_low
     m = system.mean_features
-    # b_s = w_s . rs_s with w_s = n_s * (phi V_s^{-1} m_s), recomputed from the blocks
-    b = np.einsum("sk,sk->s", np.einsum("skl,sl->sk", system.gram_inv, m), (n * rs) @ phi)
-    bL = np.einsum("sk,sk->s", np.einsum("skl,sl->sk", system.gram_low_inv, m[:, :L]),
-                   (n * rs) @ basis.low)
+    r = mdp.rewards
+    # The entropy term enters through the chain: w_s . E[H](s) = (K H)(s), so the soft
+    # reward r - discount P_pi Omega = r + discount alpha E[H] never needs its own pass.
+    c = (n * r) @ phi
+    b = np.einsum("sk,sk->s", system.gram_solved, c)
+    if alpha > 0:
+        b = b + gamma * alpha * (system.chain @ system.entropy)
     v, info = solve_linear(system.system_matrix(), b, "I - discount * K (the projected system)",
                            method=method)
-    vL, _ = solve_linear(system.system_matrix(low=True), bL,
-                         "I - discount * K_low (the low-resolution system)", method=method)
-    Ev = mdp.expect_next(np.column_stack([v, vL]))
-    omega = np.einsum("skl,sl->sk", system.gram_inv, (n * (rs + gamma * Ev[..., 0])) @ phi)
-    lowres = np.einsum("skl,sl->sk", system.gram_low_inv,
-                       (n * (rs + gamma * Ev[..., 1])) @ basis.low)
+    aH = alpha * system.entropy
+    rhs = c + gamma * ((n * mdp.expect_next(aH + v)) @ phi)
+    omega = system.solve_gram(rhs)
     q = omega @ phi.T
-    # End-to-end check of the projected equation from omega alone.
-    v_check = np.einsum("sk,sk->s", m, omega)
-    resid = (n * (rs + gamma * mdp.expect_next(v_check) - q)) @ phi
-    scale = np.linalg.norm((n * rs) @ phi) + np.linalg.norm((n * q) @ phi) or 1.0
-    residual = float(np.linalg.norm(resid) / scale)
+    # A-posteriori check of Phi^T N (T_G q - q) = 0 from omega alone: with v' = m . omega
+    # the block equations leave the residual discount * phi^T (n_s * E[v' - v]), whose norm
+    # is at most discount * max|v' - v| * |n|_F because every E[.] is an average.
+    dv = float(np.abs(np.einsum("sk,sk->s", m, omega) - v).max())
+    scale = np.linalg.norm(rhs) or 1.0
+    residual = float(gamma * dv * np.linalg.norm(n) / scale)
     if not np.isfinite(residual) or residual > 1e-6:
         raise SingularSystemError(
             f"the projected fixed point failed its residual check: relative residual "
             f"{residual:.3g} (condition of the Gram blocks {system.condition_blocks:.3g})"
         )
     cond_sys = None if info.rcond is None else 1.0 / info.rcond
-    return FixedPoint(omega, q, lowres, L, system.target, residual, system.condition_blocks,
+    return FixedPoint(omega, q, L, system.target, residual, system.condition_blocks,
                       cond_sys, info, system)
 
 
@@ -516,7 +576,7 @@ def projected_blocks(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     >>> mdp = garnet(5, 8, rng=1)
     >>> blk = projected_blocks(mdp, uniform_policy(5, 8), FourierBasis(8, 1, 3), 0.5)
     >>> blk.V.shape, blk.block("V", "LH").shape
-    ((30, 30), (15, 15))
+    ((35, 35), (15, 20))
     >>> float(np.abs(blk.block("V", "LH")).max()) < 1e-14    # uniform policy, on-policy
     True
     """
@@ -532,7 +592,7 @@ def projected_blocks(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     n = resolve_density(mdp, pi, density).ravel()
     P = mdp.to_dense().transitions.reshape(S * A, S)
     P_pi = (P[:, :, None] * pi[None, :, :]).reshape(S * A, S * A)
-    phi, L = basis.matrix, basis.n_low
+    L = basis.n_low
     eye = np.eye(S)
     # Columns band-major: [kron(I, phi_L) | kron(I, phi_H)].
     Phi = np.hstack([np.kron(eye, basis.low), np.kron(eye, basis.high)])

@@ -105,7 +105,9 @@ class TabularMDP:
         rewards = as_float_array(self.rewards, "rewards", ndim=2)
         S, A = rewards.shape
         if S < 1 or A < 1:
-            raise ValueError(f"rewards must have at least one state and action, got {rewards.shape}")
+            raise ValueError(
+                f"rewards must have at least one state and action, got {rewards.shape}"
+            )
         P = self.transitions
         if sp.issparse(P):
             P = sp.csr_matrix(P, dtype=float)

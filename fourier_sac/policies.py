@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import logsumexp
+from scipy.special import entr, logsumexp
 
 from ._validation import as_float_array, check_policy, check_temperature
 from .mdp import GRIDS, action_grid
@@ -140,11 +140,7 @@ def entropy(policy: np.ndarray) -> np.ndarray:
     >>> entropy(np.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]]))
     array([0.69314718, 0.        ])
     """
-    pi = np.asarray(policy, dtype=float)
-    pos = pi > 0
-    plogp = np.zeros_like(pi)
-    plogp[pos] = pi[pos] * np.log(pi[pos])
-    return -plogp.sum(axis=-1)
+    return entr(np.asarray(policy, dtype=float)).sum(axis=-1) + 0.0  # -0.0 -> 0.0
 
 
 def normalized_entropy(policy: np.ndarray) -> np.ndarray:
@@ -154,7 +150,7 @@ def normalized_entropy(policy: np.ndarray) -> np.ndarray:
     return entropy(pi) / np.log(A) if A > 1 else np.zeros(pi.shape[:-1])
 
 
-def policy_std(policy: np.ndarray, grid: str = "interval") -> np.ndarray:
+def policy_std(policy: np.ndarray, grid: str = "periodic") -> np.ndarray:
     """Standard deviation of the action coordinate under ``policy``, per state.
 
     On a periodic grid the circular standard deviation ``sqrt(-2 log R) / pi`` (in

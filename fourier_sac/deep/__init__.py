@@ -1,0 +1,63 @@
+"""Deep band-limited Soft Actor-Critic (PyTorch, CPU): the paper's experiments.
+
+Public API
+----------
+SACConfig, preset
+    Hyper-parameters (a frozen dataclass whose field docs are the CLI help) and the
+    ``paper`` / ``standard`` / ``fast`` presets.
+train(config, out=None) -> pandas.DataFrame
+    One run; the metrics table (also ``out/metrics.csv``).
+Trainer
+    One resumable run (checkpoints at episode boundaries).
+run_experiments, run_statistics, compare_variants, plot_learning_curves
+    Configurations x seeds through an Executor, the paper's statistics, plots.
+filter_taps, filtered_value
+    The band-limiting sinc filter on the target critics.
+SelfCorrelatedRewardNoise, TabularMDPEnv, make_env
+    Environments.
+crosscheck
+    The learned critic against the linear theory on a lifted tabular MDP.
+main
+    The ``fourier-sac sac`` command line.
+
+Importing this package needs ``torch`` and ``gymnasium`` (the ``deep`` extra).
+"""
+
+from .config import PRESETS, SACConfig, paper_filter_taps, preset
+from .envs import (
+    CorrelatedOUField,
+    SelfCorrelatedRewardNoise,
+    TabularMDPEnv,
+    grid_interpolation,
+    make_env,
+)
+from .filter import filter_taps, filtered_value
+from .runner import (
+    METRIC_COLUMNS,
+    Trainer,
+    compare_variants,
+    evaluate,
+    plot_learning_curves,
+    run_experiments,
+    run_statistics,
+    train,
+)
+from .sac import Actor, ReplayBuffer, SACAgent, TwinCritic
+
+__all__ = [
+    "PRESETS", "SACConfig", "paper_filter_taps", "preset",
+    "CorrelatedOUField", "SelfCorrelatedRewardNoise", "TabularMDPEnv", "grid_interpolation",
+    "make_env",
+    "filter_taps", "filtered_value",
+    "METRIC_COLUMNS", "Trainer", "compare_variants", "evaluate", "plot_learning_curves",
+    "run_experiments", "run_statistics", "train",
+    "Actor", "ReplayBuffer", "SACAgent", "TwinCritic",
+    "main",
+]
+
+
+def main(argv=None) -> int:
+    """``fourier-sac sac ...``; see :func:`fourier_sac.deep.cli.main`."""
+    from .cli import main as _main
+
+    return _main(argv)

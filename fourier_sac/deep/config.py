@@ -1,0 +1,236 @@
+"""Hyper-parameters of the deep SAC runner, as one frozen dataclass.
+
+Every field carries its help text in ``metadata["help"]``; :mod:`fourier_sac.deep.cli`
+turns the fields into command-line options, so the dataclass *is* the CLI reference.
+Three presets fill in consistent values:
+
+``standard``
+    CleanRL's ``sac_continuous_action.py`` defaults (also :class:`SACConfig`'s defaults),
+    except that the actor is updated at every step (the paper's "1 update per step").
+``paper``
+    The paper's Appendix A: discount 0.99, tau 0.005, learning rate 0.003 for every
+    optimiser, batch 256, training starts at 5 000 steps, replay 1M, the actor loss on
+    the mean of the twin critics, and the filter length per task (Hopper 7,
+    HalfCheetah 9, the rest 5, i.e. ``K = 3, 4, 2``).
+``fast``
+    A small network for CPU tests and quick studies (two hidden layers of 64 units,
+    training from step 1 000, learning rate 0.002, batch 128). It is plain SAC with
+    smaller numbers, no algorithmic shortcut.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+
+__all__ = ["SACConfig", "PRESETS", "preset", "paper_filter_taps"]
+
+
+def _opt(default, help: str, **extra):
+    return field(default=default, metadata={"help": help, **extra})
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Hyper-parameters of one SAC run (one environment, one seed).
+
+    Examples
+    --------
+    >>> cfg = SACConfig(env="Pendulum-v1", steps=500, filter_taps=3)
+    >>> cfg.filter_length
+    7
+    >>> cfg.replace(seed=4).seed
+    4
+    >>> SACConfig(filter_taps=7)
+    Traceback (most recent call last):
+    ...
+    ValueError: filter_taps must be 0 (plain SAC) or in 1..6 (the paper uses 2, 3, 4), got 7
+    """
+
+    # ----------------------------------------------------------------- experiment
+    env: str = _opt("Pendulum-v1", "gymnasium environment id (continuous actions), or "
+                    "'tabular:PATH' for the continuous-action lift of a TabularMDP saved "
+                    "with TabularMDP.save")
+    steps: int = _opt(100_000, "total environment steps")
+    seed: int = _opt(0, "seed of every random number generator of the run")
+    name: str = _opt("", "label of the run in tables and plots (default: derived from "
+                     "the filter settings)")
+    torch_threads: int = _opt(1, "torch.set_num_threads for this run (small networks are "
+                              "fastest on 1 thread)")
+
+    # ---------------------------------------------------------------- algorithm
+    discount: float = _opt(0.99, "discount factor gamma")
+    tau: float = _opt(0.005, "Polyak averaging coefficient of the target critics")
+    batch_size: int = _opt(256, "minibatch size of every update")
+    buffer_size: int = _opt(1_000_000, "replay buffer capacity (transitions)")
+    learning_starts: int = _opt(5_000, "uniformly random actions and no updates before "
+                                "this step")
+    policy_lr: float = _opt(3e-4, "Adam learning rate of the actor")
+    q_lr: float = _opt(1e-3, "Adam learning rate of the twin critics")
+    alpha_lr: float = _opt(1e-3, "Adam learning rate of the log-temperature")
+    hidden: int = _opt(256, "units per hidden layer (actor and critics)")
+    layers: int = _opt(2, "hidden layers (actor and critics)")
+    autotune: bool = _opt(True, "tune the temperature to the target entropy -dim(A) "
+                          "(otherwise keep --alpha fixed)")
+    alpha: float = _opt(0.2, "initial (autotune) or fixed temperature")
+    actor_q: str = _opt("min", "reduction of the twin critics in the actor loss: 'min' "
+                        "(standard SAC) or 'mean' (the paper)", choices=("min", "mean"))
+
+    # ------------------------------------------------------------------ targets
+    filter_taps: int = _opt(0, "K of the band-limiting sinc filter on the target critics "
+                            "(filter length 2K+1; 0 = plain SAC target)")
+    smoothing_noise: float = _opt(0.0, "TD3 target policy smoothing: std of the clipped "
+                                  "Gaussian noise added to the next action (0 = off)")
+    smoothing_clip: float = _opt(0.5, "TD3 target policy smoothing: noise clip")
+
+    # ---------------------------------------------------------- reward noise
+    reward_noise: float = _opt(0.0, "stationary std of the self-correlated reward noise "
+                               "(0 = off)")
+    noise_grid: int = _opt(9, "grid points per action dimension of the reward noise")
+    noise_length: float = _opt(0.5, "correlation length of the reward noise across the "
+                               "action box [-1, 1]^d (L1 distance)")
+    noise_theta: float = _opt(0.1, "mean reversion of the reward noise per episode: "
+                              "correlation exp(-theta) between consecutive episodes")
+
+    # ---------------------------------------------------------- bookkeeping
+    max_episode_steps: int = _opt(0, "episode length limit (0 = the environment's own; "
+                                  "tabular lifts default to 100)")
+    eval_every: int = _opt(5_000, "steps between deterministic evaluations")
+    eval_episodes: int = _opt(0, "episodes per deterministic evaluation (0 = none)")
+    stop_return: float = _opt(float("nan"), "stop early once an evaluation mean reaches "
+                              "this return (nan = never)")
+    checkpoint_every: int = _opt(0, "steps between checkpoints (taken at the next episode "
+                                 "end; 0 = only at the end)")
+    progress_every: int = _opt(0, "steps between progress lines on stderr (0 = quiet)")
+
+    def __post_init__(self):
+        def bad(name, rule, value):
+            raise ValueError(f"{name} must be {rule}, got {value!r}")
+
+        ints_min = dict(steps=1, batch_size=1, buffer_size=1, learning_starts=0, hidden=1,
+                        layers=1, torch_threads=1, noise_grid=1, max_episode_steps=0,
+                        eval_every=1, eval_episodes=0, checkpoint_every=0, progress_every=0)
+        for name, lo in ints_min.items():
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                bad(name, f"an integer >= {lo}", v)
+        if not isinstance(self.filter_taps, int) or not 0 <= self.filter_taps <= 6:
+            bad("filter_taps", "0 (plain SAC) or in 1..6 (the paper uses 2, 3, 4)",
+                self.filter_taps)
+        if not 0.0 <= self.discount < 1.0:
+            bad("discount", "in [0, 1)", self.discount)
+        if not 0.0 < self.tau <= 1.0:
+            bad("tau", "in (0, 1]", self.tau)
+        for name in ("policy_lr", "q_lr", "alpha_lr", "noise_length"):
+            if not getattr(self, name) > 0:
+                bad(name, "> 0", getattr(self, name))
+        for name in ("alpha", "smoothing_noise", "smoothing_clip", "reward_noise",
+                     "noise_theta"):
+            if not getattr(self, name) >= 0:
+                bad(name, ">= 0", getattr(self, name))
+        if self.autotune and not self.alpha > 0:
+            bad("alpha", "> 0 with autotune (it initialises log alpha)", self.alpha)
+        if self.actor_q not in ("min", "mean"):
+            bad("actor_q", "'min' or 'mean'", self.actor_q)
+        if self.filter_taps and self.smoothing_noise:
+            bad("smoothing_noise", "0 when filter_taps > 0 (one target per run)",
+                self.smoothing_noise)
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def filter_length(self) -> int:
+        """``2K + 1`` (1 for plain SAC)."""
+        return 2 * self.filter_taps + 1
+
+    @property
+    def label(self) -> str:
+        """:attr:`name`, or a label derived from the target and noise settings."""
+        if self.name:
+            return self.name
+        if self.filter_taps:
+            base = f"bandlimited-K{self.filter_taps}"
+        elif self.smoothing_noise:
+            base = f"smoothed-{self.smoothing_noise:g}"
+        else:
+            base = "plain"
+        return base + (f"-noise{self.reward_noise:g}" if self.reward_noise else "")
+
+    def replace(self, **changes) -> SACConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SACConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"config has unknown fields {unknown}")
+        return cls(**d)
+
+    def save(self, path: str | os.PathLike) -> None:
+        with open(path, "w") as fh:
+            json.dump(self.to_dict(), fh, indent=1, allow_nan=True)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> SACConfig:
+        with open(path) as fh:
+            return cls.from_dict(json.load(fh))
+
+
+def paper_filter_taps(env: str) -> int:
+    """The paper's filter half-length ``K`` for a task (Appendix A: filter length 7 for
+    Hopper, 9 for HalfCheetah, 5 for the rest).
+
+    Examples
+    --------
+    >>> paper_filter_taps("Hopper-v5"), paper_filter_taps("HalfCheetah-v5"), paper_filter_taps("Ant-v5")
+    (3, 4, 2)
+    """
+    base = env.split(":")[-1].lower()
+    if base.startswith("hopper"):
+        return 3
+    if base.startswith("halfcheetah"):
+        return 4
+    return 2
+
+
+def _standard(env: str) -> dict:
+    return {}
+
+
+def _paper(env: str) -> dict:
+    return dict(discount=0.99, tau=0.005, policy_lr=3e-3, q_lr=3e-3, alpha_lr=3e-3,
+                batch_size=256, learning_starts=5_000, buffer_size=1_000_000,
+                actor_q="mean", filter_taps=paper_filter_taps(env))
+
+
+def _fast(env: str) -> dict:
+    return dict(hidden=64, layers=2, batch_size=128, learning_starts=1_000,
+                policy_lr=2e-3, q_lr=2e-3, alpha_lr=2e-3, buffer_size=100_000)
+
+
+#: Preset name -> function of the environment id returning field overrides.
+PRESETS = {"standard": _standard, "paper": _paper, "fast": _fast}
+
+
+def preset(name: str, env: str = "Pendulum-v1", **overrides) -> SACConfig:
+    """A :class:`SACConfig` from a preset, with explicit fields taking precedence.
+
+    Examples
+    --------
+    >>> cfg = preset("paper", env="Hopper-v5", steps=1000)
+    >>> cfg.q_lr, cfg.learning_starts, cfg.filter_length, cfg.actor_q
+    (0.003, 5000, 7, 'mean')
+    >>> preset("paper", filter_taps=0).filter_taps  # the paper's baseline
+    0
+    """
+    if name not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
+    values = dict(PRESETS[name](env), env=env)
+    values.update(overrides)
+    return SACConfig(**values)

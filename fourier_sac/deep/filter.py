@@ -1,0 +1,174 @@
+"""The paper's band-limiting filter on the target critics (section "A filter that adapts
+to temperature values").
+
+The next-state value of a target critic ``Q'`` is replaced by the separable sinc filter
+
+    (h * Q')(s', a') = sum_{i=1..N_A} sum_{k=-K..K} w_{ik} Q'(s', tanh(u' + delta_{ik} e_i))
+
+with ``u'`` the actor's pre-squash sample at ``s'`` (``a' = tanh(u')``), the paper's shift
+``delta_{ik} = (k/K) pi / w_cutoff_i`` and ``w_cutoff_i = pi / (2 sigma_i(s'))``, i.e.
+``delta_{ik} = 2 sigma_i(s') k / K``, where ``sigma_i(s')`` is the actor's pre-squash
+standard deviation. Shifting ``u'`` rather than ``a'`` keeps every shifted action inside
+``(-1, 1)`` (the paper shifts "the inverse logistic transform of the action").
+
+Normalisation (a deliberate departure from the paper's raw weights): the paper's
+``sinc(k/K)`` weights sum to ``1 + 4/pi = 2.27`` at ``K = 2`` per dimension, and the sum
+over ``N_A`` dimensions multiplies that again, which would inflate the effective
+discount ``gamma`` by the same factor and make the target diverge. Here
+``w_{ik} = sinc(k/K) / (N_A * sum_j sinc(j/K))``, so the weights over all dimensions and
+taps sum to 1 (unit DC gain): a critic that does not depend on the action passes
+unchanged. The ``N_A`` centre taps (``k = 0``) all evaluate the same action ``a'`` and
+are merged into one evaluation of weight ``w_0 N_A``; the end taps ``|k| = K`` have
+``sinc(1) = 0`` and are skipped. A filter of half-length ``K`` thus costs
+``1 + 2 N_A (K - 1)`` critic evaluations per next state, done in a single batched
+forward pass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+__all__ = ["filter_taps", "filtered_value", "filtered_value_loop"]
+
+
+def filter_taps(taps: int, n_dims: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit shifts and weights of the separable sinc filter, zero-weight taps removed.
+
+    Parameters
+    ----------
+    taps : int
+        ``K >= 0``; ``K = 0`` is the identity (plain SAC).
+    n_dims : int
+        Action dimension ``N_A``.
+
+    Returns
+    -------
+    unit : (T, N_A) ndarray
+        Row ``t`` is the shift of tap ``t`` in units of the policy std: ``2 k / K`` on
+        the axis ``i`` of the tap, 0 elsewhere. Row 0 is the merged centre tap.
+        ``T = 1 + 2 N_A (K - 1)`` for ``K >= 1``.
+    weights : (T,) ndarray
+        Nonnegative, summing to 1.
+
+    Examples
+    --------
+    >>> unit, w = filter_taps(2, 1)
+    >>> unit.ravel()
+    array([ 0., -1.,  1.])
+    >>> w.round(4)
+    array([0.4399, 0.28  , 0.28  ])
+    >>> unit, w = filter_taps(3, 2)
+    >>> unit.shape, float(w.sum())
+    ((9, 2), 1.0)
+    """
+    if not isinstance(taps, (int, np.integer)) or taps < 0:
+        raise ValueError(f"taps must be an integer >= 0, got {taps!r}")
+    if not isinstance(n_dims, (int, np.integer)) or n_dims < 1:
+        raise ValueError(f"n_dims must be an integer >= 1, got {n_dims!r}")
+    if taps == 0:
+        return np.zeros((1, n_dims)), np.ones(1)
+    K = int(taps)
+    k = np.arange(-K, K + 1)
+    w = np.sinc(k / K)
+    w[[0, -1]] = 0.0  # sin(pi) = 0 exactly; np.sinc leaves ~4e-17
+    w /= w.sum()
+    inner = k[(k != 0) & (np.abs(k) < K)]
+    w_inner = w[K + inner]
+    unit = [np.zeros(n_dims)]
+    weights = [w[K]]  # N_A centre taps of weight w_0 / N_A each, merged
+    for i in range(n_dims):
+        for kk, wk in zip(inner, w_inner):
+            row = np.zeros(n_dims)
+            row[i] = 2.0 * kk / K
+            unit.append(row)
+            weights.append(wk / n_dims)
+    return np.array(unit), np.array(weights)
+
+
+def filtered_value(q_fn, obs: torch.Tensor, pre_action: torch.Tensor, std: torch.Tensor,
+                   unit: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Filtered critic values at ``(s', a')``, all taps in one forward pass.
+
+    Parameters
+    ----------
+    q_fn : callable
+        ``q_fn(obs (M, obs_dim), action (M, N_A)) -> (C, M)`` for ``C`` critics
+        (the twin critics give ``C = 2``).
+    obs : (B, obs_dim) tensor
+        Next states ``s'``.
+    pre_action : (B, N_A) tensor
+        Pre-squash next actions ``u'`` (``a' = tanh(u')``).
+    std : (B, N_A) tensor
+        The actor's pre-squash std ``sigma(s')``.
+    unit, weights : (T, N_A) and (T,) tensors
+        From :func:`filter_taps`.
+
+    Returns
+    -------
+    (C, B) tensor
+        ``sum_t weights[t] q_fn(s', tanh(u' + std * unit[t]))``.
+
+    Examples
+    --------
+    A critic linear in the action is left unchanged by the symmetric filter at ``u' = 0``:
+
+    >>> import torch
+    >>> unit, w = (torch.as_tensor(x, dtype=torch.float32) for x in filter_taps(3, 2))
+    >>> q = lambda o, a: (o.sum(1) + a.sum(1))[None]
+    >>> obs, u = torch.ones(4, 3), torch.zeros(4, 2)
+    >>> filtered_value(q, obs, u, torch.full((4, 2), 0.5), unit, w)
+    tensor([[3., 3., 3., 3.]])
+    """
+    B, n = pre_action.shape
+    T = unit.shape[0]
+    if T == 1:
+        return q_fn(obs, torch.tanh(pre_action))
+    shifted = pre_action[:, None, :] + std[:, None, :] * unit[None, :, :]  # (B, T, N_A)
+    actions = torch.tanh(shifted).reshape(B * T, n)
+    obs_rep = obs[:, None, :].expand(B, T, obs.shape[1]).reshape(B * T, obs.shape[1])
+    q = q_fn(obs_rep, actions)  # (C, B*T)
+    return q.reshape(q.shape[0], B, T) @ weights
+
+
+def filtered_value_loop(q_fn, obs, pre_action, std, taps: int) -> np.ndarray:
+    """Reference implementation of the paper's formula as plain Python loops.
+
+    One critic evaluation per (sample, dimension, tap), straight from eqs.
+    (criticlossLOW)-(deltas) with ``w_cutoff = pi / (2 sigma)`` and the weights
+    normalised as described in the module docstring. For tests only.
+
+    Parameters
+    ----------
+    q_fn : callable
+        ``q_fn(obs (obs_dim,), action (N_A,)) -> (C,)`` array-like, one state-action.
+    obs, pre_action, std : (B, obs_dim), (B, N_A), (B, N_A) array_like
+
+    Returns
+    -------
+    (C, B) ndarray
+    """
+    import math
+
+    obs, pre_action, std = (np.asarray(x, dtype=float) for x in (obs, pre_action, std))
+    B, n = pre_action.shape
+    out = []
+    for b in range(B):
+        if taps == 0:
+            out.append(np.asarray(q_fn(obs[b], np.tanh(pre_action[b])), dtype=float))
+            continue
+        raw = [1.0 if k == 0 else math.sin(math.pi * k / taps) / (math.pi * k / taps)
+               for k in range(-taps, taps + 1)]
+        raw[0] = raw[-1] = 0.0
+        total = 0.0
+        for i in range(n):
+            w_cutoff = math.pi / (2.0 * std[b, i])
+            for j, k in enumerate(range(-taps, taps + 1)):
+                w = raw[j] / sum(raw) / n
+                if w == 0.0:
+                    continue
+                u = pre_action[b].copy()
+                u[i] += (k / taps) * math.pi / w_cutoff
+                total = total + w * np.asarray(q_fn(obs[b], np.tanh(u)), dtype=float)
+        out.append(total)
+    return np.stack(out, axis=1)

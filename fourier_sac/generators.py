@@ -1,0 +1,594 @@
+"""Random and structured test MDPs whose actions sit on a one-dimensional grid.
+
+Four families, each returning arrays or :class:`~fourier_sac.mdp.TabularMDP`:
+
+* :func:`reward_shape`: reward arrays ``(S, A)`` that are smooth (band-limited), rough
+  (white), smooth plus noise, or multi-peaked along the action axis;
+* :func:`garnet`: random sparse transition graphs whose probabilities change along the
+  action axis at a controlled rate (the ``bandwidth`` of their logits);
+* :func:`chain_world`: a line or ring of states where the action coordinate is a step size;
+* :func:`inverted_pendulum`: the linearised pendulum of the paper's Appendix D on a
+  ``(theta, theta_dot)`` grid.
+
+Frequencies follow the geometry of the action grid (:func:`~fourier_sac.mdp.action_grid`):
+on a periodic grid mode ``k`` is ``cos / sin(pi k (x + 1))`` (the real DFT's modes), on an
+interval grid ``cos(pi k (x + 1) / 2)`` (the DCT-II's modes), so "band-limited to ``b``"
+means exactly "no energy above frequency ``b``" in :class:`~fourier_sac.basis.FourierBasis`.
+
+Transitions are dense ``(S, A, S)`` when that array fits in :data:`DENSE_MAX_BYTES` and
+CSR ``(S*A, S)`` otherwise (``sparse=None``); a sparse build never allocates the dense array.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.polynomial.hermite_e import hermegauss
+from scipy.special import logsumexp
+
+from ._validation import as_float_array, as_rng, check_int, check_shape
+from .mdp import GRIDS, TabularMDP, action_grid
+
+__all__ = [
+    "REWARD_KINDS",
+    "DENSE_MAX_BYTES",
+    "reward_shape",
+    "garnet",
+    "chain_world",
+    "inverted_pendulum",
+]
+
+#: Reward shapes understood by :func:`reward_shape`.
+REWARD_KINDS = ("smooth", "rough", "smooth+noise", "multipeak")
+
+#: ``sparse=None`` switches to CSR transitions when a dense float64 ``(S, A, S)`` array
+#: would exceed this many bytes (256 MiB).
+DENSE_MAX_BYTES = 256 * 1024**2
+
+# Multipeak rewards: heights are drawn in [_PEAK_LOW, 1] and the valleys sit at
+# -_VALLEY before the final rescaling, so every peak is positive and every valley negative.
+_PEAK_LOW = 0.5
+_VALLEY = 0.5
+
+
+# --------------------------------------------------------------------------- helpers
+def _check_real(value, name: str, *, low: float | None = None, high: float | None = None,
+                low_open: bool = False) -> float:
+    """A finite real number in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+    if not isinstance(value, numbers.Real) or isinstance(value, bool):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    if low is not None and (v < low or (low_open and v == low)):
+        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {v}")
+    if high is not None and v > high:
+        raise ValueError(f"{name} must be <= {high}, got {v}")
+    return v
+
+
+def _check_grid(grid) -> str:
+    if grid not in GRIDS:
+        raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
+    return grid
+
+
+def _want_sparse(n_states: int, n_actions: int, sparse) -> bool:
+    if sparse is None:
+        return 8.0 * n_states * n_states * n_actions > DENSE_MAX_BYTES
+    if not isinstance(sparse, (bool, np.bool_)):
+        raise TypeError(f"sparse must be None, True or False, got {sparse!r}")
+    return bool(sparse)
+
+
+def _action_modes(n_actions: int, grid: str, bandwidth: int) -> np.ndarray:
+    """Fourier modes of frequency ``<= bandwidth`` on the action grid, ``(A, K)``.
+
+    Frequencies the grid cannot hold (above ``A // 2`` periodic, ``A - 1`` interval) would
+    only alias onto lower ones, so they are dropped.
+    """
+    x = action_grid(n_actions, grid)
+    if grid == "periodic":
+        kmax = min(bandwidth, n_actions // 2)
+        arg = np.pi * np.outer(x + 1.0, np.arange(1, kmax + 1))
+        sines = np.sin(arg)
+        if kmax >= 1 and 2 * kmax == n_actions:
+            # The Nyquist sine vanishes on the grid; keeping it would only add rounding noise.
+            sines = sines[:, :-1]
+        return np.column_stack([np.ones(n_actions), np.cos(arg), sines])
+    kmax = min(bandwidth, n_actions - 1)
+    return np.cos(0.5 * np.pi * np.outer(x + 1.0, np.arange(kmax + 1)))
+
+
+def _scale_unit(r: np.ndarray) -> np.ndarray:
+    m = np.abs(r).max()
+    return r / m if m > 0 else r
+
+
+def _distinct_draws(n_rows: int, k: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``k`` distinct integers in ``[0, n)`` per row, ``(n_rows, k)``, uniform over subsets.
+
+    Floyd's algorithm: a loop over the ``k`` columns only, vectorised over rows, so it
+    needs neither an ``(n_rows, n)`` array nor rejection rounds.
+    """
+    out = np.empty((n_rows, k), dtype=np.int64)
+    for i, j in enumerate(range(n - k, n)):
+        t = rng.integers(0, j + 1, size=n_rows)
+        taken = (out[:, :i] == t[:, None]).any(axis=1)
+        out[:, i] = np.where(taken, j, t)
+    return out
+
+
+def _assemble(rows, cols, vals, n_states: int, n_actions: int, sparse: bool):
+    """Transitions from (row ``s*A + a``, next state, probability) triples; duplicates add."""
+    shape = (n_states * n_actions, n_states)
+    if sparse:
+        P = sp.coo_matrix((vals, (rows, cols)), shape=shape).tocsr()
+        P.eliminate_zeros()
+        return P
+    P = np.zeros(shape)
+    np.add.at(P, (rows, cols), vals)
+    return P.reshape(n_states, n_actions, n_states)
+
+
+def _rewards_for(reward, n_states: int, n_actions: int, grid: str, rng, reward_kwargs: dict):
+    if isinstance(reward, str):
+        return reward_shape(reward, n_states, n_actions, grid=grid, rng=rng, **reward_kwargs)
+    if reward_kwargs:
+        raise TypeError(
+            f"reward keyword arguments {sorted(reward_kwargs)} only apply when reward names "
+            f"one of {REWARD_KINDS}, got an array"
+        )
+    r = as_float_array(reward, "reward", ndim=2)
+    check_shape(r, (n_states, n_actions), "reward")
+    return r
+
+
+# ---------------------------------------------------------------------- reward_shape
+def reward_shape(kind: str, n_states: int, n_actions: int, *, grid: str = "periodic",
+                 noise: float = 0.1, bandwidth: int = 2, n_peaks: int = 3,
+                 peak_width: float = 0.05, rng=None) -> np.ndarray:
+    """A random reward array with a prescribed shape along the action axis.
+
+    Parameters
+    ----------
+    kind : {"smooth", "rough", "smooth+noise", "multipeak"}
+        ``"smooth"``: per state, a combination of the grid's Fourier modes of frequency
+        ``<= bandwidth`` with independent standard normal coefficients, so it has no
+        energy above ``bandwidth`` in :class:`~fourier_sac.basis.FourierBasis`.
+        ``"rough"``: independent standard normal values per ``(s, a)`` (white along the
+        axis). ``"smooth+noise"``: the smooth shape (scaled to ``max |r| = 1``) plus
+        ``noise`` times white standard normal noise. ``"multipeak"``: the failure the
+        paper reports for recommendation systems, ``n_peaks`` narrow maxima with valleys
+        of low value between them (see Notes).
+    n_states, n_actions : int
+        ``S`` and ``A``, both >= 1.
+    grid : {"periodic", "interval"}
+        Geometry of the action axis (mode shapes, wrapped or plain peak distances).
+    noise : float, >= 0
+        Noise level of ``"smooth+noise"`` relative to the smooth part's maximum.
+    bandwidth : int, >= 0
+        Highest frequency of ``"smooth"`` and ``"smooth+noise"`` (capped at what the grid
+        holds: ``A // 2`` periodic, ``A - 1`` interval).
+    n_peaks : int, >= 1
+        Number of maxima of ``"multipeak"``; needs ``n_actions >= 3 * n_peaks``.
+    peak_width : float, > 0
+        Standard deviation of each ``"multipeak"`` bump, in action units (the axis has
+        length 2); at most a quarter of the guaranteed peak separation (see Notes).
+    rng : int, numpy.random.Generator or None
+        Seed or generator.
+
+    Returns
+    -------
+    r : (S, A) ndarray
+        Scaled so that ``max |r| = 1`` over the whole array (a comparable range across
+        kinds; the relative sizes of states are kept).
+
+    Notes
+    -----
+    ``"multipeak"`` is ``1.5 * sum_j h_j exp(-d(x, c_j)^2 / (2 w^2)) - 0.5`` before
+    scaling, with heights ``h_j ~ U[0.5, 1]``, ``w = peak_width`` and ``d`` the distance on
+    the grid's geometry (wrapped on a periodic grid): peaks are positive, valleys sit at
+    -0.5. The centres ``c_j`` are grid points, one per block of ``m = A // n_peaks`` points
+    with a random offset, so consecutive centres are at least ``ceil(m / 2)`` grid steps
+    apart; centres lie on the grid because a bump between two grid points can tie its two
+    neighbours or vanish from the grid altogether. With ``peak_width`` at most a quarter
+    of that separation every state has exactly ``n_peaks`` strict local maxima.
+
+    Examples
+    --------
+    >>> r = reward_shape("multipeak", 2, 32, n_peaks=3, rng=0)
+    >>> r.shape, float(np.abs(r).max())
+    ((2, 32), 1.0)
+    >>> int(((r > np.roll(r, 1, 1)) & (r > np.roll(r, -1, 1))).sum(axis=1)[0])
+    3
+    >>> s = reward_shape("smooth", 1, 16, bandwidth=2, rng=0)
+    >>> bool(np.abs(np.fft.rfft(s[0])[3:]).max() < 1e-12)
+    True
+    """
+    if kind not in REWARD_KINDS:
+        raise ValueError(f"kind must be one of {REWARD_KINDS}, got {kind!r}")
+    S = check_int(n_states, "n_states", minimum=1)
+    A = check_int(n_actions, "n_actions", minimum=1)
+    grid = _check_grid(grid)
+    noise = _check_real(noise, "noise", low=0.0)
+    bandwidth = check_int(bandwidth, "bandwidth", minimum=0)
+    n_peaks = check_int(n_peaks, "n_peaks", minimum=1)
+    peak_width = _check_real(peak_width, "peak_width", low=0.0, low_open=True)
+    rng = as_rng(rng)
+
+    if kind == "rough":
+        return _scale_unit(rng.standard_normal((S, A)))
+    if kind in ("smooth", "smooth+noise"):
+        modes = _action_modes(A, grid, bandwidth)
+        r = _scale_unit(rng.standard_normal((S, modes.shape[1])) @ modes.T)
+        if kind == "smooth+noise":
+            r = _scale_unit(r + noise * rng.standard_normal((S, A)))
+        return r
+    return _multipeak(S, A, grid, n_peaks, peak_width, rng)
+
+
+def _multipeak(S: int, A: int, grid: str, n_peaks: int, width: float, rng) -> np.ndarray:
+    m = A // n_peaks
+    if m < 3:
+        raise ValueError(
+            f"n_peaks must be <= n_actions // 3 = {A // 3} so that valleys separate the peaks "
+            f"on the grid, got {n_peaks}"
+        )
+    gap = m - m // 2  # guaranteed index distance between consecutive centres
+    limit = gap * (2.0 / A) / 4.0
+    if width > limit:
+        raise ValueError(
+            f"peak_width must be <= {limit:.6g} (a quarter of the guaranteed peak separation "
+            f"on {A} actions with n_peaks={n_peaks}) so the peaks stay distinct maxima, "
+            f"got {width}"
+        )
+    jitter = rng.integers(0, m // 2 + 1, size=(S, n_peaks))
+    if grid == "periodic":
+        offset = rng.integers(0, A, size=(S, 1))
+    else:
+        offset = rng.integers(0, A - n_peaks * m + 1, size=(S, 1))
+    centres = (offset + m * np.arange(n_peaks) + jitter) % A
+    heights = rng.uniform(_PEAK_LOW, 1.0, size=(S, n_peaks))
+    x = action_grid(A, grid)
+    d = x[None, :, None] - x[centres][:, None, :]  # (S, A, n_peaks)
+    if grid == "periodic":
+        d = (d + 1.0) % 2.0 - 1.0
+    bumps = (heights[:, None, :] * np.exp(-0.5 * (d / width) ** 2)).sum(axis=2)
+    return _scale_unit((1.0 + _VALLEY) * bumps - _VALLEY)
+
+
+# ---------------------------------------------------------------------------- garnet
+def garnet(n_states: int, n_actions: int, n_successors: int = 5, *, bandwidth: int | None = 2,
+           reward="smooth", discount: float = 0.9, grid: str = "periodic",
+           irreducible: bool = True, sparse: bool | None = None, rng=None,
+           **reward_kwargs) -> TabularMDP:
+    """A Garnet MDP whose transition probabilities vary smoothly along the action axis.
+
+    Each state ``s`` has ``n_successors`` distinct successor states, shared by all its
+    actions. For successor ``j``, ``p(j | s, a) = softmax_j(L[s, j, a])`` where
+    ``L[s, j, .]`` is a combination of the grid's Fourier modes of frequency
+    ``<= bandwidth`` with coefficients ``N(0, 1 / K)`` (``K`` modes, so every logit has unit
+    variance whatever the bandwidth): ``bandwidth`` sets how fast the transitions change
+    with the action, not how random they are.
+
+    Parameters
+    ----------
+    n_states, n_actions : int
+        ``S >= 1`` and ``A >= 1``.
+    n_successors : int
+        Successors per state, in ``[1, S]``.
+    bandwidth : int >= 0 or None
+        Highest logit frequency; ``0`` makes the transitions independent of the action.
+        ``None`` draws ``p(. | s, a)`` independently per action from a flat Dirichlet.
+    reward : str or (S, A) array_like
+        A :func:`reward_shape` kind (drawn from the same generator after the transitions,
+        with ``reward_kwargs``; its own bandwidth is ``reward_shape``'s, not this one) or
+        an explicit reward array.
+    discount : float
+        In ``[0, 1)``.
+    grid : {"periodic", "interval"}
+        Geometry of the action axis.
+    irreducible : bool
+        If true (and ``S > 1``), successor 0 of state ``s`` is ``(s + 1) mod S`` and
+        keeps probability ``>= 1 / (2 n_successors)`` for every action (half its share
+        under a uniform draw), so under *any* policy the cycle ``0 -> 1 -> ... -> S-1 -> 0``
+        has positive probability: every state forms one closed communicating class.
+    sparse : bool or None
+        CSR ``(S*A, S)`` transitions if true, dense ``(S, A, S)`` if false; ``None``
+        picks CSR when the dense array would exceed :data:`DENSE_MAX_BYTES`.
+    rng : int, numpy.random.Generator or None
+        Seed or generator.
+    **reward_kwargs
+        Passed to :func:`reward_shape` (e.g. ``noise``, ``n_peaks``).
+
+    Returns
+    -------
+    TabularMDP
+        With ``S * A * n_successors`` stored transition entries when sparse.
+
+    Examples
+    --------
+    >>> mdp = garnet(50, 8, 3, rng=0)
+    >>> mdp.n_states, mdp.n_actions, mdp.is_sparse
+    (50, 8, False)
+    >>> int((mdp.transitions[0] > 0).sum(axis=1).max())
+    3
+    >>> big = garnet(10_000, 128, 5, rng=0)
+    >>> big.is_sparse, big.nnz
+    (True, 6400000)
+    """
+    S = check_int(n_states, "n_states", minimum=1)
+    A = check_int(n_actions, "n_actions", minimum=1)
+    k = check_int(n_successors, "n_successors", minimum=1, maximum=S)
+    if bandwidth is not None:
+        bandwidth = check_int(bandwidth, "bandwidth", minimum=0)
+    grid = _check_grid(grid)
+    if not isinstance(irreducible, (bool, np.bool_)):
+        raise TypeError(f"irreducible must be True or False, got {irreducible!r}")
+    use_sparse = _want_sparse(S, A, sparse)
+    rng = as_rng(rng)
+
+    chained = bool(irreducible) and S > 1
+    if chained:
+        # Offsets 2..S from s cover every state except s + 1, which is pinned as successor 0.
+        others = (np.arange(S)[:, None] + 2 + _distinct_draws(S, k - 1, S - 1, rng)) % S
+        succ = np.concatenate([((np.arange(S) + 1) % S)[:, None], others], axis=1)
+    else:
+        succ = _distinct_draws(S, k, S, rng)
+
+    if bandwidth is None:
+        g = rng.standard_gamma(1.0, size=(S, A, k))
+        p = g / g.sum(axis=2, keepdims=True)
+    else:
+        modes = _action_modes(A, grid, bandwidth)
+        K = modes.shape[1]
+        coef = rng.standard_normal((S, k, K)) / np.sqrt(K)
+        logits = np.einsum("sjm,am->saj", coef, modes)
+        p = np.exp(logits - logsumexp(logits, axis=2, keepdims=True))
+    if chained:
+        floor = 0.5 / k
+        p *= 1.0 - floor
+        p[:, :, 0] += floor
+
+    # Canonical CSR wants sorted column indices; permute the probabilities along.
+    order = np.argsort(succ, axis=1)
+    succ = np.take_along_axis(succ, order, axis=1)
+    p = np.take_along_axis(p, order[:, None, :], axis=2)
+
+    if use_sparse:
+        indices = np.broadcast_to(succ[:, None, :], (S, A, k)).ravel()
+        indptr = np.arange(0, S * A * k + 1, k, dtype=np.int64)
+        P = sp.csr_matrix((p.ravel(), indices, indptr), shape=(S * A, S))
+    else:
+        P = np.zeros((S, A, S))
+        P[np.arange(S)[:, None, None], np.arange(A)[None, :, None], succ[:, None, :]] = p
+    r = _rewards_for(reward, S, A, grid, rng, reward_kwargs)
+    return TabularMDP(P, r, discount, grid=grid)
+
+
+# ----------------------------------------------------------------------- chain_world
+def chain_world(n_states: int, n_actions: int, *, ring: bool = False, max_step: int = 2,
+                slip: float = 0.1, goal: int | None = None, reward="goal",
+                discount: float = 0.9, grid: str = "interval", sparse: bool | None = None,
+                rng=None, **reward_kwargs) -> TabularMDP:
+    """States on a line or a ring; the action coordinate is a signed step size.
+
+    Action ``a`` at coordinate ``x_a`` moves the agent by
+    ``round(x_a * max_step)`` states (rounded half away from zero) with probability
+    ``1 - slip``; with probability ``slip`` the move is lost and the agent instead stays,
+    steps one state left or one state right, each with probability ``slip / 3``. Moves
+    are clamped at the ends of a line and wrap on a ring.
+
+    Parameters
+    ----------
+    n_states, n_actions : int
+        ``S >= 1`` and ``A >= 1``.
+    ring : bool
+        Wrap around instead of clamping.
+    max_step : int, >= 0
+        The largest move, taken at ``x = +-1`` (reached up to rounding at the outermost
+        grid points).
+    slip : float in [0, 1]
+    goal : int, optional
+        The rewarded state for ``reward="goal"``: default ``S - 1`` on a line, ``S // 2``
+        on a ring.
+    reward : "goal", a :func:`reward_shape` kind, or (S, A) array_like
+        ``"goal"``: ``r(goal, a) = 1`` for every action, 0 elsewhere.
+    discount : float
+    grid : {"periodic", "interval"}
+        Action-grid geometry (``"interval"``: a step size is not periodic).
+    sparse : bool or None
+        As in :func:`garnet`.
+    rng : int, numpy.random.Generator or None
+        Used only to draw a :func:`reward_shape` reward; the transitions and the goal
+        reward are deterministic functions of the arguments.
+    **reward_kwargs
+        Passed to :func:`reward_shape`.
+
+    Returns
+    -------
+    TabularMDP
+
+    Examples
+    --------
+    >>> mdp = chain_world(5, 3, max_step=1, slip=0.0)
+    >>> mdp.actions
+    array([-0.66666667,  0.        ,  0.66666667])
+    >>> mdp.transitions[2].argmax(axis=1)
+    array([1, 2, 3])
+    >>> mdp.transitions[4, 2]
+    array([0., 0., 0., 0., 1.])
+    >>> mdp.rewards[:, 0]
+    array([0., 0., 0., 0., 1.])
+    """
+    S = check_int(n_states, "n_states", minimum=1)
+    A = check_int(n_actions, "n_actions", minimum=1)
+    if not isinstance(ring, (bool, np.bool_)):
+        raise TypeError(f"ring must be True or False, got {ring!r}")
+    max_step = check_int(max_step, "max_step", minimum=0)
+    slip = _check_real(slip, "slip", low=0.0, high=1.0)
+    grid = _check_grid(grid)
+    if goal is None:
+        goal = S // 2 if ring else S - 1
+    goal = check_int(goal, "goal", minimum=0, maximum=S - 1)
+    use_sparse = _want_sparse(S, A, sparse)
+
+    v = action_grid(A, grid) * max_step
+    # The slack keeps exact halves (x * max_step = 0.5 up to rounding) rounding outward.
+    step = (np.sign(v) * np.floor(np.abs(v) + 0.5 + 1e-9)).astype(np.int64)
+
+    s = np.arange(S)[:, None, None]
+    moves = np.concatenate([np.broadcast_to(step[:, None], (A, 1)),
+                            np.broadcast_to(np.array([[0, -1, 1]]), (A, 3))], axis=1)
+    target = s + moves[None, :, :]  # (S, A, 4): the intended move, then the three slips
+    target = target % S if ring else np.clip(target, 0, S - 1)
+    probs = np.broadcast_to(np.array([1.0 - slip] + [slip / 3.0] * 3), target.shape)
+    rows = np.broadcast_to((np.arange(S)[:, None] * A + np.arange(A))[:, :, None], target.shape)
+    P = _assemble(rows.ravel(), target.ravel(), probs.ravel(), S, A, use_sparse)
+
+    if isinstance(reward, str) and reward == "goal":
+        if reward_kwargs:
+            raise TypeError(
+                f"reward keyword arguments {sorted(reward_kwargs)} only apply when reward "
+                f"names one of {REWARD_KINDS}, got 'goal'"
+            )
+        r = np.zeros((S, A))
+        r[goal] = 1.0
+    else:
+        if isinstance(reward, str) and reward not in REWARD_KINDS:
+            raise ValueError(f"reward must be 'goal' or one of {REWARD_KINDS}, got {reward!r}")
+        r = _rewards_for(reward, S, A, grid, rng, reward_kwargs)
+    return TabularMDP(P, r, discount, grid=grid)
+
+
+# ------------------------------------------------------------------ inverted_pendulum
+def inverted_pendulum(n_angles: int = 15, n_velocities: int = 15, n_actions: int = 21, *,
+                      dt: float = 0.05, z1: float = 9.81, z2: float = 1.0,
+                      noise_std: float = 0.0, noise_nodes: int = 5, max_angle: float = 0.5,
+                      max_velocity: float = 2.0, max_control: float = 10.0,
+                      angle_cost: float = 1.0, velocity_cost: float = 0.1,
+                      control_cost: float = 0.01, discount: float = 0.95,
+                      grid: str = "interval", sparse: bool | None = None) -> TabularMDP:
+    """The linearised inverted pendulum of the paper's Appendix D on a state grid.
+
+    Near the upright position the appendix writes ``theta'' = Z1 theta + Z2 u + Z3 eps_u``.
+    One semi-implicit Euler step of length ``dt`` gives
+
+    ``theta_dot' = theta_dot + dt (z1 theta + z2 u + e)``, ``theta' = theta + dt theta_dot'``
+
+    with ``e = Z3 eps_u ~ N(0, noise_std^2)``. The next continuous state, clipped to the
+    grid's box, is spread onto the 4 corners of its grid cell with bilinear weights, which
+    are exact probabilities and keep the mean of the next state on the grid (away from
+    the clipped edges). With ``noise_std > 0`` the spread is averaged over the
+    ``noise_nodes`` nodes of a Gauss-Hermite rule for ``e``.
+
+    Parameters
+    ----------
+    n_angles, n_velocities : int, >= 2
+        Grid sizes. The state index is ``s = i * n_velocities + j`` for the angle
+        ``linspace(-max_angle, max_angle, n_angles)[i]`` and the angular velocity
+        ``linspace(-max_velocity, max_velocity, n_velocities)[j]``; odd sizes put the
+        upright state ``(0, 0)`` on the grid, at ``s = S // 2``.
+    n_actions : int, >= 1
+        Action grid size; the control is ``u = max_control * x_a``. An odd interval grid
+        (or an even periodic one) contains ``u = 0``.
+    dt : float, > 0
+        Time step (s).
+    z1 : float
+        ``Z1 = g / l`` (1/s^2): default a 1 m pendulum under ``g = 9.81``. Positive
+        makes the upright state unstable.
+    z2 : float
+        ``Z2 = 1 / (m l^2)``: default unit mass and length, ``u`` a torque (N m).
+    noise_std : float, >= 0
+        Standard deviation of the angular-acceleration disturbance ``Z3 eps_u``
+        (rad/s^2; ``Z3`` is absorbed into it).
+    noise_nodes : int, >= 1
+        Gauss-Hermite nodes used when ``noise_std > 0``.
+    max_angle, max_velocity, max_control : float, > 0
+        Half-widths of the angle (rad) and velocity (rad/s) grids, and the largest
+        control. The defaults satisfy ``z2 max_control > z1 max_angle``: the control can
+        overcome gravity everywhere on the grid.
+    angle_cost, velocity_cost, control_cost : float, >= 0
+        ``r(s, a) = -(angle_cost theta^2 + velocity_cost theta_dot^2 + control_cost u^2)``,
+        the appendix's quadratic reward read as a cost: ``r <= 0``, 0 at the upright
+        state with zero control.
+    discount : float
+    grid : {"periodic", "interval"}
+        Action-grid geometry (``"interval"``: a control range is not periodic).
+    sparse : bool or None
+        As in :func:`garnet`.
+
+    Returns
+    -------
+    TabularMDP
+
+    Examples
+    --------
+    >>> mdp = inverted_pendulum(5, 5, 3)
+    >>> mdp.n_states, mdp.n_actions
+    (25, 3)
+    >>> float(mdp.transitions[12, 1, 12])  # upright, no control: stays upright
+    1.0
+    >>> float(mdp.rewards.max()), int(mdp.rewards.argmax())
+    (0.0, 37)
+    """
+    na = check_int(n_angles, "n_angles", minimum=2)
+    nv = check_int(n_velocities, "n_velocities", minimum=2)
+    A = check_int(n_actions, "n_actions", minimum=1)
+    dt = _check_real(dt, "dt", low=0.0, low_open=True)
+    z1 = _check_real(z1, "z1")
+    z2 = _check_real(z2, "z2")
+    noise_std = _check_real(noise_std, "noise_std", low=0.0)
+    noise_nodes = check_int(noise_nodes, "noise_nodes", minimum=1)
+    max_angle = _check_real(max_angle, "max_angle", low=0.0, low_open=True)
+    max_velocity = _check_real(max_velocity, "max_velocity", low=0.0, low_open=True)
+    max_control = _check_real(max_control, "max_control", low=0.0, low_open=True)
+    angle_cost = _check_real(angle_cost, "angle_cost", low=0.0)
+    velocity_cost = _check_real(velocity_cost, "velocity_cost", low=0.0)
+    control_cost = _check_real(control_cost, "control_cost", low=0.0)
+    grid = _check_grid(grid)
+    S = na * nv
+    use_sparse = _want_sparse(S, A, sparse)
+
+    theta_axis = np.linspace(-max_angle, max_angle, na)
+    omega_axis = np.linspace(-max_velocity, max_velocity, nv)
+    theta = np.repeat(theta_axis, nv)[:, None, None]  # (S, 1, 1)
+    omega = np.tile(omega_axis, na)[:, None, None]
+    u = (max_control * action_grid(A, grid))[None, :, None]  # (1, A, 1)
+    if noise_std > 0:
+        z, w = hermegauss(noise_nodes)
+        e, we = noise_std * z, w / w.sum()
+    else:
+        e, we = np.zeros(1), np.ones(1)
+    e = e[None, None, :]  # (1, 1, G)
+
+    omega_next = omega + dt * (z1 * theta + z2 * u + e)  # (S, A, G)
+    theta_next = theta + dt * omega_next
+    i, ti = _cell(theta_next, -max_angle, max_angle, na)
+    j, tj = _cell(omega_next, -max_velocity, max_velocity, nv)
+
+    # The 4 corners of each cell, last axis: (i, j), (i+1, j), (i, j+1), (i+1, j+1).
+    cols = np.stack([i * nv + j, (i + 1) * nv + j, i * nv + j + 1, (i + 1) * nv + j + 1], -1)
+    vals = np.stack([(1 - ti) * (1 - tj), ti * (1 - tj), (1 - ti) * tj, ti * tj], -1)
+    vals = vals * we[None, None, :, None]
+    rows = np.broadcast_to((np.arange(S)[:, None] * A + np.arange(A))[:, :, None, None],
+                           cols.shape)
+    P = _assemble(rows.ravel(), cols.ravel(), vals.ravel(), S, A, use_sparse)
+
+    r = -(angle_cost * theta[:, :, 0] ** 2 + velocity_cost * omega[:, :, 0] ** 2
+          + control_cost * u[:, :, 0] ** 2)
+    return TabularMDP(P, r, discount, grid=grid)
+
+
+def _cell(y: np.ndarray, lo: float, hi: float, n: int):
+    """Lower cell index in ``[0, n - 2]`` and fraction in ``[0, 1]`` of ``y`` on ``linspace``."""
+    pos = (np.clip(y, lo, hi) - lo) / (hi - lo) * (n - 1)
+    # Snap rounding dust so that a state landing on a grid point (the upright state at
+    # rest) gets probability exactly 1 there rather than 1 - 1e-16 and a stray neighbour.
+    near = np.rint(pos)
+    pos = np.where(np.abs(pos - near) < 1e-9, near, pos)
+    idx = np.clip(np.floor(pos).astype(np.int64), 0, n - 2)
+    return idx, pos - idx

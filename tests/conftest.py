@@ -1,0 +1,36 @@
+"""Shared fixtures: small random MDPs built without the generators module."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import fourier_sac as fs
+
+
+def random_mdp(n_states, n_actions, *, rng=0, discount=0.9, sparse=False, sparsity=None,
+               grid="periodic"):
+    """A random MDP with every transition row strictly positive (so irreducible)."""
+    rng = np.random.default_rng(rng)
+    P = rng.random((n_states, n_actions, n_states)) ** 3 + 1e-3
+    if sparsity is not None:
+        # keep `sparsity` successors per state, shared by its actions, plus the ring edge
+        mask = np.zeros((n_states, n_states), bool)
+        for s in range(n_states):
+            mask[s, rng.choice(n_states, sparsity, replace=False)] = True
+            mask[s, (s + 1) % n_states] = True
+        P = P * mask[:, None, :]
+    P /= P.sum(axis=2, keepdims=True)
+    R = rng.standard_normal((n_states, n_actions))
+    if sparse:
+        P = sp.csr_matrix(P.reshape(n_states * n_actions, n_states))
+    return fs.TabularMDP(P, R, discount, grid=grid)
+
+
+def random_policy(n_states, n_actions, temperature=0.5, rng=1):
+    rng = np.random.default_rng(rng)
+    return fs.boltzmann_policy(rng.standard_normal((n_states, n_actions)), temperature)
+
+
+@pytest.fixture
+def small_mdp():
+    return random_mdp(7, 12, rng=3)

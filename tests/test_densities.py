@@ -1,0 +1,73 @@
+"""Densities: stationary, discounted, behaviour and replay mixtures."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from conftest import random_mdp, random_policy
+
+import fourier_sac as fs
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_stationary_density_is_invariant(sparse):
+    mdp = random_mdp(30, 6, rng=0, sparse=sparse, sparsity=3)
+    pi = random_policy(30, 6)
+    d = fs.stationary_state_distribution(mdp, pi)
+    P = fs.state_chain(mdp, pi)
+    assert np.allclose(d @ (P.toarray() if sparse else P), d, atol=1e-13)
+    n = fs.stationary_density(mdp, pi)
+    assert n.sum() == pytest.approx(1) and np.allclose(n, d[:, None] * pi)
+
+
+def test_large_sparse_stationary_uses_krylov_and_is_invariant():
+    rng = np.random.default_rng(0)
+    S, A, k = 4000, 2, 4
+    cols = np.concatenate([rng.integers(0, S, (S * A, k - 1)),
+                           ((np.arange(S * A) // A + 1) % S)[:, None]], axis=1)
+    vals = rng.random((S * A, k)) + 0.1
+    vals /= vals.sum(1, keepdims=True)
+    P = sp.csr_matrix((vals.ravel(), cols.ravel(), np.arange(0, S * A * k + 1, k)),
+                      shape=(S * A, S))
+    mdp = fs.TabularMDP(P, np.zeros((S, A)), 0.9)
+    pi = np.full((S, A), 0.5)
+    d = fs.stationary_state_distribution(mdp, pi)
+    Ppi = fs.state_chain(mdp, pi)
+    assert np.abs(Ppi.T @ d - d).max() < 1e-10 * d.max()
+    assert d.min() > 0
+
+
+def test_discounted_density_solves_its_flow_equation():
+    mdp = random_mdp(8, 4, rng=3)
+    pi = random_policy(8, 4)
+    n = fs.discounted_density(mdp, pi)
+    d = n.sum(1)
+    P = fs.state_chain(mdp, pi)
+    assert np.allclose(d, (1 - mdp.discount) * mdp.initial + mdp.discount * P.T @ d)
+
+
+def test_replay_density_is_a_mixture():
+    mdp = random_mdp(6, 5, rng=4)
+    p1, p2 = random_policy(6, 5, rng=1), fs.uniform_policy(6, 5)
+    n = fs.replay_density(mdp, [p1, p2], weights=[3, 1])
+    ref = 0.75 * fs.stationary_density(mdp, p1) + 0.25 * fs.behaviour_density(mdp, p2)
+    assert np.allclose(n, ref)
+    with pytest.raises(ValueError, match="weights must be 2 nonnegative numbers"):
+        fs.replay_density(mdp, [p1, p2], weights=[1, -1])
+
+
+def test_reducible_chains_are_reported():
+    P = np.zeros((3, 1, 3))
+    P[0, 0, 0] = 1.0
+    P[1, 0, 1] = 1.0
+    P[2, 0, 0] = 1.0
+    mdp = fs.TabularMDP(P, np.zeros((3, 1)), 0.9)
+    with pytest.raises(ValueError, match="several closed classes"):
+        fs.stationary_density(mdp, np.ones((3, 1)))
+    # a transient state gets zero stationary mass, which the solvers refuse by name
+    P2 = np.zeros((2, 1, 2))
+    P2[:, 0, 1] = 1.0
+    mdp2 = fs.TabularMDP(P2, np.zeros((2, 1)), 0.9)
+    with pytest.raises(ValueError, match=r"zero on 1 state\(s\) \[0\]"):
+        fs.resolve_density(mdp2, np.ones((2, 1)), None)
+    with pytest.raises(ValueError, match="density must be None, 'on-policy', 'discounted'"):
+        fs.resolve_density(mdp2, np.ones((2, 1)), "replay")

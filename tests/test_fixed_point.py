@@ -1,0 +1,271 @@
+"""Projected fixed points: structured S x S solver against the paper's dense matrices."""
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from conftest import random_mdp, random_policy
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import fourier_sac as fs
+
+# Tolerances: the systems here have condition numbers below ~1e4, so agreement of two
+# routes in double precision is expected to ~1e-11 relative; 1e-9 leaves margin.
+TOL = 1e-9
+
+sizes = st.tuples(st.integers(2, 7), st.sampled_from([8, 9, 12, 16]))
+kinds = st.sampled_from(["dft", "dct"])
+
+
+def _basis(A, kind, cutoff, extra):
+    top = A // 2 if kind == "dft" else A - 1
+    kmax = min(cutoff + extra, top)
+    return fs.FourierBasis(A, min(cutoff, kmax), kmax, kind)
+
+
+@settings(max_examples=25, deadline=None)
+@given(sizes, kinds, st.integers(0, 3), st.integers(1, 4), st.integers(0, 10_000),
+       st.floats(0.0, 2.0))
+def test_uniform_policy_orthogonality(size, kind, cutoff, extra, seed, temperature):
+    S, A = size
+    mdp = random_mdp(S, A, rng=seed, grid="periodic" if kind == "dft" else "interval")
+    basis = _basis(A, kind, cutoff, extra)
+    pi = fs.uniform_policy(S, A)
+    on = fs.projected_blocks(mdp, pi, basis, temperature)
+    assert np.abs(on.block("V", "LH")).max() < 1e-12
+    assert np.abs(on.block("Delta", "LH")).max() < 1e-12
+    # U_{:,H} = 0 for any density: P_pi Phi^H = 0 because high modes have zero mean.
+    dens = np.random.default_rng(seed + 1).random((S, A)) + 0.01
+    off = fs.projected_blocks(mdp, pi, basis, temperature, density=dens)
+    assert np.abs(off.block("U", "LH")).max() < 1e-12
+    assert np.abs(off.block("U", "HH")).max() < 1e-12
+    c = fs.solve_fixed_point(mdp, pi, basis, temperature, "classic")
+    b = fs.solve_fixed_point(mdp, pi, basis, temperature, "bandlimited")
+    scale = 1 + np.abs(c.q).max()
+    assert np.abs(c.omega - b.omega).max() < TOL * scale
+    # On-policy at the uniform policy the coupling vanishes for both targets.
+    assert np.abs(c.coupling).max() < 1e-10
+    assert np.abs(b.coupling).max() < 1e-10
+
+
+def _low_band_policy(S, A, basis, rng):
+    """Policies whose rows have no content in the high band (positive perturbations of 1/A)."""
+    coef = rng.standard_normal((S, basis.n_low - 1)) if basis.n_low > 1 else np.zeros((S, 0))
+    pert = coef @ basis.low[:, 1:].T
+    scale = 0.5 / A / max(np.abs(pert).max(), 1e-12)
+    return 1.0 / A + scale * pert
+
+
+@settings(max_examples=20, deadline=None)
+@given(sizes, kinds, st.integers(1, 3), st.integers(0, 10_000))
+def test_no_high_band_content_means_identical_targets(size, kind, cutoff, seed):
+    S, A = size
+    rng = np.random.default_rng(seed)
+    mdp = random_mdp(S, A, rng=seed)
+    basis = _basis(A, kind, cutoff, 2)
+    pi = _low_band_policy(S, A, basis, rng)
+    assert np.abs(pi @ basis.high).max() < 1e-12
+    c = fs.solve_fixed_point(mdp, pi, basis, 0.4, "classic")
+    b = fs.solve_fixed_point(mdp, pi, basis, 0.4, "bandlimited")
+    assert np.abs(c.q - b.q).max() < TOL * (1 + np.abs(c.q).max())
+
+
+def test_policies_with_high_band_content_differ():
+    mdp = random_mdp(6, 16, rng=2)
+    basis = fs.FourierBasis(16, 2, 6)
+    pi = random_policy(6, 16, temperature=0.3)
+    assert np.abs(pi @ basis.high).max() > 1e-2
+    c = fs.solve_fixed_point(mdp, pi, basis, 0.4, "classic")
+    b = fs.solve_fixed_point(mdp, pi, basis, 0.4, "bandlimited")
+    assert np.abs(c.q - b.q).max() > 1e-3
+
+
+def _targets(S, A, rng):
+    H = fs.gaussian_policy(fs.action_grid(A), np.full(A, 0.3), A)  # rows: Gaussian kernels
+    Hs = np.stack([fs.gaussian_policy(fs.action_grid(A), np.full(A, s), A)
+                   for s in rng.uniform(0.1, 0.5, S)])
+    return ["classic", "bandlimited", H, Hs]
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+@pytest.mark.parametrize("on_policy", [True, False])
+def test_structured_equals_dense_reference_and_closed_forms(sparse, on_policy):
+    S, A = 6, 12
+    rng = np.random.default_rng(5)
+    mdp = random_mdp(S, A, rng=11, sparse=sparse, sparsity=3)
+    basis = fs.FourierBasis(A, 2, 5)
+    pi = random_policy(S, A, 0.7)
+    dens = None if on_policy else rng.random((S, A)) + 0.05
+    for target in _targets(S, A, rng):
+        fp = fs.solve_fixed_point(mdp, pi, basis, 0.25, target, dens)
+        blk = fs.projected_blocks(mdp, pi, basis, 0.25, target, dens)
+        ref = fs.dense_fixed_point(blk)
+        scale = 1 + np.abs(ref).max()
+        assert np.abs(fp.omega - ref).max() < TOL * scale
+        wl, wh = fs.block_closed_form(blk)
+        assert np.abs(fp.omega_low - wl).max() < TOL * scale
+        assert np.abs(fp.omega_high - wh).max() < TOL * scale
+        # coupling: lazy operator vs M_LL^{-1} M_LH from the dense blocks
+        gamma_ref = np.linalg.solve(blk.block("M", "LL"), blk.block("M", "LH"))
+        assert np.abs(fp.coupling - gamma_ref).max() < TOL * (1 + np.abs(gamma_ref).max())
+        assert abs(fp.coupling_norm - np.linalg.norm(gamma_ref, 2)) < 1e-8 * (
+            1 + np.linalg.norm(gamma_ref, 2))
+        # omega^L = omega^lowres - Gamma^LH omega^H  (eq. WL_1_OLS)
+        recon = fp.omega_lowres.ravel() - fp.coupling @ fp.omega_high.ravel()
+        assert np.abs(recon - fp.omega_low.ravel()).max() < TOL * scale
+        # the low-resolution solution is the same target on the low band alone
+        low = fs.dense_fixed_point(fs.projected_blocks(
+            mdp, pi, basis.low_band(), 0.25,
+            target if not isinstance(target, str) else "classic", dens))
+        assert np.abs(fp.omega_lowres - low).max() < TOL * scale
+
+
+def test_paper_closed_forms_use_the_papers_blocks():
+    """Classic uses Delta_LH / Delta_HH, band-limited V_LH / V_HH (eqs. WL_1 ... WH_2_classic)."""
+    S, A = 5, 8
+    mdp = random_mdp(S, A, rng=4)
+    basis = fs.FourierBasis(A, 1, 3)
+    pi = random_policy(S, A, 0.5)
+    for target, lh, hh in [("classic", "Delta", "Delta"), ("bandlimited", "V", "V")]:
+        blk = fs.projected_blocks(mdp, pi, basis, 0.3, target)
+        assert np.allclose(blk.block("M", "LH"), blk.block(lh, "LH"), atol=1e-14)
+        assert np.allclose(blk.block("M", "HH"), blk.block(hh, "HH"), atol=1e-14)
+        assert np.allclose(blk.block("M", "LL"), blk.block("Delta", "LL"), atol=1e-14)
+
+
+def test_sparse_gmres_equals_dense_path():
+    S, A = 40, 16
+    dense = random_mdp(S, A, rng=8, sparsity=4)
+    sparse = random_mdp(S, A, rng=8, sparsity=4, sparse=True)
+    basis = fs.FourierBasis(A, 2, 5)
+    pi = random_policy(S, A, 0.5)
+    a = fs.solve_fixed_point(dense, pi, basis, 0.3, "bandlimited")
+    b = fs.solve_fixed_point(sparse, pi, basis, 0.3, "bandlimited", method="krylov")
+    assert b.solve_info.method in ("bicgstab", "gmres")
+    g = fs.solve_fixed_point(sparse, pi, basis, 0.3, "bandlimited", method="gmres")
+    assert g.solve_info.method == "gmres"
+    assert np.abs(a.q - g.q).max() < 1e-8 * (1 + np.abs(a.q).max())
+    assert np.abs(a.q - b.q).max() < 1e-8 * (1 + np.abs(a.q).max())
+
+
+@pytest.mark.parametrize("temperature", [0.0, 0.3, 5.0])
+def test_complete_basis_gives_exact_soft_q(temperature):
+    S, A = 6, 10
+    mdp = random_mdp(S, A, rng=1)
+    pi = random_policy(S, A, 0.6)
+    exact = fs.exact_soft_q(mdp, pi, temperature)
+    basis = fs.FourierBasis(A, 2, A // 2)
+    assert basis.is_complete
+    dens = np.random.default_rng(0).random((S, A)) + 0.1
+    for d in (None, dens):
+        fp = fs.solve_fixed_point(mdp, pi, basis, temperature, "classic", d)
+        assert np.abs(fp.q - exact).max() < TOL * (1 + np.abs(exact).max())
+
+
+@settings(max_examples=15, deadline=None)
+@given(sizes, kinds, st.integers(0, 2), st.integers(0, 10_000))
+def test_on_policy_classic_is_the_N_projection(size, kind, cutoff, seed):
+    S, A = size
+    mdp = random_mdp(S, A, rng=seed)
+    basis = _basis(A, kind, cutoff, 2)
+    pi = random_policy(S, A, 1.0, rng=seed + 1)
+    exact = fs.exact_soft_q(mdp, pi, 0.5)
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, "classic")
+    n = fs.stationary_density(mdp, pi)
+
+    def project(phi):
+        V = np.einsum("ak,sa,al->skl", phi, n, phi)
+        return np.linalg.solve(V, ((n * exact) @ phi)[..., None])[..., 0]
+
+    scale = 1 + np.abs(exact).max()
+    assert np.abs(fp.omega - project(basis.matrix)).max() < 1e-8 * scale
+    assert np.abs(fp.omega_lowres - project(basis.low)).max() < 1e-8 * scale
+
+
+@settings(max_examples=15, deadline=None)
+@given(sizes, st.integers(0, 10_000), st.floats(0.3, 3.0), st.sampled_from([0.5, 0.9, 0.99]))
+def test_on_policy_delta_positive_definite(size, seed, temp, discount):
+    S, A = size
+    mdp = random_mdp(S, A, rng=seed, discount=discount)
+    basis = fs.FourierBasis(A, 1, min(3, A // 2))
+    pi = random_policy(S, A, temp, rng=seed)
+    blk = fs.projected_blocks(mdp, pi, basis, 0.1)
+    sym = 0.5 * (blk.Delta + blk.Delta.T)
+    ratio = sla.eigh(sym, blk.V, eigvals_only=True).min()
+    assert ratio >= (1 - discount) - 1e-9
+
+
+def test_projected_value_iteration_matches_radius():
+    S, A = 8, 12
+    mdp = random_mdp(S, A, rng=6)
+    basis = fs.FourierBasis(A, 2, 5)
+    pi = random_policy(S, A, 0.8)
+    for target in ("classic", "bandlimited"):
+        fp = fs.solve_fixed_point(mdp, pi, basis, 0.2, target)
+        blk = fs.projected_blocks(mdp, pi, basis, 0.2, target)
+        # PVI: omega <- V^{-1} (r_soft + (V - M) omega); its spectral radius is rho(discount K)
+        it = np.linalg.solve(blk.V, blk.V - blk.M)
+        rho = np.abs(np.linalg.eigvals(it)).max()
+        assert abs(rho - fp.radius) < 1e-9
+        assert fp.diverges == (rho >= 1)
+
+
+def test_value_is_policy_expectation_of_q(small_mdp):
+    pi = random_policy(7, 12)
+    fp = fs.solve_fixed_point(small_mdp, pi, fs.FourierBasis(12, 1, 4), 0.1)
+    assert np.allclose(fp.value, (pi * fp.q).sum(1))
+
+
+# ----------------------------------------------------------------- bad input
+def test_bad_inputs_raise_clear_errors(small_mdp):
+    mdp = small_mdp
+    basis = fs.FourierBasis(12, 2, 4)
+    pi = fs.uniform_policy(7, 12)
+    with pytest.raises(ValueError, match=r"basis has 10 actions but the MDP has 12"):
+        fs.solve_fixed_point(mdp, pi, fs.FourierBasis(10, 1, 3), 0.1)
+    with pytest.raises(ValueError, match=r"policy must have shape \(7, 12\)"):
+        fs.solve_fixed_point(mdp, pi[:, :5], basis, 0.1)
+    bad = pi.copy()
+    bad[2, 0] += 0.1
+    with pytest.raises(ValueError, match=r"policy\[2\] sums to 1.1, expected 1"):
+        fs.solve_fixed_point(mdp, bad, basis, 0.1)
+    with pytest.raises(ValueError, match=r"temperature must be finite and >= 0, got -1"):
+        fs.solve_fixed_point(mdp, pi, basis, -1.0)
+    with pytest.raises(ValueError, match=r"temperature must be finite and >= 0, got nan"):
+        fs.solve_fixed_point(mdp, pi, basis, float("nan"))
+    with pytest.raises(ValueError, match=r"target must be 'classic', 'bandlimited'.*'lowpass'"):
+        fs.solve_fixed_point(mdp, pi, basis, 0.1, target="lowpass")
+    with pytest.raises(ValueError, match=r"target filter must act on 12 actions"):
+        fs.solve_fixed_point(mdp, pi, basis, 0.1, target=np.eye(5))
+    dens = np.ones((7, 12))
+    dens[[1, 4]] = 0
+    with pytest.raises(ValueError, match=r"density is zero on 2 state\(s\) \[1, 4\]"):
+        fs.solve_fixed_point(mdp, pi, basis, 0.1, density=dens)
+    neg = np.ones((7, 12))
+    neg[3, 5] = -0.1
+    with pytest.raises(ValueError, match=r"density\[3, 5\] is -0.1, expected >= 0"):
+        fs.solve_fixed_point(mdp, pi, basis, 0.1, density=neg)
+    with pytest.raises(ValueError, match=r"density must have shape \(7, 12\)"):
+        fs.solve_fixed_point(mdp, pi, basis, 0.1, density=np.ones((7, 3)))
+
+
+def test_density_with_too_little_support_is_singular(small_mdp):
+    basis = fs.FourierBasis(12, 2, 4)  # 9 columns
+    pi = fs.uniform_policy(7, 12)
+    dens = np.ones((7, 12))
+    dens[2, 4:] = 0.0  # state 2 weighs only 4 actions < 9 columns
+    with pytest.raises(fs.SingularSystemError, match=r"singular at 1 state\(s\) \[2\]"):
+        fs.solve_fixed_point(small_mdp, pi, basis, 0.1, density=dens)
+
+
+def test_singular_system_is_reported():
+    """A target that makes I - discount K singular must raise, not return garbage."""
+    S, A = 2, 4
+    mdp = fs.TabularMDP(np.full((S, A, S), 0.5), np.ones((S, A)), 0.5)
+    basis = fs.FourierBasis(A, 0, 1)
+    pi = fs.uniform_policy(S, A)
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.0)  # classic: K = P_pi, regular
+    assert np.isfinite(fp.q).all()
+    # A filter with DC gain 2 doubles K: discount * rho(K) = 1, a singular system.
+    with pytest.raises(fs.SingularSystemError, match=r"singular.*condition"):
+        fs.solve_fixed_point(mdp, pi, basis, 0.0, target=2.0 * np.eye(A))

@@ -1,0 +1,117 @@
+"""TabularMDP: validation, dense/sparse equivalence, converters and .npz round trips."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from conftest import random_mdp
+
+import fourier_sac as fs
+
+
+def test_dense_and_sparse_operations_agree():
+    d = random_mdp(9, 5, rng=0, sparsity=3)
+    s = d.to_sparse()
+    assert s.is_sparse and not d.is_sparse
+    v = np.random.default_rng(1).standard_normal((9, 2))
+    assert np.allclose(d.expect_next(v), s.expect_next(v), atol=1e-14)
+    w = np.random.default_rng(2).random((3, 9, 5))
+    Kd, Ks = d.state_matrix(w), s.state_matrix(w)
+    assert sp.issparse(Ks)
+    assert np.allclose(Kd, Ks.toarray(), atol=1e-14)
+    # state_matrix with the policy is the state chain; its rows sum to 1
+    pi = np.full((9, 5), 0.2)
+    assert np.allclose(np.asarray(s.state_matrix(pi).sum(1)).ravel(), 1)
+    assert np.allclose(s.to_dense().transitions, d.transitions)
+
+
+def test_validation_messages():
+    P = np.full((3, 4, 3), 1 / 3)
+    R = np.zeros((3, 4))
+    bad = P.copy()
+    bad[1, 2, 0] -= 0.07
+    with pytest.raises(ValueError, match=r"transitions\[1, 2\] sums to 0.93, expected 1"):
+        fs.TabularMDP(bad, R, 0.9)
+    neg = P.copy()
+    neg[0, 1, 0], neg[0, 1, 1] = -0.1, 1 / 3 + 0.1
+    with pytest.raises(ValueError, match=r"transitions\[0, 1, 0\] is -0.1, expected >= 0"):
+        fs.TabularMDP(neg, R, 0.9)
+    nan = P.copy()
+    nan[2, 3, 1] = np.nan
+    with pytest.raises(ValueError, match=r"transitions\[2, 3, 1\] is nan"):
+        fs.TabularMDP(nan, R, 0.9)
+    with pytest.raises(ValueError, match=r"transitions must have shape \(3, 4, 3\)"):
+        fs.TabularMDP(P[:, :3], R, 0.9)
+    Rn = R.copy()
+    Rn[1, 1] = np.inf
+    with pytest.raises(ValueError, match=r"rewards\[1, 1\] is inf"):
+        fs.TabularMDP(P, Rn, 0.9)
+    for g in (1.0, -0.1, 1.5):
+        with pytest.raises(ValueError, match=rf"discount must lie in \[0, 1\), got {g}"):
+            fs.TabularMDP(P, R, g)
+    with pytest.raises(ValueError, match=r"initial sums to 2"):
+        fs.TabularMDP(P, R, 0.9, initial=np.array([1.0, 1.0, 0.0]))
+    with pytest.raises(ValueError, match=r"grid must be one of"):
+        fs.TabularMDP(P, R, 0.9, grid="circle")
+    Ps = sp.csr_matrix(bad.reshape(12, 3))
+    with pytest.raises(ValueError, match=r"transitions\[1, 2\] sums to 0.93"):
+        fs.TabularMDP(Ps, R, 0.9)
+    Pn = sp.csr_matrix(neg.reshape(12, 3))
+    with pytest.raises(ValueError, match=r"transitions\[0, 1, 0\] is -0.1"):
+        fs.TabularMDP(Pn, R, 0.9)
+    with pytest.raises(ValueError, match=r"shape \(12, 3\)"):
+        fs.TabularMDP(sp.csr_matrix(np.ones((4, 3)) / 3), R, 0.9)
+
+
+def test_mdptoolbox_layout_round_trip():
+    mdp = random_mdp(5, 3, rng=4)
+    P, R = mdp.to_mdptoolbox()
+    assert P.shape == (3, 5, 5)
+    back = fs.TabularMDP.from_mdptoolbox(P, R, 0.9)
+    assert np.array_equal(back.transitions, mdp.transitions)
+    sparse = fs.TabularMDP.from_mdptoolbox([sp.csr_matrix(p) for p in P], R, 0.9)
+    assert np.allclose(sparse.flat_transitions.toarray(), mdp.flat_transitions)
+    # (A, S, S) rewards reduce to their expectation under the transitions
+    Rass = np.random.default_rng(0).standard_normal((3, 5, 5))
+    m = fs.TabularMDP.from_mdptoolbox(P, Rass, 0.9)
+    assert np.allclose(m.rewards, np.einsum("ast,ast->sa", Rass, P))
+    ms = fs.TabularMDP.from_mdptoolbox([sp.csr_matrix(p) for p in P], Rass, 0.9)
+    assert np.allclose(ms.rewards, m.rewards)
+    m1 = fs.TabularMDP.from_mdptoolbox(P, np.arange(5.0), 0.9)
+    assert np.array_equal(m1.rewards[:, 2], np.arange(5.0))
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_npz_round_trip_without_pickles(tmp_path, sparse):
+    mdp = random_mdp(6, 4, rng=1, sparse=sparse, sparsity=2, grid="interval")
+    path = tmp_path / "m.npz"
+    mdp.save(path)
+    with np.load(path, allow_pickle=False) as f:  # loads without pickles
+        assert "rewards" in f.files
+    back = fs.TabularMDP.load(path)
+    assert back.is_sparse == sparse and back.grid == "interval"
+    assert back.discount == mdp.discount
+    a = back.flat_transitions.toarray() if sparse else back.flat_transitions
+    b = mdp.flat_transitions.toarray() if sparse else mdp.flat_transitions
+    assert np.array_equal(a, b) and np.array_equal(back.rewards, mdp.rewards)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_sampling_matches_transition_probabilities(sparse):
+    mdp = random_mdp(4, 3, rng=2, sparse=sparse)
+    n = 40_000
+    nxt = mdp.sample_next(np.full(n, 2), np.full(n, 1), rng=0)
+    freq = np.bincount(nxt, minlength=4) / n
+    p = (mdp.flat_transitions[2 * 3 + 1].toarray().ravel() if sparse
+         else mdp.transitions[2, 1])
+    # 5 standard errors of a binomial proportion
+    assert np.all(np.abs(freq - p) < 5 * np.sqrt(p * (1 - p) / n) + 1e-12)
+    assert np.array_equal(nxt, mdp.sample_next(np.full(n, 2), np.full(n, 1), rng=0))
+
+
+def test_to_dense_refuses_huge_problems():
+    S, A = 3000, 64
+    rows = np.arange(S * A)
+    P = sp.csr_matrix((np.ones(S * A), rows // A, np.arange(S * A + 1)), shape=(S * A, S))
+    mdp = fs.TabularMDP(P, np.zeros((S, A)), 0.9)
+    with pytest.raises(ValueError, match=r"dense transitions would need 4.6 GB"):
+        mdp.to_dense()

@@ -1,0 +1,62 @@
+"""Policies: stability of the Boltzmann map, discretised Gaussians, entropy."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+import fourier_sac as fs
+
+finite_q = arrays(float, st.tuples(st.integers(1, 5), st.integers(1, 9)),
+                  elements=st.floats(-1e6, 1e6))
+
+
+@settings(max_examples=80, deadline=None)
+@given(finite_q, st.one_of(st.just(0.0), st.floats(1e-300, 1e300)))
+def test_boltzmann_is_a_policy_at_any_temperature(q, temperature):
+    pi = fs.boltzmann_policy(q, temperature)
+    assert np.all(np.isfinite(pi)) and np.all(pi >= 0)
+    assert np.allclose(pi.sum(1), 1)
+    # the argmax always keeps the largest probability
+    best = q.argmax(1)
+    assert np.all(pi[np.arange(len(q)), best] >= pi.max(1) - 1e-12)
+
+
+def test_boltzmann_limits_and_formula():
+    q = np.array([[0.0, 1.0, 3.0]])
+    assert np.allclose(fs.boltzmann_policy(q, 1.0), np.exp(q) / np.exp(q).sum())
+    assert np.allclose(fs.boltzmann_policy(q, 1e-8), [[0, 0, 1]])
+    assert np.allclose(fs.boltzmann_policy(q, 1e9), 1 / 3, atol=1e-8)
+    with pytest.raises(ValueError, match="temperature must be finite and >= 0, got -0.5"):
+        fs.boltzmann_policy(q, -0.5)
+    with pytest.raises(ValueError, match=r"q\[0, 1\] is nan"):
+        fs.boltzmann_policy(np.array([[0.0, np.nan]]), 1.0)
+
+
+def test_gaussian_policy_moments_and_limits():
+    A = 201
+    pi = fs.gaussian_policy([0.1, -0.3], [0.05, 0.1], A, grid="interval")
+    x = fs.action_grid(A, "interval")
+    assert np.allclose(pi.sum(1), 1)
+    assert np.allclose(pi @ x, [0.1, -0.3], atol=1e-3)
+    assert np.allclose(fs.policy_std(pi, "interval"), [0.05, 0.1], rtol=2e-2)
+    # periodic wrap: a mean at the edge spreads to both ends of the grid
+    pw = fs.gaussian_policy([-1.0], [0.1], 20, grid="periodic")
+    assert pw[0, 1] == pytest.approx(pw[0, -1])
+    with pytest.raises(ValueError, match=r"std\[0\] is -0.1, expected >= 0"):
+        fs.gaussian_policy([0.0], [-0.1], 5)
+
+
+def test_entropy_with_zero_probabilities():
+    pi = np.array([[1.0, 0.0, 0.0], [1 / 3, 1 / 3, 1 / 3]])
+    assert np.allclose(fs.entropy(pi), [0.0, np.log(3)])
+    assert np.allclose(fs.normalized_entropy(pi), [0.0, 1.0])
+    assert np.all(np.isfinite(fs.entropy(fs.boltzmann_policy(np.array([[0, -800.0]]), 1.0))))
+
+
+def test_mix_policy_floor():
+    pi = fs.mix_policy(np.array([[1.0, 0.0, 0.0, 0.0]]), 0.2)
+    assert np.allclose(pi, [[0.85, 0.05, 0.05, 0.05]])
+    with pytest.raises(ValueError, match=r"floor must lie in \[0, 1\], got 1.5"):
+        fs.mix_policy(pi, 1.5)
