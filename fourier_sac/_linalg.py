@@ -23,8 +23,9 @@ __all__ = [
     "DENSE_MAX",
 ]
 
-#: Systems up to this size are solved densely.
-DENSE_MAX = 2500
+#: Sparse systems up to this size are solved densely (LU and eigenvalues in O(S^3)); larger
+#: ones by Krylov methods. Dense input is always solved densely.
+DENSE_MAX = 500
 #: Reciprocal condition below which a system is treated as singular.
 RCOND_SINGULAR = 1e-13
 #: Reciprocal condition below which a warning is issued.

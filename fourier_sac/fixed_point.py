@@ -213,7 +213,7 @@ class ProjectedSystem:
     def _solve_low(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
         """Solve ``(I - discount K_L) u = rhs`` (or the transpose), reusing one factorisation."""
         A = self.system_matrix(low=True)
-        if self.n_states <= DENSE_MAX:
+        if self.n_states <= DENSE_MAX or not sp.issparse(A):
             if self._lu_low is None:
                 Ad = A.toarray() if sp.issparse(A) else A
                 self._lu_low = sla.lu_factor(Ad)
@@ -273,6 +273,91 @@ class ProjectedSystem:
         t = self._x_low_t(z)
         tm = mH[..., None] * t[:, None, ...] if t.ndim == 2 else mH * t[:, None]
         return np.einsum("skl,sl...->sk...", VHL, z) - self.discount * tm
+
+    def apply_mll(self, y: np.ndarray) -> np.ndarray:
+        """``M_LL y`` for ``y`` (S, L[, m])."""
+        L = self.n_low
+        mL = self.mean_features[:, :L]
+        t = np.einsum("sk,sk...->s...", mL, y)
+        return np.einsum("skl,sl...->sk...", self.gram[:, :L, :L], y) - self.discount * (
+            self._x_low(t))
+
+    def apply_mll_t(self, y: np.ndarray) -> np.ndarray:
+        """``M_LL^T y`` for ``y`` (S, L[, m])."""
+        L = self.n_low
+        mL = self.mean_features[:, :L]
+        t = self._x_low_t(y)
+        mt = mL[..., None] * t[:, None, ...] if t.ndim == 2 else mL * t[:, None]
+        return np.einsum("skl,sl...->sk...", self.gram[:, :L, :L], y) - self.discount * mt
+
+    @cached_property
+    def _x_low_matrix(self):
+        """``X_L`` as an ``(L*S, S)`` matrix, rows ``(k, s)``: ``sum_a phi[a,k] n_s[a] p(s'|s,a)``."""
+        w = self.basis.low.T[:, None, :] * self.n[None, :, :]  # (L, S, A)
+        return self.mdp.state_matrix(w)
+
+    def dense_low_blocks(self) -> tuple[np.ndarray, np.ndarray]:
+        """Dense ``M_LL`` (S*L, S*L) and ``M_LH`` (S*L, S*H), state-major (small problems)."""
+        S, L = self.n_states, self.n_low
+        X = self._x_low_matrix
+        X = (X.toarray() if sp.issparse(X) else np.asarray(X)).reshape(L, S, S)
+        Xs = np.transpose(X, (1, 0, 2))  # [s, k, s']
+        m = self.mean_features
+        blocks = []
+        for cols in (slice(0, L), slice(L, None)):
+            f = m[:, cols]
+            M = -self.discount * Xs[:, :, :, None] * f[None, None, :, :]
+            idx = np.arange(S)
+            M[idx, :, idx, :] += self.gram[:, :L, cols]
+            blocks.append(M.reshape(S * L, S * f.shape[1]))
+        return blocks[0], blocks[1]
+
+    def lh_norms(self) -> dict:
+        """Frobenius norms of the off-diagonal blocks ``V_LH``, ``U_LH``, ``Delta_LH``, ``M_LH``.
+
+        Computed from the structure (``U = discount X Y`` with ``Y`` the classic mean
+        features ``pi^T phi``, ``M_LH = V_LH - discount X_L Y_H`` with the target's), never
+        forming the blocks: ``|X_L diag(|y_H|) |^2`` plus a cross term on the diagonal
+        state pairs.
+        """
+        S, L = self.n_states, self.n_low
+        X = self._x_low_matrix
+        VLH = self.gram[:, :L, L:]
+        v2 = float((VLH**2).sum())
+        X2 = X.multiply(X) if sp.issparse(X) else X**2
+        # X_L[(k, s), s]: the diagonal of each of the L stacked (S, S) blocks
+        diag = np.stack([(X[k * S:(k + 1) * S].diagonal() if sp.issparse(X)
+                          else np.diagonal(X[k * S:(k + 1) * S])) for k in range(L)], axis=1)
+
+        def off_diagonal(features):
+            """|discount X_L Y_H|_F and |V_LH - discount X_L Y_H|_F for mean features Y."""
+            fH = features[:, L:]
+            x2 = self.discount**2 * float(np.asarray(X2 @ (fH**2).sum(axis=1)).sum())
+            cross = self.discount * float(np.einsum("skh,sk,sh->", VLH, diag, fH))
+            return np.sqrt(x2), np.sqrt(max(v2 + x2 - 2.0 * cross, 0.0))
+
+        u_lh, delta_lh = off_diagonal(self.policy @ self.basis.matrix)
+        _, m_lh = off_diagonal(self.mean_features)
+        return {"v_lh_norm": np.sqrt(v2), "u_lh_norm": u_lh, "delta_lh_norm": delta_lh,
+                "m_lh_norm": m_lh}
+
+    def mll_condition(self) -> float:
+        """Condition number of ``M_LL``: exact (2-norm) when small, else a 1-norm estimate."""
+        S, L = self.n_states, self.n_low
+        n = S * L
+        if n <= 600:
+            M = self.apply_mll(np.eye(n).reshape(S, L, n)).reshape(n, n)
+            return float(np.linalg.cond(M))
+
+        def op(fwd, adj):
+            return spla.LinearOperator(
+                (n, n), dtype=float,
+                matvec=lambda x: fwd(np.asarray(x).reshape(S, L)).ravel(),
+                rmatvec=lambda x: adj(np.asarray(x).reshape(S, L)).ravel())
+
+        a = spla.onenormest(op(self.apply_mll, self.apply_mll_t))
+        b = spla.onenormest(op(self.apply_mll_inv, self.apply_mll_inv_t))
+        return float(a * b)
 
     def coupling_operator(self) -> spla.LinearOperator:
         """``Gamma^LH = M_LL^{-1} M_LH`` as a LinearOperator on state-major vectors."""
@@ -390,11 +475,12 @@ class FixedPoint:
     def coupling(self) -> np.ndarray:
         """Dense ``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*(K - n_low)), state-major."""
         S, H = self.system.n_states, self.system.basis.n_high
-        need = 8.0 * S * self.n_low * S * H
+        need = 8.0 * S * self.n_low * S * (H + self.n_low)
         if need > 4e9:
             raise MemoryError(f"the dense coupling would need {need / 1e9:.1f} GB; use "
                               "coupling_operator or coupling_norm instead")
-        return self.coupling_operator.matmat(np.eye(S * H))
+        M_LL, M_LH = self.system.dense_low_blocks()
+        return sla.solve(M_LL, M_LH)
 
     @cached_property
     def coupling_norm(self) -> float:
@@ -402,7 +488,7 @@ class FixedPoint:
         S, H = self.system.n_states, self.system.basis.n_high
         if H == 0:
             return 0.0
-        if S * H <= 3000:
+        if S * H <= 600:
             return float(np.linalg.norm(self.coupling, 2))
         s = spla.svds(self.coupling_operator, k=1, return_singular_vectors=False,
                       tol=1e-8, random_state=0)
@@ -422,7 +508,7 @@ class FixedPoint:
 def chain_radius(Kmat, discount: float) -> float:
     """Spectral radius of ``discount * K`` (dense eigenvalues when small, ARPACK when large)."""
     S = Kmat.shape[0]
-    if S <= DENSE_MAX:
+    if S <= DENSE_MAX or not sp.issparse(Kmat):
         Kd = Kmat.toarray() if sp.issparse(Kmat) else Kmat
         return float(discount * np.abs(np.linalg.eigvals(Kd)).max())
     vals = spla.eigs(sp.csr_matrix(Kmat), k=1, which="LM", tol=1e-8,

@@ -36,7 +36,11 @@ def test_one_state_closed_form(A, temperature, discount, seed):
     R = np.random.default_rng(seed).standard_normal((1, A))
     mdp = fs.TabularMDP(np.ones((1, A, 1)), R, discount)
     vi = fs.soft_value_iteration(mdp, temperature)
-    soft = R.max() if temperature == 0 else temperature * logsumexp(R / temperature)
+    # temperature * logsumexp(R / temperature), written shifted so tiny temperatures
+    # do not overflow (R - max R <= 0)
+    with np.errstate(over="ignore"):
+        z = (R - R.max()) / temperature if temperature > 0 else None
+    soft = R.max() if temperature == 0 else R.max() + temperature * logsumexp(z)
     assert vi.v[0] == pytest.approx(soft / (1 - discount), rel=1e-9, abs=1e-9)
 
 

@@ -26,7 +26,7 @@ def test_weights_are_normalised_sinc(K, n_dims):
     # centre tap
     assert np.all(unit[0] == 0) and w[0] == pytest.approx(per_dim[K - 1])
     # each off-centre tap: shift 2k/K (units of sigma) on one axis, weight sinc(k/K)/(N_A W)
-    for row, wt in zip(unit[1:], w[1:]):
+    for row, wt in zip(unit[1:], w[1:], strict=True):
         (axis,) = np.flatnonzero(row)
         k = row[axis] * K / 2
         assert k == pytest.approx(round(k)) and 0 < abs(k) < K
@@ -39,7 +39,8 @@ def test_weights_match_the_core_filters_module():
         _, w = filter_taps(K, 1)
         core = filters.sinc_weights(K)  # (2K+1,), ends 0
         np.testing.assert_allclose(w[0], core[K])
-        np.testing.assert_allclose(np.sort(w[1:]), np.sort(core[1:-1][np.arange(2 * K - 1) != K - 1]))
+        inner = core[1:-1][np.arange(2 * K - 1) != K - 1]  # without the ends and the centre
+        np.testing.assert_allclose(np.sort(w[1:]), np.sort(inner))
 
 
 def test_shifts_are_the_papers_deltas():

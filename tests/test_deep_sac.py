@@ -47,7 +47,7 @@ def test_twin_critic_is_two_independent_mlps():
     x = torch.cat([obs, act], -1)
     for j in range(2):
         h = x
-        for i, (W, b) in enumerate(zip(critic.weights, critic.biases)):
+        for i, (W, b) in enumerate(zip(critic.weights, critic.biases, strict=True)):
             h = h @ W[j] + b[j]
             h = torch.relu(h) if i < 2 else h
         torch.testing.assert_close(out[j], h[:, 0])
@@ -64,7 +64,7 @@ def test_update_polyak_averages_the_target_and_tunes_temperature():
     alpha0 = agent.alpha
     agent.update(batch)
     for tb, t, p in zip(target_before, agent.critic_target.parameters(),
-                        agent.critic.parameters()):
+                        agent.critic.parameters(), strict=True):
         torch.testing.assert_close(t, 0.9 * tb + 0.1 * p)
     assert agent.alpha != alpha0
     fixed = SACAgent(3, 1, SACConfig(hidden=8, autotune=False, alpha=0.3))
@@ -83,7 +83,7 @@ def test_replay_buffer_round_trips_through_npz(tmp_path):
     assert (other.pos, other.size) == (3, 10)
     for name in ("obs", "actions", "rewards", "next_obs", "terminated"):
         np.testing.assert_array_equal(getattr(other, name), getattr(buf, name))
-    for x, y in zip(buf.sample(8), other.sample(8)):
+    for x, y in zip(buf.sample(8), other.sample(8), strict=True):
         torch.testing.assert_close(x, y)
 
 
@@ -122,7 +122,7 @@ def test_smoke_run_a_few_hundred_steps():
 
 
 def test_td3_smoothing_baseline_runs():
-    df = train(_tiny(smoothing_noise=0.2, steps=300))
+    df = train(_tiny(smoothing_noise=0.2))
     assert np.isfinite(df.qf_loss.iloc[-1])
 
 
@@ -176,7 +176,8 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path):
     assert resumed.step == 1200 and (tmp_path / "cut" / "done.json").exists()
     _same_runs(ref, out)
     _same_runs(ref, pd.read_csv(tmp_path / "cut" / "metrics.csv"))
-    for p, q in zip(full.agent.actor.parameters(), resumed.agent.actor.parameters()):
+    pairs = zip(full.agent.actor.parameters(), resumed.agent.actor.parameters(), strict=True)
+    for p, q in pairs:
         assert torch.equal(p, q)
     for name in ("obs", "actions", "rewards", "next_obs", "terminated"):
         np.testing.assert_array_equal(getattr(full.buffer, name), getattr(resumed.buffer, name))
@@ -204,3 +205,12 @@ def test_early_stop_and_nan_stop_return():
     df = train(cfg)
     assert df.step.max() == 200  # stopped at the first evaluation
     assert math.isnan(SACConfig().stop_return)
+
+
+def test_mujoco_task_smoke():
+    pytest.importorskip("mujoco")
+    cfg = preset("paper", env="Hopper-v5", steps=300, learning_starts=100, hidden=32,
+                 batch_size=32)
+    assert cfg.filter_taps == 3
+    df = train(cfg)
+    assert df.step.max() <= 300 and np.isfinite(df.episode_return.dropna()).all()

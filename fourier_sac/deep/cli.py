@@ -66,7 +66,7 @@ def config_from_args(ns: argparse.Namespace) -> SACConfig:
     if "progress_every" not in values:
         # A command line run is usually long: report progress unless told otherwise.
         values["progress_every"] = max(1000, values.get("steps", SACConfig().steps) // 20)
-    return preset(name, env=values.pop("env", SACConfig().env), **values)
+    return preset(name, **values)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -161,6 +161,11 @@ class SACConfig:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
+    def same_as(self, other: SACConfig) -> bool:
+        """Field-wise equality that counts ``nan == nan`` (``==`` does not)."""
+        return json.dumps(self.to_dict(), sort_keys=True) == json.dumps(other.to_dict(),
+                                                                         sort_keys=True)
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -188,8 +193,8 @@ def paper_filter_taps(env: str) -> int:
 
     Examples
     --------
-    >>> paper_filter_taps("Hopper-v5"), paper_filter_taps("HalfCheetah-v5"), paper_filter_taps("Ant-v5")
-    (3, 4, 2)
+    >>> [paper_filter_taps(env) for env in ("Hopper-v5", "HalfCheetah-v5", "Ant-v5")]
+    [3, 4, 2]
     """
     base = env.split(":")[-1].lower()
     if base.startswith("hopper"):
@@ -218,8 +223,14 @@ def _fast(env: str) -> dict:
 PRESETS = {"standard": _standard, "paper": _paper, "fast": _fast}
 
 
-def preset(name: str, env: str = "Pendulum-v1", **overrides) -> SACConfig:
+def preset(which: str, /, **fields) -> SACConfig:
     """A :class:`SACConfig` from a preset, with explicit fields taking precedence.
+
+    Parameters
+    ----------
+    which : {"standard", "paper", "fast"}
+    **fields
+        Any :class:`SACConfig` fields; ``env`` also selects the paper's filter length.
 
     Examples
     --------
@@ -229,8 +240,9 @@ def preset(name: str, env: str = "Pendulum-v1", **overrides) -> SACConfig:
     >>> preset("paper", filter_taps=0).filter_taps  # the paper's baseline
     0
     """
-    if name not in PRESETS:
-        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
-    values = dict(PRESETS[name](env), env=env)
-    values.update(overrides)
+    if which not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {which!r}")
+    env = fields.get("env", SACConfig().env)
+    values = dict(PRESETS[which](env), env=env)
+    values.update(fields)
     return SACConfig(**values)

@@ -78,7 +78,7 @@ def filter_taps(taps: int, n_dims: int) -> tuple[np.ndarray, np.ndarray]:
     unit = [np.zeros(n_dims)]
     weights = [w[K]]  # N_A centre taps of weight w_0 / N_A each, merged
     for i in range(n_dims):
-        for kk, wk in zip(inner, w_inner):
+        for kk, wk in zip(inner, w_inner, strict=True):
             row = np.zeros(n_dims)
             row[i] = 2.0 * kk / K
             unit.append(row)

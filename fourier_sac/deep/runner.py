@@ -122,7 +122,7 @@ class Trainer:
         if self.out is not None:
             self.out.mkdir(parents=True, exist_ok=True)
             saved = self.out / "config.json"
-            if saved.exists() and SACConfig.load(saved) != config:
+            if saved.exists() and not SACConfig.load(saved).same_as(config):
                 raise ValueError(f"out {self.out} holds a run of a different config; "
                                  "use a new directory")
             config.save(saved)
@@ -321,7 +321,7 @@ def train(config: SACConfig, out: str | os.PathLike | None = None) -> pd.DataFra
     """
     if out is not None and (Path(out) / "done.json").exists():
         saved = Path(out) / "config.json"
-        if saved.exists() and SACConfig.load(saved) == config:
+        if saved.exists() and SACConfig.load(saved).same_as(config):
             return pd.read_csv(Path(out) / "metrics.csv")
     return Trainer(config, out).run()
 

@@ -171,17 +171,19 @@ class TwinCritic(nn.Module):
         sizes = [obs_dim + act_dim] + [hidden] * layers + [1]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
             bound = 1.0 / math.sqrt(fan_in)  # nn.Linear's default init
-            self.weights.append(nn.Parameter(torch.empty(n, fan_in, fan_out).uniform_(-bound, bound)))
-            self.biases.append(nn.Parameter(torch.empty(n, 1, fan_out).uniform_(-bound, bound)))
+            W = torch.empty(n, fan_in, fan_out).uniform_(-bound, bound)
+            b = torch.empty(n, 1, fan_out).uniform_(-bound, bound)
+            self.weights.append(nn.Parameter(W))
+            self.biases.append(nn.Parameter(b))
         self.n = n
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         x = torch.cat([obs, action], dim=-1)
         h = x.unsqueeze(0).expand(self.n, *x.shape)
         last = len(self.weights) - 1
-        for i, (W, b) in enumerate(zip(self.weights, self.biases)):
+        for i, (W, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             h = torch.baddbmm(b, h, W)
             if i < last:
                 h = torch.relu(h)

@@ -1,0 +1,409 @@
+"""Coupling sweeps: how the low/high-frequency coupling depends on the policy's entropy.
+
+:func:`coupling_sweep` evaluates a grid of policies (Boltzmann policies of the soft
+optimum over temperatures, discretised Gaussians over standard deviations, a fixed
+policy over cutoffs or sinc-filter lengths) under one or several densities, and returns
+one tidy row per grid point and target. Points run serially or through any
+``concurrent.futures.Executor`` (a process pool, or a ``dask.distributed`` client's
+``get_executor()``), are appended to a results file as they finish, and are skipped
+when the sweep is restarted, so an interrupted sweep loses nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .._linalg import SingularSystemError
+from .._validation import check_temperature
+from ..basis import FourierBasis
+from ..bellman import exact_soft_q, soft_value_iteration
+from ..densities import replay_density, stationary_density
+from ..filters import sinc_filter
+from ..fixed_point import solve_fixed_point
+from ..mdp import TabularMDP
+from ..policies import (
+    boltzmann_policy,
+    gaussian_policy,
+    mix_policy,
+    normalized_entropy,
+    policy_std,
+)
+from ..targets import Target
+from .policy_iteration import soft_policy_iteration
+
+__all__ = ["coupling_sweep", "point_metrics", "aggregate_quantiles", "DENSITIES",
+           "METRIC_COLUMNS"]
+
+#: Named densities a sweep understands (an (S, A) array is also accepted).
+DENSITIES = ("on-policy", "mixed", "behaviour", "replay")
+
+#: Metric columns of every sweep row.
+METRIC_COLUMNS = (
+    "entropy", "v_lh_norm", "u_lh_norm", "delta_lh_norm", "m_lh_norm", "coupling_norm",
+    "mll_condition", "error", "best_error", "value_error", "policy_error", "radius",
+    "condition_blocks", "singular", "diverges",
+)
+
+
+def _norm_n(x: np.ndarray, n: np.ndarray) -> float:
+    return float(np.sqrt((n * x**2).sum()))
+
+
+def _behaviour_policy(pi: np.ndarray, factor: float) -> np.ndarray:
+    """``pi^(1/factor)`` normalised: the Boltzmann policy at ``factor`` times the temperature."""
+    with np.errstate(divide="ignore"):
+        logp = np.log(pi)
+    return boltzmann_policy(np.where(np.isfinite(logp), logp, -1e300), factor)
+
+
+def _density(mdp, pi, temperature, density, mixing, behaviour_factor, replay_from):
+    if not isinstance(density, str):
+        return np.asarray(density, dtype=float)
+    if density == "on-policy":
+        return stationary_density(mdp, pi)
+    if density == "mixed":
+        return stationary_density(mdp, mix_policy(pi, mixing))
+    if density == "behaviour":
+        return stationary_density(mdp, _behaviour_policy(pi, behaviour_factor))
+    if density == "replay":
+        if replay_from is not None:
+            return replay_density(mdp, replay_from)
+        # a geometric path from the uniform policy to pi, as a buffer would have seen it
+        path = [_behaviour_policy(pi, 1.0 / t) if t > 0 else np.full_like(pi, 1 / pi.shape[1])
+                for t in np.linspace(0.0, 1.0, 6)]
+        return replay_density(mdp, path)
+    raise ValueError(f"density must be one of {DENSITIES} or an (S, A) array, got {density!r}")
+
+
+def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
+                  temperature: float, targets: Sequence, density: np.ndarray) -> list[dict]:
+    """All sweep metrics of one (policy, density) for each target: one dict per target.
+
+    ``error`` is the relative ``N``-norm error of the fixed point's critic against the
+    exact soft ``Q^pi``; ``best_error`` that of the ``N``-projection of ``Q^pi`` (the best
+    any target can do in this basis and norm); ``value_error`` the relative
+    ``d``-weighted error of ``E_pi[q]`` per state (the value the actor sees);
+    ``policy_error`` the ``d``-weighted mean total variation between the Boltzmann
+    policies of the critic and of ``Q^pi``. A target whose system is singular gets
+    ``singular=True`` and NaN metrics.
+    """
+    temperature = check_temperature(temperature)
+    exact = exact_soft_q(mdp, policy, temperature)
+    n = density
+    d = n.sum(axis=1)
+    qn = _norm_n(exact, n) or 1.0
+    ref_value = (policy * exact).sum(axis=1)
+    ref_pol = boltzmann_policy(exact, temperature)
+    entropy = float(normalized_entropy(policy).mean())
+    shared = None
+    rows = []
+    for target in targets:
+        tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
+        row = dict(target=tgt.name, entropy=entropy)
+        try:
+            fp = solve_fixed_point(mdp, policy, basis, temperature, tgt, n)
+        except SingularSystemError:
+            row.update({c: np.nan for c in METRIC_COLUMNS if c not in row})
+            row.update(singular=True, diverges=True)
+            rows.append(row)
+            continue
+        system = fp.system
+        if shared is None:
+            norms = system.lh_norms()
+            proj = system.solve_gram((n * exact) @ basis.matrix) @ basis.matrix.T
+            shared = dict(v_lh_norm=norms["v_lh_norm"], u_lh_norm=norms["u_lh_norm"],
+                          delta_lh_norm=norms["delta_lh_norm"],
+                          best_error=_norm_n(proj - exact, n) / qn)
+            m_lh = norms["m_lh_norm"]
+        else:
+            m_lh = system.lh_norms()["m_lh_norm"]
+        dv = (policy * fp.q).sum(axis=1) - ref_value
+        pol = boltzmann_policy(fp.q, temperature)
+        row.update(shared)
+        row.update(
+            m_lh_norm=m_lh,
+            coupling_norm=fp.coupling_norm,
+            mll_condition=system.mll_condition(),
+            error=_norm_n(fp.q - exact, n) / qn,
+            value_error=float(np.sqrt((d * dv**2).sum() / max((d * ref_value**2).sum(),
+                                                               1e-300))),
+            policy_error=float((d * 0.5 * np.abs(pol - ref_pol).sum(axis=1)).sum() / d.sum()),
+            radius=fp.radius,
+            condition_blocks=fp.condition_blocks,
+            singular=False,
+            diverges=bool(fp.radius >= 1.0),
+        )
+        rows.append(row)
+    return rows
+
+
+# ------------------------------------------------------------------ points
+def _point_key(point: dict) -> str:
+    return json.dumps({k: point[k] for k in sorted(point) if k != "index"}, sort_keys=True)
+
+
+def _targets_for(point: dict, targets, mdp, policy, basis):
+    """The targets of a point; filter-length sweeps add the paper's sinc filter."""
+    out = list(targets)
+    if point.get("kind") == "filter_taps":
+        std = np.maximum(policy_std(policy, mdp.grid), 1e-3)
+        H = sinc_filter(mdp.n_actions, std, int(point["value"]), grid=mdp.grid)
+        out.append(Target("filtered", H, label=f"sinc K={int(point['value'])}"))
+    return out
+
+
+def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) -> list[dict]:
+    kind, value = point["kind"], point["value"]
+    T = options["temperature"]
+    replay_from = None
+    if kind == "temperature":
+        T = float(value)
+        q = options.get("q")
+        if q is None:
+            policy = soft_value_iteration(mdp, T).policy
+            if point["density"] == "replay":
+                replay_from = soft_policy_iteration(mdp, T).policies
+        else:
+            policy = boltzmann_policy(q, T)
+    elif kind == "std":
+        means = options.get("means")
+        if means is None:
+            means = mdp.actions[np.argmax(mdp.rewards, axis=1)]
+        policy = gaussian_policy(means, np.full(mdp.n_states, float(value)), mdp.n_actions,
+                                 mdp.grid)
+    else:
+        policy = options["policy"]
+    if kind == "cutoff":
+        basis = FourierBasis(basis.n_actions, int(value), basis.max_frequency, basis.kind)
+    dens_spec = options["density_arrays"].get(point["density"], point["density"])
+    try:
+        n = _density(mdp, policy, T, dens_spec, options["mixing"], options["behaviour_factor"],
+                     replay_from)
+        rows = point_metrics(mdp, basis, policy, T, _targets_for(point, targets, mdp, policy,
+                                                                  basis), n)
+    except (SingularSystemError, ValueError) as exc:
+        if "zero on" not in str(exc) and not isinstance(exc, SingularSystemError):
+            raise
+        # a density with empty states (e.g. a greedy chain) makes every target singular
+        rows = [dict(target=Target.parse(t).name, entropy=float(
+            normalized_entropy(policy).mean()), **{c: np.nan for c in METRIC_COLUMNS[1:]})
+            for t in targets]
+        for r in rows:
+            r.update(singular=True, diverges=True)
+    for r in rows:
+        r.update(point_index=point["index"], parameter=kind, value=float(value),
+                 density=point["density"], temperature=float(T))
+        if "seed" in point:
+            r["seed"] = point["seed"]
+    return rows
+
+
+def _run_chunk(mdp, basis, points, targets, options):
+    out = []
+    for p in points:
+        m = mdp(p["seed"]) if callable(mdp) else mdp
+        out.append((_point_key(p), _run_point(m, basis, p, targets, options)))
+    return out
+
+
+def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: FourierBasis,
+                   temperatures: Sequence[float] | None = None, *,
+                   targets: Sequence = ("classic", "bandlimited"),
+                   density="on-policy", q: np.ndarray | None = None,
+                   stds: Sequence[float] | None = None, means: np.ndarray | None = None,
+                   cutoffs: Sequence[int] | None = None,
+                   filter_taps: Sequence[int] | None = None,
+                   policy: np.ndarray | None = None, temperature: float = 0.0,
+                   seeds: Sequence[int] | None = None, mixing: float = 0.1,
+                   behaviour_factor: float = 4.0, executor: Executor | None = None,
+                   workers: int | None = None, results: str | os.PathLike | None = None,
+                   progress: bool | None = None) -> pd.DataFrame:
+    """Sweep the coupling and fixed-point metrics over a grid of policies.
+
+    Exactly one grid is given:
+
+    - ``temperatures``: the Boltzmann policy of the soft-optimal ``Q*`` at each
+      temperature (or of ``q`` if given), evaluated at that temperature;
+    - ``stds``: discretised Gaussian policies with those standard deviations (means
+      ``means``, default the reward's argmax per state), evaluated at ``temperature``;
+    - ``cutoffs``: the fixed ``policy`` with the basis re-split at each cutoff;
+    - ``filter_taps``: the fixed ``policy`` with the paper's sinc filter of ``2K + 1`` taps
+      (std from the policy, per state) added as a target ``"sinc K=..."``.
+
+    Parameters
+    ----------
+    mdp : TabularMDP or callable ``seed -> TabularMDP``
+        A callable with ``seeds`` sweeps many random MDPs (column ``seed``); aggregate
+        them with :func:`aggregate_quantiles`.
+    basis : FourierBasis
+    targets : sequence of target specs
+        ``"classic"``, ``"bandlimited"``, filter arrays or :class:`~fourier_sac.Target`.
+    density : str, (S, A) ndarray, or a sequence of them
+        ``"on-policy"``; ``"mixed"`` (the stationary density of the policy mixed with a
+        ``mixing`` exploration floor); ``"behaviour"`` (of the broader policy
+        ``pi^(1/behaviour_factor)``, the Boltzmann policy at ``behaviour_factor`` times the
+        temperature); ``"replay"`` (a mixture of the stationary densities of the policies
+        soft policy iteration visits from the uniform policy, what a replay buffer
+        holds; for non-temperature grids a geometric path from uniform to the policy);
+        or an array. A sequence sweeps over densities too.
+    executor : concurrent.futures.Executor, optional
+        Where to run points (e.g. ``client.get_executor()`` of ``dask.distributed``).
+        Default: a local process pool of ``workers`` processes for 32 points or more
+        (``workers`` defaults to the CPU count), serial otherwise.
+    results : path, optional
+        A CSV file that finished points are appended to as they complete; points already
+        in it are skipped, so an interrupted sweep resumes where it stopped and returns
+        the same table as an uninterrupted one.
+    progress : bool, optional
+        A progress bar (default: on for 20 points or more).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (point, target): ``parameter``, ``value``, ``temperature``,
+        ``density``, ``target`` and :data:`METRIC_COLUMNS` (``coupling_norm`` is the
+        spectral norm of ``Gamma^LH``, ``radius`` the spectral radius of projected value
+        iteration, ``singular`` / ``diverges`` the flags).
+
+    Examples
+    --------
+    >>> import fourier_sac as fs
+    >>> mdp = fs.garnet(10, 16, rng=0)
+    >>> basis = fs.FourierBasis(16, cutoff=1, max_frequency=4)
+    >>> df = coupling_sweep(mdp, basis, temperatures=[0.5, 5000.0], progress=False)
+    >>> list(df.columns[:5])
+    ['parameter', 'value', 'temperature', 'density', 'target']
+    >>> hot = df[df.value == 5000.0]
+    >>> bool(hot.coupling_norm.max() < 1e-3)     # near-uniform policy: coupling vanishes
+    True
+    """
+    grids = {k: v for k, v in dict(temperature=temperatures, std=stds, cutoff=cutoffs,
+                                   filter_taps=filter_taps).items() if v is not None}
+    if len(grids) != 1:
+        raise ValueError("give exactly one of temperatures, stds, cutoffs or filter_taps, "
+                         f"got {sorted(grids) or 'none'}")
+    (kind, values), = grids.items()
+    if kind in ("cutoff", "filter_taps") and policy is None:
+        raise ValueError(f"a {kind} sweep needs a fixed policy")
+    if callable(mdp) and not isinstance(mdp, TabularMDP) and seeds is None:
+        raise ValueError("an MDP factory needs seeds")
+    densities = [density] if isinstance(density, str) or hasattr(density, "shape") else list(
+        density)
+    density_arrays, density_names = {}, []
+    for i, dspec in enumerate(densities):
+        if isinstance(dspec, str):
+            if dspec not in DENSITIES:
+                raise ValueError(f"density must be one of {DENSITIES} or an (S, A) array, "
+                                 f"got {dspec!r}")
+            density_names.append(dspec)
+        else:
+            name = f"array{i}"
+            density_arrays[name] = np.asarray(dspec, dtype=float)
+            density_names.append(name)
+    seed_list = [None] if seeds is None else [int(s) for s in seeds]
+    points = []
+    for seed in seed_list:
+        for dname in density_names:
+            for v in values:
+                p = dict(kind=kind, value=float(v), density=dname)
+                if seed is not None:
+                    p["seed"] = seed
+                p["index"] = len(points)
+                points.append(p)
+    options = dict(temperature=float(temperature), q=q, means=means, policy=policy,
+                   mixing=mixing, behaviour_factor=behaviour_factor,
+                   density_arrays=density_arrays)
+    target_list = list(targets)
+    done: dict[str, list[dict]] = {}
+    path = Path(results) if results is not None else None
+    if path is not None and path.exists() and path.stat().st_size > 0:
+        old = pd.read_csv(path)
+        for key, grp in old.groupby("point_key", sort=False):
+            done[key] = grp.drop(columns="point_key").to_dict("records")
+    todo = [p for p in points if _point_key(p) not in done]
+    show = (len(points) >= 20) if progress is None else progress
+    bar = None
+    if show:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=len(points), initial=len(points) - len(todo), desc="coupling sweep")
+
+    def finish(key, rows):
+        done[key] = rows
+        if path is not None:
+            frame = pd.DataFrame(rows)
+            frame.insert(0, "point_key", key)
+            header = not path.exists() or path.stat().st_size == 0
+            with open(path, "a") as fh:
+                frame.to_csv(fh, header=header, index=False)
+                fh.flush()
+                os.fsync(fh.fileno())
+        if bar is not None:
+            bar.update(1)
+
+    own_pool = None
+    if executor is None and todo:
+        n_workers = workers if workers is not None else (os.cpu_count() or 1)
+        if n_workers > 1 and len(todo) >= 32:
+            own_pool = executor = ProcessPoolExecutor(n_workers)
+    try:
+        if executor is None:
+            for p in todo:
+                for key, rows in _run_chunk(mdp, basis, [p], target_list, options):
+                    finish(key, rows)
+        else:
+            n_workers = workers or getattr(executor, "_max_workers", None) or 2
+            size = max(1, min(4, math.ceil(len(todo) / (4 * n_workers))))
+            futures = [executor.submit(_run_chunk, mdp, basis, todo[i:i + size], target_list,
+                                       options) for i in range(0, len(todo), size)]
+            for fut in as_completed(futures):
+                for key, rows in fut.result():
+                    finish(key, rows)
+    finally:
+        if own_pool is not None:
+            own_pool.shutdown(cancel_futures=True)
+        if bar is not None:
+            bar.close()
+    if path is not None:
+        # the table is always read back from the file, so a resumed sweep and an
+        # uninterrupted one return identical values
+        table = pd.read_csv(path)
+        keys = {_point_key(p): p["index"] for p in points}
+        table = table[table.point_key.isin(keys)].drop(columns="point_key")
+    else:
+        table = pd.DataFrame([r for p in points for r in done[_point_key(p)]])
+    order = {t: i for i, t in enumerate(pd.unique(table.target))}
+    table = table.assign(_t=table.target.map(order)).sort_values(["point_index", "_t"])
+    front = ["parameter", "value", "temperature", "density", "target"]
+    if "seed" in table:
+        front.insert(0, "seed")
+    rest = [c for c in METRIC_COLUMNS if c in table]
+    table = table[front + rest].reset_index(drop=True)
+    table["singular"] = table["singular"].astype(bool)
+    table["diverges"] = table["diverges"].astype(bool)
+    return table
+
+
+def aggregate_quantiles(df: pd.DataFrame, by: Sequence[str] = ("value", "target"),
+                        columns: Sequence[str] = ("coupling_norm", "error"),
+                        quantiles: Sequence[float] = (0.1, 0.5, 0.9)) -> pd.DataFrame:
+    """Quantiles over seeds (or anything not in ``by``): one row per group and quantile.
+
+    Examples
+    --------
+    >>> df = pd.DataFrame(dict(value=[1, 1, 1], target="classic", error=[1.0, 2.0, 3.0]))
+    >>> aggregate_quantiles(df, columns=["error"], quantiles=[0.5])
+       value   target  quantile  error
+    0      1  classic       0.5    2.0
+    """
+    grouped = df.groupby(list(by), sort=True)[list(columns)]
+    out = grouped.quantile(list(quantiles))
+    out.index = out.index.set_names(list(by) + ["quantile"])
+    return out.reset_index()

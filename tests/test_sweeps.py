@@ -1,0 +1,170 @@
+"""Coupling sweeps: agreement with the solver, limits, resumability, executors."""
+
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import random_mdp
+
+import fourier_sac as fs
+from fourier_sac.analysis.sweeps import aggregate_quantiles, coupling_sweep, point_metrics
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def setup():
+    mdp = fs.garnet(12, 16, rng=1, discount=0.9)
+    basis = fs.FourierBasis(16, cutoff=2, max_frequency=5)
+    return mdp, basis
+
+
+def test_high_temperature_coupling_vanishes_and_targets_agree(setup):
+    mdp, basis = setup
+    df = coupling_sweep(mdp, basis, temperatures=[0.3, 1e3, 1e5], progress=False)
+    hot = df[df.value == 1e5]
+    assert (hot.coupling_norm < 1e-3).all()
+    assert (hot.v_lh_norm < 1e-6).all() and (hot.delta_lh_norm < 1e-6).all()
+    assert abs(hot.error.iloc[0] - hot.error.iloc[1]) < 1e-6
+    # coupling decreases with temperature (entropy) for both targets
+    for _, g in df.groupby("target"):
+        assert np.all(np.diff(g.coupling_norm.to_numpy()) < 0)
+        assert np.all(np.diff(g.entropy.to_numpy()) > 0)
+
+
+def test_sweep_norms_equal_solver_and_dense_blocks(setup):
+    mdp, basis = setup
+    T = 0.4
+    df = coupling_sweep(mdp, basis, temperatures=[T], density=["on-policy", "behaviour"],
+                        progress=False)
+    pi = fs.soft_value_iteration(mdp, T).policy
+    for dname in ("on-policy", "behaviour"):
+        if dname == "on-policy":
+            n = fs.stationary_density(mdp, pi)
+        else:
+            n = fs.stationary_density(mdp, fs.boltzmann_policy(np.log(pi), 4.0))
+        for target in ("classic", "bandlimited"):
+            row = df[(df.density == dname) & (df.target == target)].iloc[0]
+            fp = fs.solve_fixed_point(mdp, pi, basis, T, target, n)
+            assert row.coupling_norm == pytest.approx(np.linalg.norm(fp.coupling, 2), rel=1e-7)
+            blk = fs.projected_blocks(mdp, pi, basis, T, target, n)
+            assert row.v_lh_norm == pytest.approx(np.linalg.norm(blk.block("V", "LH")), rel=1e-9)
+            assert row.u_lh_norm == pytest.approx(np.linalg.norm(blk.block("U", "LH")), rel=1e-9)
+            assert row.delta_lh_norm == pytest.approx(
+                np.linalg.norm(blk.block("Delta", "LH")), rel=1e-9)
+            assert row.mll_condition == pytest.approx(np.linalg.cond(blk.block("M", "LL")),
+                                                      rel=1e-8)
+            assert row.radius == pytest.approx(fp.radius, rel=1e-12)
+            exact = fs.exact_soft_q(mdp, pi, T)
+            err = np.sqrt((n * (fp.q - exact) ** 2).sum() / (n * exact**2).sum())
+            assert row.error == pytest.approx(err, rel=1e-9)
+    # on-policy the classic target is the N-projection: its error is the best achievable
+    on = df[(df.density == "on-policy") & (df.target == "classic")].iloc[0]
+    assert on.error == pytest.approx(on.best_error, rel=1e-6)
+    bl = df[(df.density == "on-policy") & (df.target == "bandlimited")].iloc[0]
+    assert bl.error >= on.best_error * (1 - 1e-9)
+
+
+def test_other_grids_and_densities(setup):
+    mdp, basis = setup
+    pi = fs.soft_value_iteration(mdp, 0.5).policy
+    df = coupling_sweep(mdp, basis, stds=[0.2, 0.5], temperature=0.1, progress=False,
+                        density=["on-policy", "mixed", "replay"])
+    assert set(df.density) == {"on-policy", "mixed", "replay"}
+    assert len(df) == 2 * 3 * 2 and (~df.singular).all()
+    dc = coupling_sweep(mdp, basis, cutoffs=[0, 1, 2, 3], policy=pi, temperature=0.5,
+                        progress=False)
+    # the cutoff moves columns between bands but the classic fixed point is unchanged
+    c = dc[dc.target == "classic"]
+    assert np.allclose(c.error, c.error.iloc[0], rtol=1e-9)
+    ft = coupling_sweep(mdp, basis, filter_taps=[2, 3], policy=pi, temperature=0.5,
+                        progress=False)
+    assert {"sinc K=2", "sinc K=3"} <= set(ft.target)
+    with pytest.raises(ValueError, match="exactly one of temperatures"):
+        coupling_sweep(mdp, basis, temperatures=[1.0], stds=[0.1])
+    with pytest.raises(ValueError, match="density must be one of"):
+        coupling_sweep(mdp, basis, temperatures=[1.0], density="buffer")
+
+
+def test_greedy_policy_is_flagged_singular(setup):
+    mdp, basis = setup
+    df = coupling_sweep(mdp, basis, temperatures=[0.0], progress=False)
+    assert df.singular.all() and df.coupling_norm.isna().all()
+
+
+def test_point_metrics_flags_singular_target():
+    mdp = fs.TabularMDP(np.full((2, 4, 2), 0.5), np.ones((2, 4)), 0.5)
+    basis = fs.FourierBasis(4, 0, 1)
+    pi = fs.uniform_policy(2, 4)
+    rows = point_metrics(mdp, basis, pi, 0.1, ["classic", 2.0 * np.eye(4)], np.ones((2, 4)))
+    assert not rows[0]["singular"] and rows[1]["singular"]
+
+
+def test_seeds_and_quantiles():
+    basis = fs.FourierBasis(8, 1, 3)
+    df = coupling_sweep(lambda seed: random_mdp(5, 8, rng=seed), basis, temperatures=[0.5, 2.0],
+                        seeds=[0, 1, 2], progress=False)
+    assert sorted(df.seed.unique()) == [0, 1, 2]
+    q = aggregate_quantiles(df, columns=["coupling_norm"], quantiles=[0.0, 0.5, 1.0])
+    g = df[(df.value == 0.5) & (df.target == "classic")].coupling_norm
+    row = q[(q.value == 0.5) & (q.target == "classic")]
+    assert np.allclose(row.coupling_norm, [g.min(), g.median(), g.max()])
+
+
+def test_executor_matches_serial(setup, tmp_path):
+    from concurrent.futures import ProcessPoolExecutor
+
+    mdp, basis = setup
+    temps = [0.2, 0.6, 2.0]
+    serial = coupling_sweep(mdp, basis, temperatures=temps, progress=False)
+    with ProcessPoolExecutor(2) as ex:
+        par = coupling_sweep(mdp, basis, temperatures=temps, executor=ex, progress=False)
+    pd.testing.assert_frame_equal(serial, par)
+
+
+def test_dask_local_cluster(setup):
+    distributed = pytest.importorskip("distributed")
+    mdp, basis = setup
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        df = coupling_sweep(mdp, basis, temperatures=[0.5, 1.0], executor=client.get_executor(),
+                            progress=False)
+    ref = coupling_sweep(mdp, basis, temperatures=[0.5, 1.0], progress=False)
+    pd.testing.assert_frame_equal(df, ref)
+
+
+def test_killed_sweep_resumes_to_the_same_table(tmp_path):
+    script = textwrap.dedent(f"""
+        import sys; sys.path.insert(0, {str(ROOT)!r})
+        import fourier_sac as fs
+        from fourier_sac.analysis.sweeps import coupling_sweep
+        mdp = fs.garnet(30, 32, rng=2)
+        basis = fs.FourierBasis(32, 2, 6)
+        coupling_sweep(mdp, basis, temperatures=[0.1 * (i + 1) for i in range(8)],
+                       results=sys.argv[1], progress=False, workers=1)
+    """)
+    part = tmp_path / "part.csv"
+    proc = subprocess.Popen([sys.executable, "-c", script, str(part)])
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if part.exists() and len(part.read_text().splitlines()) >= 5:  # header + 2 points
+            break
+        time.sleep(0.01)
+    proc.kill()
+    proc.wait()
+    lines = len(part.read_text().splitlines())
+    assert 5 <= lines < 1 + 2 * 8, "the sweep was not interrupted mid-way"
+    mdp = fs.garnet(30, 32, rng=2)
+    basis = fs.FourierBasis(32, 2, 6)
+    temps = [0.1 * (i + 1) for i in range(8)]
+    resumed = coupling_sweep(mdp, basis, temperatures=temps, results=part, progress=False)
+    full = coupling_sweep(mdp, basis, temperatures=temps, results=tmp_path / "full.csv",
+                          progress=False)
+    pd.testing.assert_frame_equal(resumed, full)
+    assert len(resumed) == 16
