@@ -10,6 +10,18 @@ ground truth (:mod:`~fourier_sac.bellman`), the target critics and action-axis f
 """
 
 from ._linalg import IllConditionedWarning, SingularSystemError, SolveInfo
+from .analysis import (
+    ConvexSolverError,
+    MSPBEResult,
+    SoftLPResult,
+    SoftPolicyIteration,
+    aggregate_quantiles,
+    coupling_sweep,
+    min_mspbe,
+    point_metrics,
+    soft_optimal_lp,
+    soft_policy_iteration,
+)
 from .basis import FourierBasis, angular_cutoff, cutoff_from_std
 from .bellman import (
     SoftValueIteration,
@@ -84,4 +96,7 @@ __all__ = [
     "FixedPoint", "ProjectedSystem", "projected_system", "solve_fixed_point", "ProjectedBlocks",
     "projected_blocks", "dense_fixed_point", "block_closed_form", "chain_radius",
     "SingularSystemError", "IllConditionedWarning", "SolveInfo",
+    "coupling_sweep", "point_metrics", "aggregate_quantiles",
+    "soft_policy_iteration", "SoftPolicyIteration",
+    "soft_optimal_lp", "SoftLPResult", "min_mspbe", "MSPBEResult", "ConvexSolverError",
 ]

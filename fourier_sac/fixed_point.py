@@ -292,7 +292,7 @@ class ProjectedSystem:
 
     @cached_property
     def _x_low_matrix(self):
-        """``X_L`` as an ``(L*S, S)`` matrix, rows ``(k, s)``: ``sum_a phi[a,k] n_s[a] p(s'|s,a)``."""
+        """``X_L`` as (L*S, S), rows ``(k, s)``: ``sum_a phi[a,k] n_s[a] p(s'|s,a)``."""
         w = self.basis.low.T[:, None, :] * self.n[None, :, :]  # (L, S, A)
         return self.mdp.state_matrix(w)
 

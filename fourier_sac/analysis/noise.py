@@ -1,0 +1,690 @@
+"""Reward-noise sensitivity of the projected fixed points (Appendix C, "Noise in rewards").
+
+The projected fixed point is affine in the reward: ``M(G) omega = Phi^T N (r - discount P_pi
+Omega)`` and the entropy term does not depend on ``r``, so a reward perturbation ``eps``
+(``(S, A)``) moves the fixed point by
+
+    Delta omega = G eps,    G = M(G)^{-1} Phi^T N,
+
+whatever the temperature. For zero-mean noise with covariance ``Sigma`` the expected squared
+error of any linear readout ``E`` of the coefficients is ``tr(E G Sigma G^T E^T)``: exact,
+no sampling needed.
+
+**Noise model.** ``eps`` is Gaussian, independent across states, and correlated along the
+action axis with the stationary Ornstein-Uhlenbeck covariance
+``exp(-|x_a - x_b| / length)`` on the grid coordinates (the wrapped distance on a periodic
+grid), optionally plus ``white * I`` (:func:`ou_covariance`). Over state-actions ``Sigma`` is
+block diagonal with this ``A x A`` block in every state. The paper's claim is that the
+band-limited target keeps such self-correlated noise out of the low-frequency coefficients.
+
+**Gains** (:class:`NoiseGain`), for the covariance as given (per unit noise variance when
+``white = 0``, since the OU block has unit diagonal; gains are linear in ``Sigma``):
+
+* ``omega_low = E sum_s |Delta omega^L_s|^2`` and ``omega_high = E sum_s |Delta omega^H_s|^2``
+  (plain sums over states and coefficients, the ``|.|^2`` of the paper's eqs.
+  errorinwl_bl / errorinwl_classic);
+* ``q = E sum_{s,a} nbar(s, a) Delta q(s, a)^2``, the squared ``N``-norm of the critic
+  error with the density normalised, ``nbar = n / sum(n)``;
+* ``value = E sum_s d(s) Delta v(s)^2`` for the value the actor sees,
+  ``v(s) = E_{a ~ pi}[q(s, a)]``, with ``d(s) = sum_a nbar(s, a)``.
+
+**Structured route** (no ``SA x SA`` matrix). Eliminating ``omega`` as in
+:mod:`fourier_sac.fixed_point` gives, with ``D_s = V_s^{-1} phi^T diag(n_s)``,
+``w_s = n_s * (phi V_s^{-1} m_s)`` and ``R = (I - discount K)^{-1}``::
+
+    Delta omega_s = D_s eps_s + discount D_s P_s v,   v = R z,   z_t = w_t . eps_t,
+
+so for a readout row ``e`` of state ``s`` (``ed = e D_s``, ``B = D P`` from one pass over
+the transitions, ``sigma_t = w_t^T Sigma_t w_t``)::
+
+    E (e . Delta omega_s)^2 = ed Sigma_s ed^T + 2 discount (ed Sigma_s w_s) (ed P_s R e_s)
+                              + discount^2 sum_t sigma_t (ed P_s R e_t)^2.
+
+The quantities ``ed P_s R e_s`` and ``Z[row, t] = sum_s (ed P_s R e_t)^2`` do not depend on
+``Sigma``: they cost ``S`` solves with ``I - discount K`` (one LU, columns of ``R`` in
+chunks) and are reused across covariances, so a sweep over correlation lengths costs one
+such pass per target. The **dense route** forms ``G = M^{-1} Phi^T N`` from
+:func:`~fourier_sac.fixed_point.projected_blocks` (small problems), an independent check.
+"""
+
+from __future__ import annotations
+
+import numbers
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .._batched import cho_solve_t
+from .._linalg import SingularSystemError
+from .._validation import (
+    as_float_array,
+    as_rng,
+    check_int,
+    check_temperature,
+)
+from ..basis import FourierBasis
+from ..bellman import soft_value_iteration
+from ..densities import resolve_density
+from ..fixed_point import ProjectedSystem, projected_blocks, solve_fixed_point
+from ..mdp import GRIDS, TabularMDP, action_grid
+from ..policies import normalized_entropy
+from ..targets import Target
+
+__all__ = [
+    "ou_covariance",
+    "noise_gain",
+    "noise_monte_carlo",
+    "noise_sweep",
+    "noise_temperature_sweep",
+    "NoiseGain",
+    "NoiseMonteCarlo",
+    "GAIN_FIELDS",
+]
+
+#: The four gains, in the order of :class:`NoiseGain`'s fields.
+GAIN_FIELDS = ("omega_low", "omega_high", "q", "value")
+
+# The structured route factorises I - discount K densely up to this many states, then
+# switches to a sparse LU.
+_DENSE_LU_MAX = 4000
+# The dense route forms the SA x SA matrix P_pi; refuse it above this S*A.
+_DENSE_SA_MAX = 5000
+# Elements per chunk of B @ R[:, chunk] (memory ~ 8 bytes each).
+_CHUNK_ELEMENTS = 2**22
+
+
+# ----------------------------------------------------------------------- checks
+def _check_length(length) -> float:
+    if not isinstance(length, numbers.Real) or isinstance(length, bool):
+        raise TypeError(f"length must be a real number, got {type(length).__name__}")
+    length = float(length)
+    if not length > 0:  # also rejects NaN
+        raise ValueError(f"length must be > 0 (a correlation length along the action "
+                         f"axis), got {length}")
+    return length
+
+
+def _check_white(white) -> float:
+    if not isinstance(white, numbers.Real) or isinstance(white, bool):
+        raise TypeError(f"white must be a real number, got {type(white).__name__}")
+    white = float(white)
+    if not (np.isfinite(white) and white >= 0):
+        raise ValueError(f"white must be finite and >= 0 (a white-noise variance), got {white}")
+    return white
+
+
+def _check_covariance(cov, n_states: int, n_actions: int) -> np.ndarray:
+    """Validate an (A, A) or (S, A, A) symmetric positive semi-definite covariance."""
+    C = as_float_array(cov, "covariance", ndim=(2, 3))
+    A = n_actions
+    if C.shape not in ((A, A), (n_states, A, A)):
+        raise ValueError(f"covariance must have shape ({A}, {A}) or ({n_states}, {A}, {A}), "
+                         f"got {C.shape}")
+    asym = float(np.abs(C - np.swapaxes(C, -1, -2)).max())
+    scale = float(np.abs(C).max()) or 1.0
+    if asym > 1e-10 * scale:
+        raise ValueError(f"covariance must be symmetric, got an asymmetry of {asym:.3g}")
+    low = float(np.linalg.eigvalsh(C).min())
+    if low < -1e-10 * scale:
+        raise ValueError(f"covariance must be positive semi-definite, got an eigenvalue "
+                         f"{low:.3g}")
+    return C
+
+
+# ------------------------------------------------------------------ covariance
+def ou_covariance(n_actions: int, length: float, *, grid: str = "periodic",
+                  white: float = 0.0) -> np.ndarray:
+    """Stationary Ornstein-Uhlenbeck covariance along the action grid, plus white noise.
+
+    ``C[a, b] = exp(-d(x_a, x_b) / length) + white * [a == b]`` with ``x`` the coordinates of
+    :func:`~fourier_sac.mdp.action_grid` in ``[-1, 1]`` and ``d`` the distance on the
+    grid's geometry: ``|x_a - x_b|`` on an interval, the wrapped distance
+    ``min(|x_a - x_b|, 2 - |x_a - x_b|)`` on the periodic grid (a circle of length 2), on
+    which the exponential kernel stays positive definite. The OU part has unit variance, so
+    the marginal variance is ``1 + white``. ``length = inf`` gives noise that is constant
+    along the actions; ``length -> 0`` gives white noise.
+
+    The covariance is that of one state; noise is independent across states, so over
+    state-actions it is block diagonal with this block in every state.
+
+    Parameters
+    ----------
+    n_actions : int
+        Grid size ``A``.
+    length : float, > 0
+        Correlation length, in the action units of the grid (``[-1, 1]``).
+    grid : {"periodic", "interval"}
+    white : float, >= 0
+        Variance of added white noise.
+
+    Returns
+    -------
+    (A, A) ndarray
+
+    Raises
+    ------
+    ValueError
+        If ``length <= 0`` or ``white < 0`` (the message names the argument).
+
+    Examples
+    --------
+    >>> ou_covariance(4, 0.5).round(4)
+    array([[1.    , 0.3679, 0.1353, 0.3679],
+           [0.3679, 1.    , 0.3679, 0.1353],
+           [0.1353, 0.3679, 1.    , 0.3679],
+           [0.3679, 0.1353, 0.3679, 1.    ]])
+    >>> ou_covariance(3, 1.0, grid="interval", white=0.5)[0]
+    array([1.5       , 0.51341712, 0.26359714])
+    """
+    A = check_int(n_actions, "n_actions", minimum=1)
+    length = _check_length(length)
+    white = _check_white(white)
+    if grid not in GRIDS:
+        raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
+    x = action_grid(A, grid)
+    d = np.abs(x[:, None] - x[None, :])
+    if grid == "periodic":
+        d = np.minimum(d, 2.0 - d)
+    C = np.exp(-d / length)
+    C[np.diag_indices(A)] += white
+    return C
+
+
+def _noise_covariance(mdp: TabularMDP, length, white, covariance) -> np.ndarray:
+    if covariance is not None:
+        return _check_covariance(covariance, mdp.n_states, mdp.n_actions)
+    return ou_covariance(mdp.n_actions, length, grid=mdp.grid, white=white)
+
+
+# ------------------------------------------------------------------ results
+@dataclass(frozen=True)
+class NoiseGain:
+    """Exact expected squared errors of a fixed point under reward noise.
+
+    Attributes
+    ----------
+    omega_low, omega_high : float
+        ``E sum_s |Delta omega^L_s|^2``, ``E sum_s |Delta omega^H_s|^2``.
+    q : float
+        ``E sum_{s,a} nbar(s, a) Delta q(s, a)^2`` (``nbar`` the normalised density).
+    value : float
+        ``E sum_s d(s) Delta v(s)^2``, ``v(s) = E_{a~pi} q(s, a)``, ``d`` the state
+        marginal of ``nbar``.
+    target : str
+    length : float
+        OU correlation length (NaN when an explicit covariance was given).
+    white : float
+    method : str
+        ``"structured"`` or ``"dense"``.
+    """
+
+    omega_low: float
+    omega_high: float
+    q: float
+    value: float
+    target: str
+    length: float
+    white: float
+    method: str
+
+    def as_dict(self) -> dict:
+        """The four gains by name."""
+        return {f: getattr(self, f) for f in GAIN_FIELDS}
+
+
+@dataclass(frozen=True)
+class NoiseMonteCarlo:
+    """Monte-Carlo estimate of the gains of :class:`NoiseGain` with standard errors.
+
+    Attributes
+    ----------
+    omega_low, omega_high, q, value : float
+        Sample means of the per-draw squared errors (same definitions as NoiseGain).
+    omega_low_se, omega_high_se, q_se, value_se : float
+        Their standard errors (sample std / sqrt(n_samples)).
+    n_samples : int
+    target : str
+    """
+
+    omega_low: float
+    omega_high: float
+    q: float
+    value: float
+    omega_low_se: float
+    omega_high_se: float
+    q_se: float
+    value_se: float
+    n_samples: int
+    target: str
+
+    def zscores(self, gain: NoiseGain) -> dict:
+        """``(estimate - exact) / se`` for each gain."""
+        out = {}
+        for f in GAIN_FIELDS:
+            se = getattr(self, f + "_se")
+            diff = getattr(self, f) - getattr(gain, f)
+            out[f] = diff / se if se > 0 else (0.0 if diff == 0 else np.inf)
+        return out
+
+
+# ---------------------------------------------------------- the linear map
+class _NoiseMap:
+    """The reward-to-coefficient map ``eps -> Delta omega`` of one projected system.
+
+    Readout rows per state (``R_out = 2K + 1``): the ``K`` coefficients (low then high),
+    ``K`` rows ``L_s^T / sqrt(sum n)`` with ``V_s = L_s L_s^T`` (so their squared norm is
+    ``sum_a nbar Delta q^2``), and ``sqrt(d_s) pi_s phi`` (the value).
+    """
+
+    def __init__(self, system: ProjectedSystem):
+        self.system = sys = system
+        mdp, basis = sys.mdp, sys.basis
+        self.mdp = mdp
+        S, A, K = mdp.n_states, mdp.n_actions, basis.n_columns
+        self.shape = (S, A, K)
+        phi, n = basis.matrix, sys.n
+        self.phi, self.n, self.gamma = phi, n, mdp.discount
+        total = float(n.sum())
+        self.nbar = n / total
+        self.d = self.nbar.sum(axis=1)
+        pi = sys.policy
+        self.mu = pi @ phi  # (S, K): v(s) = mu_s . omega_s
+        self.w = n * (sys.gram_solved @ phi.T)  # (S, A)
+        self._lu = None
+
+    # ---------------------------------------------------------------- solves
+    def _factor(self):
+        """Factorise ``I - discount K`` once (dense LU when small, sparse LU otherwise)."""
+        if self._lu is None:
+            A = self.system.system_matrix()
+            S = A.shape[0]
+            if not sp.issparse(A) or S <= _DENSE_LU_MAX:
+                Ad = A.toarray() if sp.issparse(A) else np.asarray(A)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error", sla.LinAlgWarning)
+                    try:
+                        lu = sla.lu_factor(Ad)
+                    except (sla.LinAlgWarning, ValueError) as exc:
+                        raise SingularSystemError(
+                            f"I - discount * K is singular: {exc}") from exc
+                self._lu = ("dense", lu)
+            else:
+                try:
+                    self._lu = ("sparse", spla.splu(sp.csc_matrix(A)))
+                except RuntimeError as exc:
+                    raise SingularSystemError(f"I - discount * K is singular: {exc}") from exc
+        return self._lu
+
+    def _solve(self, rhs: np.ndarray) -> np.ndarray:
+        kind, lu = self._factor()
+        return sla.lu_solve(lu, rhs) if kind == "dense" else lu.solve(rhs)
+
+    # -------------------------------------------------------------- the map
+    def apply(self, eps: np.ndarray) -> np.ndarray:
+        """``Delta omega`` for reward perturbations ``eps`` (m, S, A) -> (m, S, K)."""
+        sys, phi, n, gamma = self.system, self.phi, self.n, self.gamma
+        c = np.einsum("msa,ak->msk", n[None] * eps, phi)
+        b = np.einsum("sk,msk->sm", sys.gram_solved, c)
+        v = self._solve(b)  # (S, m)
+        Ev = self.mdp.expect_next(v)  # (S, A, m)
+        rhs = c + gamma * np.einsum("sam,ak->msk", n[..., None] * Ev, phi)
+        x = cho_solve_t(sys.chol_t, np.ascontiguousarray(np.transpose(rhs, (2, 1, 0))))
+        return np.transpose(x, (2, 1, 0))
+
+    def errors(self, domega: np.ndarray) -> np.ndarray:
+        """Per-draw squared errors (m, 4) of ``Delta omega`` (m, S, K), GAIN_FIELDS order."""
+        L = self.system.basis.n_low
+        dq = domega @ self.phi.T  # (m, S, A)
+        dv = np.einsum("sk,msk->ms", self.mu, domega)
+        return np.stack([(domega[..., :L] ** 2).sum(axis=(1, 2)),
+                         (domega[..., L:] ** 2).sum(axis=(1, 2)),
+                         (self.nbar * dq**2).sum(axis=(1, 2)),
+                         (self.d * dv**2).sum(axis=1)], axis=1)
+
+    # ---------------------------------------------------------- exact gains
+    def _readouts(self) -> np.ndarray:
+        """``ed = E_s D_s`` for all readout rows, (S, R_out, A)."""
+        sys, phi, n = self.system, self.phi, self.n
+        S, A, K = self.shape
+        chol = sys.chol_t  # (K, K, S), V_s = L_s L_s^T
+        rhs = phi.T[:, None, :] * n[None, :, :]  # (K, S, A): phi^T diag(n_s)
+        # forward substitution: Y = L_s^{-1} phi^T diag(n_s); then D_s = L_s^{-T} Y
+        Y = np.empty_like(rhs)
+        for i in range(K):
+            Y[i] = (rhs[i] - np.einsum("js,jsa->sa", chol[i, :i], Y[:i])) / chol[i, i][:, None]
+        D = np.empty_like(rhs)
+        for i in range(K - 1, -1, -1):
+            D[i] = (Y[i] - np.einsum("js,jsa->sa", chol[i + 1:, i], D[i + 1:])) \
+                / chol[i, i][:, None]
+        D = np.transpose(D, (1, 0, 2))  # (S, K, A)
+        Yq = np.transpose(Y, (1, 0, 2)) / np.sqrt(n.sum())  # L_s^T D_s = L_s^{-1} phi^T N_s
+        val = np.sqrt(self.d)[:, None, None] * np.einsum("sk,ska->sa", self.mu, D)[:, None, :]
+        return np.concatenate([D, Yq, val], axis=1)
+
+    def prepare(self) -> None:
+        """Compute the covariance-independent pieces ``ed``, ``y`` and ``Z`` (S solves)."""
+        if hasattr(self, "ed"):
+            return
+        S, A, K = self.shape
+        ed = self._readouts()
+        R_out = ed.shape[1]
+        # B[(r, s), t] = sum_a ed[s, r, a] p(t | s, a), stacked r-major: (R_out * S, S)
+        B = self.mdp.state_matrix(np.transpose(ed, (1, 0, 2)))
+        y = np.empty((R_out, S))
+        Z = np.empty((R_out, S))
+        chunk = max(1, min(S, _CHUNK_ELEMENTS // (R_out * S)))
+        for lo in range(0, S, chunk):
+            hi = min(S, lo + chunk)
+            E = np.zeros((S, hi - lo))
+            E[np.arange(lo, hi), np.arange(hi - lo)] = 1.0
+            Rc = self._solve(E)  # columns lo..hi of (I - discount K)^{-1}
+            BR = np.asarray(B @ Rc).reshape(R_out, S, hi - lo)
+            Z[:, lo:hi] = (BR**2).sum(axis=1)
+            y[:, lo:hi] = BR[:, np.arange(lo, hi), np.arange(hi - lo)]
+        self.ed, self.y, self.Z = ed, y, Z
+
+    def gains(self, cov: np.ndarray) -> np.ndarray:
+        """The four exact gains for an (A, A) or (S, A, A) covariance, GAIN_FIELDS order."""
+        self.prepare()
+        ed, w, gamma = self.ed, self.w, self.gamma
+        K = self.shape[2]
+        L = self.system.basis.n_low
+        if cov.ndim == 2:
+            edS = ed @ cov  # (S, R, A)
+            Sw = w @ cov  # (S, A)
+        else:
+            edS = np.einsum("sra,sab->srb", ed, cov)
+            Sw = np.einsum("sab,sb->sa", cov, w)
+        local = (edS * ed).sum(axis=2)  # (S, R)
+        X = np.einsum("sra,sa->sr", ed, Sw)  # (S, R): ed Sigma_s w_s
+        sigma = (w * Sw).sum(axis=1)  # (S,): Var z_s
+        rows = local.sum(axis=0) + 2 * gamma * (X * self.y.T).sum(axis=0) \
+            + gamma**2 * (self.Z @ sigma)
+        return np.array([rows[:L].sum(), rows[L:K].sum(), rows[K:2 * K].sum(), rows[2 * K]])
+
+
+def _dense_gains(mdp, policy, basis: FourierBasis, target, density, cov) -> np.ndarray:
+    """The gains from ``G = M^{-1} Phi^T N`` formed densely (paper ordering)."""
+    S, A = mdp.n_states, mdp.n_actions
+    if S * A > _DENSE_SA_MAX:
+        raise ValueError(f"the dense route forms SA x SA matrices; S*A = {S * A} exceeds "
+                         f"{_DENSE_SA_MAX}, use method='structured'")
+    blk = projected_blocks(mdp, policy, basis, 0.0, target, density)
+    n = resolve_density(mdp, policy, density)
+    eye = np.eye(S)
+    Phi = np.hstack([np.kron(eye, basis.low), np.kron(eye, basis.high)])  # band-major cols
+    G = np.linalg.solve(blk.M, Phi.T * n.ravel()[None, :])  # (SK, SA)
+    G3 = G.reshape(-1, S, A)
+    GS = (G3 @ cov if cov.ndim == 2 else np.einsum("isa,sab->isb", G3, cov)).reshape(G.shape)
+    C = GS @ G.T  # Cov(Delta omega), band-major
+    cut = S * basis.n_low
+    nbar = (n / n.sum()).ravel()
+    Cq = Phi @ C @ Phi.T  # Cov(Delta q), state-major
+    Pi = np.zeros((S, S * A))
+    Pi[np.repeat(np.arange(S), A), np.arange(S * A)] = policy.ravel()
+    d = nbar.reshape(S, A).sum(axis=1)
+    Cv = Pi @ Cq @ Pi.T
+    return np.array([np.trace(C[:cut, :cut]), np.trace(C[cut:, cut:]),
+                     float(nbar @ np.diag(Cq)), float(d @ np.diag(Cv))])
+
+
+def _noise_map(mdp, policy, basis, temperature, target, density) -> _NoiseMap:
+    # solve_fixed_point validates everything and raises SingularSystemError when the
+    # target has no unique fixed point, in which case no gain exists either.
+    fp = solve_fixed_point(mdp, policy, basis, temperature, target, density)
+    return _NoiseMap(fp.system)
+
+
+# ----------------------------------------------------------------- public API
+def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperature: float,
+               target="classic", length: float = 0.2, density=None, *, white: float = 0.0,
+               covariance=None, method: str = "structured") -> NoiseGain:
+    """Exact expected squared errors of the fixed point under action-correlated reward noise.
+
+    ``E |R Delta omega|^2 = tr(R G Sigma G^T R^T)`` with ``G = M(G)^{-1} Phi^T N`` for the
+    readouts ``R`` of the four gains (see :class:`NoiseGain` and the module notes). The noise
+    is independent across states with the :func:`ou_covariance` block along the actions.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+    policy : (S, A) ndarray
+    basis : FourierBasis
+    temperature : float, >= 0
+        Validated; the gains do not depend on it (the entropy term does not involve ``r``),
+        only on the policy.
+    target : "classic", "bandlimited", filter array or Target
+    length : float, > 0
+        OU correlation length along the action axis (``mdp.grid`` geometry).
+    density : None, "on-policy", "discounted" or (S, A) ndarray
+    white : float, >= 0
+        Added white-noise variance.
+    covariance : (A, A) or (S, A, A) ndarray, optional
+        An explicit per-state noise covariance (symmetric PSD) replacing the OU one;
+        ``length`` and ``white`` are then ignored.
+    method : {"structured", "dense"}
+        ``"structured"``: ``S`` solves with ``I - discount K``, no ``SA x SA`` matrix;
+        ``"dense"``: ``G`` formed from :func:`~fourier_sac.fixed_point.projected_blocks`
+        (``S*A <= 5000``).
+
+    Returns
+    -------
+    NoiseGain
+
+    Raises
+    ------
+    ValueError
+        Bad ``length``, ``white`` or ``covariance`` (the message names the argument).
+    SingularSystemError
+        If the target has no unique fixed point.
+
+    Examples
+    --------
+    >>> from fourier_sac import garnet, FourierBasis, uniform_policy
+    >>> mdp, basis = garnet(5, 8, rng=0), FourierBasis(8, 1, 3)
+    >>> g = noise_gain(mdp, uniform_policy(5, 8), basis, 0.5, length=0.2)
+    >>> d = noise_gain(mdp, uniform_policy(5, 8), basis, 0.5, length=0.2, method="dense")
+    >>> bool(np.allclose(list(g.as_dict().values()), list(d.as_dict().values())))
+    True
+    >>> g.omega_low > 0
+    True
+    """
+    if method not in ("structured", "dense"):
+        raise ValueError(f"method must be 'structured' or 'dense', got {method!r}")
+    if covariance is None:
+        length = _check_length(length)
+        white = _check_white(white)
+    else:
+        length, white = float("nan"), 0.0
+    temperature = check_temperature(temperature)
+    nm = _noise_map(mdp, policy, basis, temperature, target, density)
+    cov = _noise_covariance(mdp, length, white, covariance)
+    if method == "structured":
+        g = nm.gains(cov)
+    else:
+        g = _dense_gains(mdp, nm.system.policy, basis, nm.system.target, density, cov)
+    return NoiseGain(*(float(v) for v in g), nm.system.target.name, length, white, method)
+
+
+def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
+                      temperature: float, target="classic", length: float = 0.2,
+                      density=None, *, white: float = 0.0, covariance=None,
+                      n_samples: int = 1000, rng=None,
+                      batch: int = 256) -> NoiseMonteCarlo:
+    """Monte-Carlo estimate of :func:`noise_gain`: sample ``eps``, apply the linear map.
+
+    Draws ``eps ~ N(0, Sigma)`` independently per state (the same covariance as
+    :func:`noise_gain`), maps each draw to ``Delta omega = G eps`` through the ``S x S``
+    elimination (one LU of ``I - discount K`` shared by all draws, ``batch`` draws at a
+    time), and averages the squared errors.
+
+    Parameters
+    ----------
+    mdp, policy, basis, temperature, target, length, density, white, covariance
+        As in :func:`noise_gain`.
+    n_samples : int, >= 2
+    rng : int, numpy.random.Generator or None
+    batch : int
+        Draws mapped at once.
+
+    Returns
+    -------
+    NoiseMonteCarlo
+
+    Examples
+    --------
+    >>> from fourier_sac import garnet, FourierBasis, uniform_policy
+    >>> mdp, basis = garnet(5, 8, rng=0), FourierBasis(8, 1, 3)
+    >>> pi = uniform_policy(5, 8)
+    >>> mc = noise_monte_carlo(mdp, pi, basis, 0.5, n_samples=2000, rng=0)
+    >>> z = mc.zscores(noise_gain(mdp, pi, basis, 0.5))
+    >>> bool(max(abs(v) for v in z.values()) < 4)
+    True
+    """
+    n_samples = check_int(n_samples, "n_samples", minimum=2)
+    batch = check_int(batch, "batch", minimum=1)
+    if covariance is None:
+        length = _check_length(length)
+        white = _check_white(white)
+    temperature = check_temperature(temperature)
+    rng = as_rng(rng)
+    nm = _noise_map(mdp, policy, basis, temperature, target, density)
+    cov = _noise_covariance(mdp, length, white, covariance)
+    # A symmetric square root is well defined for semi-definite blocks (Cholesky is not).
+    lam, U = np.linalg.eigh(cov)
+    root = U * np.sqrt(np.clip(lam, 0.0, None))[..., None, :]  # cov = root root^T
+    S, A = mdp.n_states, mdp.n_actions
+    errs = []
+    for lo in range(0, n_samples, batch):
+        m = min(batch, n_samples - lo)
+        z = rng.standard_normal((m, S, A))
+        eps = z @ np.swapaxes(root, -1, -2) if root.ndim == 2 else np.einsum(
+            "sab,msb->msa", root, z)
+        errs.append(nm.errors(nm.apply(eps)))
+    e = np.concatenate(errs, axis=0)
+    mean = e.mean(axis=0)
+    se = e.std(axis=0, ddof=1) / np.sqrt(n_samples)
+    return NoiseMonteCarlo(*(float(v) for v in mean), *(float(v) for v in se), n_samples,
+                           nm.system.target.name)
+
+
+def _parse_targets(targets, mdp) -> list[Target]:
+    if isinstance(targets, (str, Target, np.ndarray)):
+        targets = [targets]
+    out = [Target.parse(t, mdp.n_states, mdp.n_actions) for t in targets]
+    if not out:
+        raise ValueError("targets must name at least one target, got an empty sequence")
+    return out
+
+
+def _check_lengths(lengths) -> list[float]:
+    vals = np.atleast_1d(np.asarray(lengths, dtype=float))
+    if vals.ndim != 1 or vals.size == 0:
+        raise ValueError(f"lengths must be a non-empty sequence of numbers, got {lengths!r}")
+    return [_check_length(float(v)) for v in vals]
+
+
+def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperature: float,
+                targets=("classic", "bandlimited"), lengths=(0.05, 0.1, 0.2, 0.5, 1.0),
+                density=None, *, white: float = 0.0) -> pd.DataFrame:
+    """Noise gains over OU correlation lengths, for each target.
+
+    The covariance-independent part of the structured route is computed once per target,
+    so each extra length costs only ``O(S R A^2)``.
+
+    Parameters
+    ----------
+    mdp, policy, basis, temperature, density, white
+        As in :func:`noise_gain`.
+    targets : sequence of target specs
+    lengths : sequence of float, each > 0
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (length, target): ``length``, ``target``, ``white``, ``gain_low``,
+        ``gain_high``, ``gain_q``, ``gain_value``.
+
+    Examples
+    --------
+    >>> from fourier_sac import garnet, FourierBasis, uniform_policy
+    >>> mdp, basis = garnet(5, 8, rng=0), FourierBasis(8, 1, 3)
+    >>> df = noise_sweep(mdp, uniform_policy(5, 8), basis, 0.5, lengths=[0.1, 1.0])
+    >>> df[["length", "target"]].values.tolist()
+    [[0.1, 'classic'], [0.1, 'bandlimited'], [1.0, 'classic'], [1.0, 'bandlimited']]
+    """
+    lens = _check_lengths(lengths)
+    white = _check_white(white)
+    temperature = check_temperature(temperature)
+    tgts = _parse_targets(targets, mdp)
+    maps = [_noise_map(mdp, policy, basis, temperature, t, density) for t in tgts]
+    rows = []
+    for length in lens:
+        cov = ou_covariance(mdp.n_actions, length, grid=mdp.grid, white=white)
+        for tgt, nm in zip(tgts, maps, strict=True):
+            rows.append((length, tgt.name, white, *nm.gains(cov)))
+    return pd.DataFrame(rows, columns=["length", "target", "white", "gain_low", "gain_high",
+                                       "gain_q", "gain_value"])
+
+
+def noise_temperature_sweep(mdp: TabularMDP, basis: FourierBasis, temperatures,
+                            targets=("classic", "bandlimited"), length: float = 0.2,
+                            density=None, *, white: float = 0.0) -> pd.DataFrame:
+    """Noise gains of the soft-optimal Boltzmann policy over temperatures.
+
+    At each temperature ``T`` the policy is ``soft_value_iteration(mdp, T).policy``
+    (the Boltzmann policy of ``Q*_T``), evaluated at ``T`` under ``density``
+    (default: that policy's on-policy density).
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+    basis : FourierBasis
+    temperatures : sequence of float, each >= 0
+    targets, length, density, white
+        As in :func:`noise_sweep`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (temperature, target): ``temperature``, ``target``, ``length``,
+        ``white``, ``entropy`` (mean ``H / log A`` of the policy), ``gain_low``,
+        ``gain_high``, ``gain_q``, ``gain_value`` and ``singular`` (True, with NaN gains,
+        where the target has no unique fixed point, e.g. a near-greedy policy whose
+        on-policy density leaves Gram blocks singular).
+
+    Examples
+    --------
+    >>> from fourier_sac import garnet, FourierBasis
+    >>> mdp, basis = garnet(5, 8, rng=0), FourierBasis(8, 1, 3)
+    >>> df = noise_temperature_sweep(mdp, basis, [0.5, 5.0])
+    >>> df.shape, bool(df.entropy.iloc[2] > df.entropy.iloc[0])
+    ((4, 10), True)
+    """
+    temps = [check_temperature(float(t)) for t in np.atleast_1d(temperatures)]
+    if not temps:
+        raise ValueError("temperatures must be a non-empty sequence")
+    length = _check_length(length)
+    white = _check_white(white)
+    tgts = _parse_targets(targets, mdp)
+    cov = ou_covariance(mdp.n_actions, length, grid=mdp.grid, white=white)
+    rows = []
+    for T in temps:
+        pi = soft_value_iteration(mdp, T).policy
+        ent = float(normalized_entropy(pi).mean())
+        for tgt in tgts:
+            try:
+                g = _noise_map(mdp, pi, basis, T, tgt, density).gains(cov)
+                singular = False
+            except SingularSystemError:
+                g, singular = np.full(4, np.nan), True
+            rows.append((T, tgt.name, length, white, ent, *g, singular))
+    return pd.DataFrame(rows, columns=["temperature", "target", "length", "white", "entropy",
+                                       "gain_low", "gain_high", "gain_q", "gain_value",
+                                       "singular"])
+
