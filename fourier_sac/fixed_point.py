@@ -224,18 +224,20 @@ class ProjectedSystem:
 
     # ------------------------------------------------------- block operators
     def _x_low(self, u: np.ndarray) -> np.ndarray:
-        """``X_L u``: ``phi_L^T (n_s * E[u](s, .))`` for ``u`` (S,) or (S, m) -> (S, L[, m])."""
-        Eu = self.mdp.expect_next(u)
-        nE = self.n[..., None] * Eu if Eu.ndim == 3 else self.n * Eu
-        return np.einsum("ak,sa...->sk...", self.basis.low, nE)
+        """``X_L u = phi_L^T (n_s * E[u](s, .))`` for ``u`` (S,) or (S, m) -> (S, L[, m]).
+
+        Uses the cached ``(L*S, S)`` matrix ``X_L`` (one L-fold pass over the transitions,
+        then every product costs only its nonzeros).
+        """
+        S, L = self.n_states, self.n_low
+        out = np.asarray(self._x_low_matrix @ u).reshape((L, S) + u.shape[1:])
+        return np.moveaxis(out, 0, 1)
 
     def _x_low_t(self, z: np.ndarray) -> np.ndarray:
         """``X_L^T z`` for ``z`` (S, L[, m]) -> (S[, m])."""
-        g = np.einsum("ak,sk...->sa...", self.basis.low, z)
-        g = self.n[..., None] * g if g.ndim == 3 else self.n * g
-        S, A = self.n.shape
-        flat = g.reshape((S * A,) + g.shape[2:])
-        return np.asarray(self.mdp.flat_transitions.T @ flat)
+        S, L = self.n_states, self.n_low
+        flat = np.moveaxis(z, 1, 0).reshape((L * S,) + z.shape[2:])
+        return np.asarray(self._x_low_matrix.T @ flat)
 
     def apply_mll_inv(self, y: np.ndarray) -> np.ndarray:
         """``M_LL^{-1} y`` for ``y`` (S, L[, m]) by Woodbury through the ``S x S`` system."""
@@ -491,7 +493,7 @@ class FixedPoint:
         if S * H <= 600:
             return float(np.linalg.norm(self.coupling, 2))
         s = spla.svds(self.coupling_operator, k=1, return_singular_vectors=False,
-                      tol=1e-8, random_state=0)
+                      tol=1e-7, random_state=0)
         return float(s[0])
 
     @cached_property

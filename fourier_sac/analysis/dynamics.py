@@ -309,8 +309,8 @@ def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperatu
     -------
     pandas.DataFrame
         One row per eigenvalue: ``target``, ``block`` (``"full"``, ``"low"``, ``"schur"``),
-        ``index`` (ascending real part), ``eigenvalue`` (complex), ``real``, ``imag``,
-        ``modulus``, ``factor`` ``|1 - eta lambda|``, ``step_size``, and per (target,
+        ``index`` (ascending real part), ``real`` and ``imag`` (the eigenvalue
+        ``lambda``; kept real so the table groups and aggregates), ``modulus``, ``factor`` ``|1 - eta lambda|``, ``step_size``, and per (target,
         block) ``contraction`` (the largest ``factor``) and ``stable``
         (``contraction < 1``). ``df.groupby(["target", "block"]).first()`` is the summary.
 
@@ -346,7 +346,7 @@ def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperatu
             factor = np.abs(1.0 - eta * lam)
             frames.append(pd.DataFrame({
                 "target": tgt.name, "block": name, "index": np.arange(lam.size),
-                "eigenvalue": lam, "real": lam.real, "imag": lam.imag,
+                "real": lam.real, "imag": lam.imag,
                 "modulus": np.abs(lam), "factor": factor, "step_size": eta,
                 "contraction": factor.max(), "stable": bool(factor.max() < 1.0),
             }))
@@ -460,7 +460,7 @@ def sampled_td(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
     Examples
     --------
     >>> from fourier_sac import garnet, FourierBasis, uniform_policy
-    >>> mdp, basis = garnet(4, 6, rng=0), FourierBasis(6, 1, 2)
+    >>> mdp, basis = garnet(4, 6, 3, rng=0), FourierBasis(6, 1, 2)
     >>> res = sampled_td(mdp, uniform_policy(4, 6), basis, 0.5, n_steps=400, rng=0)
     >>> res.omega.shape, res.n_samples
     ((4, 5), 12800)

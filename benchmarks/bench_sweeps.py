@@ -1,0 +1,54 @@
+"""Benchmark of the coupling sweep (issue: analyses, "Performance").
+
+    OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 python benchmarks/bench_sweeps.py
+
+A temperature sweep of 100 points on ``S = 200``, ``A = 64``, 17 basis columns, both
+targets, the soft-optimal Boltzmann policy at each temperature, with 1 and 2 worker
+processes; then the time per point as ``S`` grows to 10 000 (sparse transitions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+import fourier_sac as fs
+
+
+def timed_sweep(mdp, basis, temps, workers):
+    t0 = time.perf_counter()
+    df = fs.coupling_sweep(mdp, basis, temperatures=temps, workers=workers, progress=False)
+    return time.perf_counter() - t0, df
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=int, default=100)
+    ap.add_argument("--sizes", type=int, nargs="*", default=[200, 1000, 3000, 10_000])
+    args = ap.parse_args(argv)
+    mdp = fs.garnet(200, 64, 5, discount=0.9, rng=0)
+    basis = fs.FourierBasis(64, cutoff=2, max_frequency=8)
+    temps = np.geomspace(0.03, 30.0, args.points)
+    report = {"S200": {}}
+    for workers in (1, 2):
+        t, df = timed_sweep(mdp, basis, temps, workers)
+        report["S200"][f"workers_{workers}_s"] = t
+        report["S200"]["rows"] = len(df)
+        report["S200"]["singular_rows"] = int(df.singular.sum())
+    report["S200"]["speedup_2_workers"] = (report["S200"]["workers_1_s"]
+                                           / report["S200"]["workers_2_s"])
+    report["scaling"] = {}
+    for S in args.sizes:
+        m = fs.garnet(S, 64, 5, discount=0.9, rng=0, sparse=S > 500)
+        few = np.geomspace(0.1, 10.0, 4)
+        t, _ = timed_sweep(m, basis, few, 1)
+        report["scaling"][S] = dict(seconds_per_point=t / len(few))
+    print(json.dumps(report, indent=2))
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,255 @@
+"""Reward-noise gains: exact structured route vs dense route, Monte Carlo and ground truth."""
+
+import numpy as np
+import pytest
+
+import fourier_sac as fs
+from fourier_sac.analysis.noise import (
+    GAIN_FIELDS,
+    NoiseGain,
+    _noise_map,
+    noise_gain,
+    noise_monte_carlo,
+    noise_sweep,
+    noise_temperature_sweep,
+    ou_covariance,
+)
+
+
+def _vals(g: NoiseGain) -> np.ndarray:
+    return np.array([getattr(g, f) for f in GAIN_FIELDS])
+
+
+@pytest.fixture(scope="module")
+def problem():
+    mdp = fs.garnet(7, 10, rng=2)
+    basis = fs.FourierBasis(10, 1, 3)
+    pi = fs.boltzmann_policy(np.random.default_rng(2).standard_normal((7, 10)), 0.7)
+    return mdp, basis, pi
+
+
+TARGETS = ["classic", "bandlimited", fs.gaussian_kernel_filter(10, 0.15)]
+
+
+# ------------------------------------------------------------ ou_covariance
+def test_ou_covariance_structure():
+    A = 12
+    C = ou_covariance(A, 0.3)
+    x = fs.action_grid(A, "periodic")
+    assert C[0, 1] == pytest.approx(np.exp(-(x[1] - x[0]) / 0.3))
+    # wrapped distance: the grid's ends are neighbours on the circle
+    assert C[0, A - 1] == pytest.approx(C[0, 1])
+    np.testing.assert_allclose(C, np.roll(np.roll(C, 1, 0), 1, 1))  # circulant
+    np.testing.assert_allclose(np.diag(C), 1.0)
+    assert np.linalg.eigvalsh(C).min() > 0
+    Ci = ou_covariance(A, 0.3, grid="interval", white=0.25)
+    xi = fs.action_grid(A, "interval")
+    assert Ci[0, A - 1] == pytest.approx(np.exp(-(xi[-1] - xi[0]) / 0.3))
+    np.testing.assert_allclose(np.diag(Ci), 1.25)
+    np.testing.assert_allclose(ou_covariance(A, np.inf), np.ones((A, A)))
+    for grid in ("periodic", "interval"):
+        for length in (0.01, 0.5, 5.0):
+            assert np.linalg.eigvalsh(ou_covariance(64, length, grid=grid)).min() > -1e-12
+
+
+@pytest.mark.parametrize("length", [0.0, -0.2, float("nan")])
+def test_bad_length_raises(problem, length):
+    mdp, basis, pi = problem
+    with pytest.raises(ValueError, match="length"):
+        ou_covariance(8, length)
+    with pytest.raises(ValueError, match="length"):
+        noise_gain(mdp, pi, basis, 0.5, length=length)
+    with pytest.raises(ValueError, match="length"):
+        noise_sweep(mdp, pi, basis, 0.5, lengths=[0.1, length])
+    with pytest.raises(ValueError, match="length"):
+        noise_monte_carlo(mdp, pi, basis, 0.5, length=length, n_samples=10)
+
+
+@pytest.mark.parametrize("white", [-0.1, float("inf")])
+def test_bad_white_raises(problem, white):
+    mdp, basis, pi = problem
+    with pytest.raises(ValueError, match="white"):
+        ou_covariance(8, 0.2, white=white)
+    with pytest.raises(ValueError, match="white"):
+        noise_gain(mdp, pi, basis, 0.5, white=white)
+    with pytest.raises(ValueError, match="white"):
+        noise_temperature_sweep(mdp, basis, [1.0], white=white)
+
+
+def test_bad_covariance_raises(problem):
+    mdp, basis, pi = problem
+    A = mdp.n_actions
+    with pytest.raises(ValueError, match="covariance"):
+        noise_gain(mdp, pi, basis, 0.5, covariance=np.eye(A + 1))
+    asym = np.eye(A)
+    asym[0, 1] = 0.5
+    with pytest.raises(ValueError, match="covariance"):
+        noise_gain(mdp, pi, basis, 0.5, covariance=asym)
+    with pytest.raises(ValueError, match="covariance"):
+        noise_gain(mdp, pi, basis, 0.5, covariance=-np.eye(A))
+    with pytest.raises(ValueError, match="method"):
+        noise_gain(mdp, pi, basis, 0.5, method="hutchinson")
+
+
+# ---------------------------------------------------------------- the map
+def test_linear_map_is_the_fixed_point_response(problem):
+    """Delta omega from the S x S elimination equals re-solving with perturbed rewards."""
+    mdp, basis, pi = problem
+    eps = np.random.default_rng(0).standard_normal((3, mdp.n_states, mdp.n_actions))
+    for target in TARGETS:
+        nm = _noise_map(mdp, pi, basis, 0.4, target, None)
+        d = nm.apply(eps)
+        base = fs.solve_fixed_point(mdp, pi, basis, 0.4, target)
+        for i in range(3):
+            pert = fs.TabularMDP(mdp.transitions, mdp.rewards + eps[i], mdp.discount)
+            moved = fs.solve_fixed_point(pert, pi, basis, 0.4, target)
+            np.testing.assert_allclose(moved.omega - base.omega, d[i], atol=1e-11)
+
+
+# --------------------------------------------------------- exact vs dense
+@pytest.mark.parametrize("target", TARGETS, ids=["classic", "bandlimited", "filtered"])
+@pytest.mark.parametrize("density", ["on-policy", "behaviour"])
+def test_structured_equals_dense(problem, target, density):
+    mdp, basis, pi = problem
+    dens = None
+    if density == "behaviour":  # off-policy: a broader behaviour policy's density
+        dens = fs.behaviour_density(mdp, fs.mix_policy(pi, 0.5))
+    for kw in (dict(length=0.2), dict(length=1.5, white=0.3)):
+        g = noise_gain(mdp, pi, basis, 0.5, target, density=dens, **kw)
+        d = noise_gain(mdp, pi, basis, 0.5, target, density=dens, method="dense", **kw)
+        np.testing.assert_allclose(_vals(g), _vals(d), rtol=1e-10, atol=0)
+        assert g.method == "structured" and d.method == "dense"
+
+
+def test_structured_on_sparse_mdp_equals_dense():
+    mdp = fs.garnet(30, 8, 4, rng=5, sparse=True)
+    basis = fs.FourierBasis(8, 1, 3)
+    pi = fs.boltzmann_policy(np.random.default_rng(5).standard_normal((30, 8)), 1.0)
+    for target in ("classic", "bandlimited"):
+        g = noise_gain(mdp, pi, basis, 0.5, target, length=0.3)
+        d = noise_gain(mdp.to_dense(), pi, basis, 0.5, target, length=0.3, method="dense")
+        np.testing.assert_allclose(_vals(g), _vals(d), rtol=1e-10, atol=0)
+
+
+def test_per_state_covariance_and_linearity(problem):
+    mdp, basis, pi = problem
+    S, A = mdp.n_states, mdp.n_actions
+    zero = noise_gain(mdp, pi, basis, 0.5, covariance=np.zeros((A, A)))
+    assert _vals(zero).tolist() == [0.0, 0.0, 0.0, 0.0]
+    C1 = ou_covariance(A, 0.1)
+    C2 = ou_covariance(A, 0.8, white=0.2)
+    g1 = _vals(noise_gain(mdp, pi, basis, 0.5, covariance=C1))
+    g2 = _vals(noise_gain(mdp, pi, basis, 0.5, covariance=C2))
+    g12 = _vals(noise_gain(mdp, pi, basis, 0.5, covariance=2 * C1 + 3 * C2))
+    np.testing.assert_allclose(g12, 2 * g1 + 3 * g2, rtol=1e-12)
+    np.testing.assert_allclose(_vals(noise_gain(mdp, pi, basis, 0.5, length=0.1)), g1,
+                               rtol=1e-12)
+    # per-state covariances: noise only in state 3 plus the dense route agrees
+    scale = np.zeros(S)
+    scale[3] = 1.0
+    Cs = scale[:, None, None] * C1[None]
+    gs = noise_gain(mdp, pi, basis, 0.5, covariance=Cs)
+    ds = noise_gain(mdp, pi, basis, 0.5, covariance=Cs, method="dense")
+    np.testing.assert_allclose(_vals(gs), _vals(ds), rtol=1e-10)
+    # independent states: the gains add over states
+    total = sum(_vals(noise_gain(mdp, pi, basis, 0.5,
+                                 covariance=np.eye(S)[s][:, None, None] * C1[None]))
+                for s in range(S))
+    np.testing.assert_allclose(total, g1, rtol=1e-10)
+
+
+def test_gains_do_not_depend_on_temperature(problem):
+    mdp, basis, pi = problem
+    a = noise_gain(mdp, pi, basis, 0.0, "bandlimited")
+    b = noise_gain(mdp, pi, basis, 3.0, "bandlimited")
+    np.testing.assert_allclose(_vals(a), _vals(b), rtol=1e-12)
+
+
+# ---------------------------------------------------------- ground truth
+def test_complete_basis_on_policy_equals_exact_soft_q_perturbation(problem):
+    """Complete basis, on-policy: the classic fixed point is the soft Q itself, so its
+    perturbation is (I - discount P_pi)^{-1} eps, computed here from the explicit P_pi."""
+    mdp, _, pi = problem
+    S, A = mdp.n_states, mdp.n_actions
+    basis = fs.FourierBasis(A, 2, A // 2)
+    assert basis.is_complete
+    C = ou_covariance(A, 0.25, white=0.1)
+    g = noise_gain(mdp, pi, basis, 0.5, "classic", length=0.25, white=0.1)
+    P = mdp.transitions.reshape(S * A, S)
+    P_pi = (P[:, :, None] * pi[None, :, :]).reshape(S * A, S * A)
+    T = np.linalg.inv(np.eye(S * A) - mdp.discount * P_pi)
+    Cq = T @ np.kron(np.eye(S), C) @ T.T  # Cov(Delta Q)
+    n = fs.stationary_density(mdp, pi).ravel()
+    assert g.q == pytest.approx(n @ np.diag(Cq), rel=1e-9)
+    Pi = np.kron(np.eye(S), np.ones((1, A))) * pi.ravel()[None, :]
+    d = fs.stationary_state_distribution(mdp, pi)
+    assert g.value == pytest.approx(d @ np.diag(Pi @ Cq @ Pi.T), rel=1e-9)
+    # orthonormal complete basis: coefficient errors carry the unweighted Q error
+    assert g.omega_low + g.omega_high == pytest.approx(np.trace(Cq), rel=1e-9)
+
+
+def test_uniform_policy_targets_share_gains():
+    """At the uniform policy, on-policy, classic and band-limited fixed points coincide for
+    every reward (theory notes, result 2), hence so do their noise gains."""
+    mdp = fs.garnet(6, 8, rng=3)
+    basis = fs.FourierBasis(8, 1, 3)
+    pi = fs.uniform_policy(6, 8)
+    c = noise_gain(mdp, pi, basis, 0.5, "classic", length=0.3)
+    b = noise_gain(mdp, pi, basis, 0.5, "bandlimited", length=0.3)
+    np.testing.assert_allclose(_vals(c), _vals(b), rtol=1e-9)
+
+
+# ------------------------------------------------------------ Monte Carlo
+@pytest.mark.parametrize("target", TARGETS, ids=["classic", "bandlimited", "filtered"])
+def test_monte_carlo_agrees_within_four_standard_errors(problem, target):
+    mdp, basis, pi = problem
+    g = noise_gain(mdp, pi, basis, 0.5, target, length=0.3, white=0.2)
+    mc = noise_monte_carlo(mdp, pi, basis, 0.5, target, length=0.3, white=0.2,
+                           n_samples=4000, rng=7)
+    z = mc.zscores(g)
+    assert max(abs(v) for v in z.values()) < 4, z
+    for f in GAIN_FIELDS:  # the standard errors are small relative to the gains
+        assert getattr(mc, f + "_se") < 0.05 * getattr(g, f)
+
+
+def test_monte_carlo_per_state_covariance_and_reproducible(problem):
+    mdp, basis, pi = problem
+    S, A = mdp.n_states, mdp.n_actions
+    Cs = np.linspace(0.5, 2.0, S)[:, None, None] * ou_covariance(A, 0.5)[None]
+    g = noise_gain(mdp, pi, basis, 0.5, "bandlimited", covariance=Cs)
+    mc = noise_monte_carlo(mdp, pi, basis, 0.5, "bandlimited", covariance=Cs,
+                           n_samples=3000, rng=1, batch=700)
+    assert max(abs(v) for v in mc.zscores(g).values()) < 4
+    again = noise_monte_carlo(mdp, pi, basis, 0.5, "bandlimited", covariance=Cs,
+                              n_samples=3000, rng=1, batch=700)
+    assert again == mc
+
+
+# ------------------------------------------------------------------ sweeps
+def test_noise_sweep_matches_noise_gain(problem):
+    mdp, basis, pi = problem
+    lengths = [0.05, 0.3, 2.0]
+    df = noise_sweep(mdp, pi, basis, 0.5, targets=TARGETS[:2], lengths=lengths, white=0.1)
+    assert list(df.columns) == ["length", "target", "white", "gain_low", "gain_high",
+                                "gain_q", "gain_value"]
+    assert len(df) == 6
+    for row in df.itertuples():
+        g = noise_gain(mdp, pi, basis, 0.5, row.target, length=row.length, white=0.1)
+        np.testing.assert_allclose([row.gain_low, row.gain_high, row.gain_q, row.gain_value],
+                                   _vals(g), rtol=1e-12)
+
+
+def test_noise_temperature_sweep(problem):
+    mdp, basis, _ = problem
+    temps = [0.0, 0.3, 3.0]
+    df = noise_temperature_sweep(mdp, basis, temps, length=0.3)
+    assert df.temperature.tolist() == [0.0, 0.0, 0.3, 0.3, 3.0, 3.0]
+    # the greedy policy's on-policy density leaves Gram blocks singular: flagged, not raised
+    assert df.singular.tolist() == [True, True, False, False, False, False]
+    assert df[df.singular].gain_low.isna().all()
+    for row in df[~df.singular].itertuples():
+        pi = fs.soft_value_iteration(mdp, row.temperature).policy
+        g = noise_gain(mdp, pi, basis, row.temperature, row.target, length=0.3)
+        np.testing.assert_allclose([row.gain_low, row.gain_high, row.gain_q, row.gain_value],
+                                   _vals(g), rtol=1e-12)
+    assert df.entropy.is_monotonic_increasing
