@@ -34,13 +34,18 @@ from fourier_sac.deep import (
 from fourier_sac.deep.config import paper_filter_taps
 
 
-def steps_per_second(cfg, measure: int) -> float:
-    """Training steps per second over ``measure`` steps after the warm-up."""
+def steps_per_second(cfg, measure: int) -> tuple[float, float]:
+    """Training steps per CPU second and per wall second over ``measure`` steps after the
+    warm-up.
+
+    On one thread the process CPU time is the robust figure on a shared machine: it
+    does not count the time the process waits for a core.
+    """
     trainer = Trainer(cfg.replace(steps=cfg.learning_starts + 200 + measure))
     trainer.run(until=cfg.learning_starts + 200)  # warm-up, first updates, allocations
-    t = time.perf_counter()
+    c, t = time.process_time(), time.perf_counter()
     trainer.run()
-    return measure / (time.perf_counter() - t)
+    return measure / (time.process_time() - c), measure / (time.perf_counter() - t)
 
 
 def speed(envs: list[str], measure: int, repeats: int) -> pd.DataFrame:
@@ -49,16 +54,18 @@ def speed(envs: list[str], measure: int, repeats: int) -> pd.DataFrame:
         for label, base in (("fast (64x2, batch 128)", preset("fast", env=env)),
                             ("standard (256x2, batch 256)", preset("standard", env=env))):
             base = base.replace(learning_starts=1000, torch_threads=1, seed=0)
-            best = {}
+            best, wall = {}, {}
             for _ in range(repeats):  # interleaved, best of: other load on the machine
                 for K in (0, 2, 3, 4):
-                    sps = steps_per_second(base.replace(filter_taps=K), measure)
-                    best[K] = max(best.get(K, 0.0), sps)
+                    cpu, w = steps_per_second(base.replace(filter_taps=K), measure)
+                    best[K] = max(best.get(K, 0.0), cpu)
+                    wall[K] = max(wall.get(K, 0.0), w)
             for K, sps in best.items():
-                rows.append(dict(env=env, network=label, filter_taps=K, steps_per_s=sps,
-                                 overhead=best[0] / sps))
-                print(f"{env:14s} {label:28s} K={K}  {sps:7.1f} steps/s  "
-                      f"x{best[0] / sps:.2f}", flush=True)
+                rows.append(dict(env=env, network=label, filter_taps=K,
+                                 steps_per_cpu_s=sps, overhead=best[0] / sps,
+                                 steps_per_wall_s=wall[K], wall_overhead=wall[0] / wall[K]))
+                print(f"{env:14s} {label:28s} K={K}  {sps:7.1f} steps/CPU-s  "
+                      f"x{best[0] / sps:.2f}   ({wall[K]:.1f} steps/wall-s)", flush=True)
     return pd.DataFrame(rows)
 
 

@@ -13,14 +13,24 @@ from ._linalg import IllConditionedWarning, SingularSystemError, SolveInfo
 from .analysis import (
     ConvexSolverError,
     MSPBEResult,
+    NoiseGain,
+    SampledTD,
     SoftLPResult,
     SoftPolicyIteration,
     aggregate_quantiles,
     coupling_sweep,
+    mean_path_td,
     min_mspbe,
+    noise_gain,
+    noise_monte_carlo,
+    noise_sweep,
+    noise_temperature_sweep,
+    ou_covariance,
     point_metrics,
+    sampled_td,
     soft_optimal_lp,
     soft_policy_iteration,
+    td_rates,
 )
 from .basis import FourierBasis, angular_cutoff, cutoff_from_std
 from .bellman import (
@@ -98,5 +108,8 @@ __all__ = [
     "SingularSystemError", "IllConditionedWarning", "SolveInfo",
     "coupling_sweep", "point_metrics", "aggregate_quantiles",
     "soft_policy_iteration", "SoftPolicyIteration",
+    "mean_path_td", "td_rates", "sampled_td", "SampledTD",
+    "ou_covariance", "noise_gain", "noise_monte_carlo", "noise_sweep", "noise_temperature_sweep",
+    "NoiseGain",
     "soft_optimal_lp", "SoftLPResult", "min_mspbe", "MSPBEResult", "ConvexSolverError",
 ]

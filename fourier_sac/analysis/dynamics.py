@@ -310,9 +310,10 @@ def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperatu
     pandas.DataFrame
         One row per eigenvalue: ``target``, ``block`` (``"full"``, ``"low"``, ``"schur"``),
         ``index`` (ascending real part), ``real`` and ``imag`` (the eigenvalue
-        ``lambda``; kept real so the table groups and aggregates), ``modulus``, ``factor`` ``|1 - eta lambda|``, ``step_size``, and per (target,
-        block) ``contraction`` (the largest ``factor``) and ``stable``
-        (``contraction < 1``). ``df.groupby(["target", "block"]).first()`` is the summary.
+        ``lambda``; kept real so the table groups and aggregates), ``modulus``,
+        ``factor`` ``|1 - eta lambda|``, ``step_size``, and per (target, block)
+        ``contraction`` (the largest ``factor``) and ``stable`` (``contraction < 1``).
+        ``df.groupby(["target", "block"]).first()`` is the summary.
 
     Examples
     --------

@@ -468,7 +468,9 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
         An explicit per-state noise covariance (symmetric PSD) replacing the OU one;
         ``length`` and ``white`` are then ignored.
     method : {"structured", "dense"}
-        ``"structured"``: ``S`` solves with ``I - discount K``, no ``SA x SA`` matrix;
+        ``"structured"``: ``S`` solves with ``I - discount K`` (one LU: dense up to 4000
+        states, sparse above, where random graphs fill in), no ``SA x SA`` matrix; cost
+        ``O(S^3 + S^2 K nnz_row)``, a few seconds at ``S = 2000, A = 64, K = 17``.
         ``"dense"``: ``G`` formed from :func:`~fourier_sac.fixed_point.projected_blocks`
         (``S*A <= 5000``).
 

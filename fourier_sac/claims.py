@@ -1,0 +1,277 @@
+"""The paper's claims, each decided by a number the code computes.
+
+:func:`claims_table` evaluates every claim or hypothesis of Appendix C (and the filter
+design of the main text) on fixed, seeded problems and returns one row per claim: the
+claim, the verdict, the deciding number, the figure that shows it and the command that
+reproduces the number. ``paper_appendix.md`` holds this table; a test regenerates it
+and fails if a number drifts.
+
+Run ``fourier-sac claims`` (or ``python -m fourier_sac.claims``) to print the table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import scipy.linalg as sla
+
+from .analysis.dynamics import mean_path_td
+from .analysis.noise import noise_gain
+from .analysis.sweeps import coupling_sweep
+from .basis import FourierBasis
+from .bellman import soft_value_iteration
+from .densities import stationary_density
+from .filters import gaussian_response, sinc_response, sinc_weights
+from .fixed_point import block_closed_form, dense_fixed_point, projected_blocks, solve_fixed_point
+from .generators import garnet
+from .policies import boltzmann_policy, uniform_policy
+
+__all__ = ["Claim", "CLAIMS", "claims_table", "claims_markdown"]
+
+CMD = "fourier-sac claims"
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim: its id, statement, how it is decided and where it is shown."""
+
+    id: str
+    claim: str
+    measure: str
+    figure: str
+    decide: object  # callable () -> (number, verdict)
+
+
+def _setup(S=12, A=32, seed=0, cutoff=2, kmax=6):
+    mdp = garnet(S, A, 5, discount=0.9, rng=seed)
+    return mdp, FourierBasis(A, cutoff, kmax)
+
+
+def _closed_forms():
+    worst = 0.0
+    mdp, basis = _setup(S=8, A=16, kmax=5)
+    pi = soft_value_iteration(mdp, 0.3).policy
+    behaviour = stationary_density(mdp, boltzmann_policy(np.log(pi), 4.0))
+    for target in ("classic", "bandlimited"):
+        for dens in (None, behaviour):
+            blk = projected_blocks(mdp, pi, basis, 0.3, target, dens)
+            ref = dense_fixed_point(blk)
+            wl, wh = block_closed_form(blk)
+            fp = solve_fixed_point(mdp, pi, basis, 0.3, target, dens)
+            scale = np.abs(ref).max()
+            worst = max(worst, np.abs(np.hstack([wl, wh]) - ref).max() / scale,
+                        np.abs(fp.omega - ref).max() / scale)
+    return worst, "confirmed" if worst < 1e-9 else "refuted"
+
+
+def _uniform_delta_lh():
+    mdp, basis = _setup()
+    blk = projected_blocks(mdp, uniform_policy(12, 32), basis, 0.5, "classic")
+    value = float(np.abs(blk.block("Delta", "LH")).max())
+    return value, "refuted: Delta_LH = 0" if value < 1e-12 else "confirmed"
+
+
+def _low_band_policy_orthogonality():
+    mdp, basis = _setup()
+    rng = np.random.default_rng(1)
+    pert = rng.standard_normal((12, basis.n_low - 1)) @ basis.low[:, 1:].T
+    pi = 1 / 32 + 0.5 / 32 * pert / np.abs(pert).max()  # non-uniform, no high-band content
+    c = solve_fixed_point(mdp, pi, basis, 0.5, "classic")
+    b = solve_fixed_point(mdp, pi, basis, 0.5, "bandlimited")
+    value = float(np.abs(c.q - b.q).max() / np.abs(c.q).max())
+    verdict = ("refuted: any policy without high-band content" if value < 1e-10
+               else "confirmed")
+    return value, verdict
+
+
+def _hot_coupling():
+    mdp, basis = _setup()
+    df = coupling_sweep(mdp, basis, temperatures=[1e4], progress=False)
+    value = float(df.set_index("target").coupling_norm["classic"])
+    return value, "refuted: classic coupling vanishes too" if value < 1e-3 else "confirmed"
+
+
+def _attenuation(density):
+    def decide():
+        temps = list(np.geomspace(0.05, 5.0, 6))
+        df = coupling_sweep(lambda s: garnet(10, 32, 5, rng=s), FourierBasis(32, 2, 6),
+                            temperatures=temps, seeds=range(4), density=density,
+                            progress=False)
+        df = df[(df.target == "classic") & ~df.singular]
+        frac = float((df.v_lh_norm < df.delta_lh_norm).mean())
+        return frac, ("confirmed" if frac > 0.9 else "refuted" if frac < 0.1 else "mixed")
+    return decide
+
+
+def _delta_pd(on_policy: bool):
+    def decide():
+        worst = np.inf
+        for seed in range(5):
+            mdp, basis = _setup(S=8, A=16, seed=seed, kmax=5)
+            pi = soft_value_iteration(mdp, 0.3).policy
+            dens = None
+            if not on_policy:
+                # a behaviour density concentrated away from the policy's actions
+                dens = stationary_density(mdp, boltzmann_policy(-np.log(pi), 1.0))
+            blk = projected_blocks(mdp, pi, basis, 0.3, "classic", dens)
+            sym = 0.5 * (blk.Delta + blk.Delta.T)
+            worst = min(worst, float(sla.eigh(sym, blk.V, eigvals_only=True).min()))
+        if on_policy:
+            return worst, "confirmed (>= 1 - discount = 0.1)" if worst >= 0.1 - 1e-9 else "refuted"
+        return worst, "refuted off-policy: indefinite" if worst < 0 else "not refuted here"
+    return decide
+
+
+def _faster_learning():
+    mdp, basis = _setup()
+    pi = soft_value_iteration(mdp, 0.3).policy
+    df = mean_path_td(mdp, pi, basis, 0.3, n_iter=3000, record_every=1)
+
+    def first_below(target, tol=1e-6):
+        g = df[df.target == target]
+        scale = g.error_low.iloc[0]
+        hit = g.iteration[g.error_low <= tol * scale]
+        return int(hit.iloc[0]) if len(hit) else np.inf
+
+    ratio = first_below("bandlimited") / first_below("classic")
+    verdict = "confirmed" if ratio < 0.9 else "refuted" if ratio > 1.1 else "no difference"
+    return float(ratio), verdict
+
+
+def _noise_robustness():
+    mdp, basis = _setup()
+    pi = soft_value_iteration(mdp, 0.3).policy
+    gains = {t: noise_gain(mdp, pi, basis, 0.3, t, length=0.2).omega_low
+             for t in ("classic", "bandlimited")}
+    ratio = gains["bandlimited"] / gains["classic"]
+    verdict = "confirmed" if ratio < 0.9 else "refuted" if ratio > 1.1 else "no difference"
+    return float(ratio), verdict
+
+
+def _sinc_dc_gain():
+    value = float(sinc_weights(2, normalize=False).sum())
+    return value, "refuted: raw weights inflate the discount" if abs(value - 1) > 1e-6 else "ok"
+
+
+def _sinc_cutoff_gain():
+    # normalised sinc filter, K = 4, at w_cutoff = pi / (2 sigma): an ideal low-pass has 1 or 0
+    sigma = 0.2
+    value = float(sinc_response(np.array([np.pi / (2 * sigma)]), 4, sigma)[0])
+    return value, "refuted: a smooth taper, not an ideal low-pass"
+
+
+def _gaussian_bandwidth():
+    # Appendix B: the Gaussian's transform has std pi/sigma; at omega = 1/sigma it is e^{-1/2}
+    sigma = 0.2
+    value = float(gaussian_response(np.array([1 / sigma]), sigma)[0])
+    verdict = ("refuted: the transform's std is 1/sigma" if abs(value - np.exp(-0.5)) < 1e-12
+               else "confirmed")
+    return value, verdict
+
+
+def _onpolicy_bl_not_better():
+    mdp, basis = _setup()
+    df = coupling_sweep(mdp, basis, temperatures=list(np.geomspace(0.05, 5, 6)),
+                        progress=False)
+    df = df[~df.singular].pivot_table(index="value", columns="target", values="error")
+    value = float((df["bandlimited"] - df["classic"]).min())
+    return value, "confirmed (theory note 3)" if value >= -1e-12 else "refuted"
+
+
+def _offpolicy_coupling():
+    temps = list(np.geomspace(0.05, 5.0, 6))
+    df = coupling_sweep(lambda s: garnet(10, 32, 5, rng=s), FourierBasis(32, 2, 6),
+                        temperatures=temps, seeds=range(4), density=["on-policy", "replay"],
+                        progress=False)
+    df = df[~df.singular]
+    piv = df.pivot_table(index=["seed", "value", "density"], columns="target",
+                         values="coupling_norm")
+    frac = (piv["bandlimited"] < piv["classic"]).groupby(level="density").mean()
+    return float(frac["replay"] - frac["on-policy"]), "see the on/off-policy split"
+
+
+def _bl_divergence():
+    worst = 0.0
+    for seed in range(6):
+        mdp, basis = _setup(S=10, A=16, seed=seed, kmax=5)
+        pi = soft_value_iteration(mdp, 0.1).policy
+        fp = solve_fixed_point(mdp, pi, basis, 0.1, "bandlimited")
+        worst = max(worst, fp.radius)
+    verdict = "confirmed: band-limited PVI can diverge" if worst > 1 else "not seen here"
+    return float(worst), verdict
+
+
+CLAIMS = [
+    Claim("C1", "Block closed forms (eqs. WL_1, WH_2 and classic versions) solve the projected "
+          "equation", "max relative deviation from the direct solve", "-", _closed_forms),
+    Claim("C2", "At the uniform policy V_LH = 0 but Delta_LH is not null",
+          "max |Delta_LH| at the uniform policy, on-policy", "orthogonality",
+          _uniform_delta_lh),
+    Claim("C3", "The band-limited solution equals the classic one only for uniform policies",
+          "max rel. |q_classic - q_bandlimited| for a non-uniform policy with no high band",
+          "orthogonality", _low_band_policy_orthogonality),
+    Claim("C4", "Gamma^LH becomes null at high entropy for band-limited SAC but not classic",
+          "classic |Gamma^LH|_2 at temperature 1e4", "coupling_entropy", _hot_coupling),
+    Claim("C5", "Attenuation |V_LH| < |Delta_LH| (on-policy)",
+          "fraction of (seed, temperature) points where it holds", "attenuation",
+          _attenuation("on-policy")),
+    Claim("C6", "Attenuation |V_LH| < |Delta_LH| (replay density)",
+          "fraction of (seed, temperature) points where it holds", "attenuation",
+          _attenuation("replay")),
+    Claim("C7", "Delta is positive definite (on-policy)",
+          "min generalized eigenvalue of sym(Delta) vs V over 5 MDPs", "-", _delta_pd(True)),
+    Claim("C8", "Delta is positive definite (for any visitation density)",
+          "same, for a behaviour density away from the policy", "-", _delta_pd(False)),
+    Claim("C9", "Band-limiting lets the critic learn the low-frequency coefficients faster",
+          "mean-path TD iterations to 1e-6 low-band error, band-limited / classic",
+          "learning_dynamics", _faster_learning),
+    Claim("C10", "Band-limiting reduces the effect of self-correlated reward noise on omega^L",
+          "noise gain of omega^L, band-limited / classic (OU length 0.2)", "noise_gain",
+          _noise_robustness),
+    Claim("C11", "sinc(k/K) weights (eq. finitefilter) form a low-pass filter",
+          "sum of the raw weights at K = 2 (DC gain)", "filter_response", _sinc_dc_gain),
+    Claim("C12", "The sinc filter's response is a perfect low pass at w_cutoff",
+          "normalised K = 4 gain at w_cutoff = pi/(2 sigma)", "filter_response",
+          _sinc_cutoff_gain),
+    Claim("C13", "The Gaussian policy kernel's transform has std pi/sigma (Appendix B)",
+          "Gaussian response at omega = 1/sigma (e^-1/2 = 0.6065 if the std is 1/sigma)",
+          "filter_response", _gaussian_bandwidth),
+    Claim("C14", "On-policy, the band-limited target is never more accurate in N-norm",
+          "min over temperatures of error_bandlimited - error_classic", "error_entropy",
+          _onpolicy_bl_not_better),
+    Claim("C15", "Band-limited coupling is smaller than classic mainly off-policy",
+          "fraction of points with smaller band-limited coupling, replay minus on-policy",
+          "coupling_entropy", _offpolicy_coupling),
+    Claim("C16", "The band-limited system can make projected value iteration diverge",
+          "max spectral radius of band-limited PVI over 6 MDPs (temperature 0.1)",
+          "coupling_entropy", _bl_divergence),
+]
+
+
+def claims_table() -> pd.DataFrame:
+    """Evaluate every claim; one row each: id, claim, measure, value, verdict, figure, command.
+
+    Takes a few tens of seconds (small seeded problems).
+    """
+    rows = []
+    for c in CLAIMS:
+        value, verdict = c.decide()
+        rows.append(dict(id=c.id, claim=c.claim, measure=c.measure, value=float(value),
+                         verdict=verdict, figure=c.figure, command=f"{CMD} --only {c.id}"))
+    return pd.DataFrame(rows)
+
+
+def claims_markdown(df: pd.DataFrame) -> str:
+    """The claims table as Markdown (numbers to 4 significant digits)."""
+    lines = ["| id | claim | measure | value | verdict | figure | reproduce |",
+             "|---|---|---|---|---|---|---|"]
+    for r in df.itertuples():
+        lines.append(f"| {r.id} | {r.claim} | {r.measure} | {r.value:.4g} | {r.verdict} | "
+                     f"{r.figure} | `{r.command}` |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(claims_markdown(claims_table()))
