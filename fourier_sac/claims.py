@@ -11,6 +11,7 @@ Run ``fourier-sac claims`` (or ``python -m fourier_sac.claims``) to print the ta
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,12 +24,13 @@ from .analysis.sweeps import coupling_sweep
 from .basis import FourierBasis
 from .bellman import soft_value_iteration
 from .densities import stationary_density
-from .filters import gaussian_response, sinc_response, sinc_weights
+from .filters import gaussian_response, sinc_filter, sinc_response, sinc_weights
 from .fixed_point import block_closed_form, dense_fixed_point, projected_blocks, solve_fixed_point
 from .generators import garnet
 from .policies import boltzmann_policy, uniform_policy
 
-__all__ = ["Claim", "CLAIMS", "claims_table", "claims_markdown"]
+__all__ = ["Claim", "CLAIMS", "claims_table", "claims_markdown", "update_appendix",
+           "read_appendix_table"]
 
 CMD = "fourier-sac claims"
 
@@ -42,6 +44,11 @@ class Claim:
     measure: str
     figure: str
     decide: object  # callable () -> (number, verdict)
+
+
+def _garnet10(seed: int):
+    """The random MDPs of the multi-seed claims (module level, so process pools can use it)."""
+    return garnet(10, 32, 5, rng=seed)
 
 
 def _setup(S=12, A=32, seed=0, cutoff=2, kmax=6):
@@ -96,7 +103,7 @@ def _hot_coupling():
 def _attenuation(density):
     def decide():
         temps = list(np.geomspace(0.05, 5.0, 6))
-        df = coupling_sweep(lambda s: garnet(10, 32, 5, rng=s), FourierBasis(32, 2, 6),
+        df = coupling_sweep(_garnet10, FourierBasis(32, 2, 6),
                             temperatures=temps, seeds=range(4), density=density,
                             progress=False)
         df = df[(df.target == "classic") & ~df.singular]
@@ -182,14 +189,14 @@ def _onpolicy_bl_not_better():
 
 def _offpolicy_coupling():
     temps = list(np.geomspace(0.05, 5.0, 6))
-    df = coupling_sweep(lambda s: garnet(10, 32, 5, rng=s), FourierBasis(32, 2, 6),
-                        temperatures=temps, seeds=range(4), density=["on-policy", "replay"],
-                        progress=False)
+    df = coupling_sweep(_garnet10, FourierBasis(32, 2, 6), temperatures=temps, seeds=range(4),
+                        density=["on-policy", "behaviour"], progress=False)
     df = df[~df.singular]
     piv = df.pivot_table(index=["seed", "value", "density"], columns="target",
                          values="coupling_norm")
     frac = (piv["bandlimited"] < piv["classic"]).groupby(level="density").mean()
-    return float(frac["replay"] - frac["on-policy"]), "see the on/off-policy split"
+    gap = float(frac["behaviour"] - frac["on-policy"])
+    return gap, "confirmed" if gap > 0.3 else "not confirmed here"
 
 
 def _bl_divergence():
@@ -199,8 +206,17 @@ def _bl_divergence():
         pi = soft_value_iteration(mdp, 0.1).policy
         fp = solve_fixed_point(mdp, pi, basis, 0.1, "bandlimited")
         worst = max(worst, fp.radius)
-    verdict = "confirmed: band-limited PVI can diverge" if worst > 1 else "not seen here"
+    verdict = "confirmed: band-limited PVI can diverge" if worst > 1 else "not reproduced here"
     return float(worst), verdict
+
+
+def _raw_sinc_divergence():
+    mdp, basis = _setup()
+    pi = soft_value_iteration(mdp, 0.3).policy
+    H = sinc_filter(32, 0.1, 2, normalize=False)
+    fp = solve_fixed_point(mdp, pi, basis, 0.3, H)
+    verdict = "diverges (radius > 1)" if fp.radius > 1 else "converges"
+    return float(fp.radius), verdict
 
 
 CLAIMS = [
@@ -241,25 +257,57 @@ CLAIMS = [
     Claim("C14", "On-policy, the band-limited target is never more accurate in N-norm",
           "min over temperatures of error_bandlimited - error_classic", "error_entropy",
           _onpolicy_bl_not_better),
-    Claim("C15", "Band-limited coupling is smaller than classic mainly off-policy",
-          "fraction of points with smaller band-limited coupling, replay minus on-policy",
-          "coupling_entropy", _offpolicy_coupling),
-    Claim("C16", "The band-limited system can make projected value iteration diverge",
-          "max spectral radius of band-limited PVI over 6 MDPs (temperature 0.1)",
-          "coupling_entropy", _bl_divergence),
+    Claim("C15", "Band-limited coupling is smaller than classic mainly off-policy (theory "
+          "notes, result 4)", "fraction of points with a smaller band-limited coupling norm, "
+          "broader behaviour density minus on-policy", "coupling_entropy", _offpolicy_coupling),
+    Claim("C16", "Band-limited projected value iteration can diverge on-policy (theory notes, "
+          "result 5)", "max spectral radius of band-limited PVI over 6 MDPs (temperature "
+          "0.1, discount 0.9)", "coupling_entropy", _bl_divergence),
+    Claim("C17", "The paper's raw sinc weights as a target filter (discount 0.9, K = 2)",
+          "spectral radius of projected value iteration", "filter_response",
+          _raw_sinc_divergence),
 ]
 
 
-def claims_table() -> pd.DataFrame:
-    """Evaluate every claim; one row each: id, claim, measure, value, verdict, figure, command.
+def claims_table(only=None) -> pd.DataFrame:
+    """Evaluate every claim (or those in ``only``); one row each.
 
-    Takes a few tens of seconds (small seeded problems).
+    Columns: id, claim, measure, value, verdict, figure, command. Takes a few seconds
+    (small seeded problems).
     """
     rows = []
     for c in CLAIMS:
+        if only is not None and c.id not in only:
+            continue
         value, verdict = c.decide()
         rows.append(dict(id=c.id, claim=c.claim, measure=c.measure, value=float(value),
                          verdict=verdict, figure=c.figure, command=f"{CMD} --only {c.id}"))
+    return pd.DataFrame(rows)
+
+
+START, END = "<!-- claims:start -->", "<!-- claims:end -->"
+
+
+def update_appendix(path, df: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Rewrite the claims table between the markers of ``paper_appendix.md``."""
+    df = claims_table() if df is None else df
+    text = open(path).read()
+    head, rest = text.split(START, 1)
+    _, tail = rest.split(END, 1)
+    with open(path, "w") as fh:
+        fh.write(head + START + "\n" + claims_markdown(df) + "\n" + END + tail)
+    return df
+
+
+def read_appendix_table(path) -> pd.DataFrame:
+    """Parse the claims table of ``paper_appendix.md`` back into id, value, verdict."""
+    text = open(path).read()
+    body = text.split(START, 1)[1].split(END, 1)[0].strip().splitlines()[2:]
+    rows = []
+    for line in body:
+        cells = [c.strip().replace("\\|", "|")
+                 for c in re.split(r"(?<!\\)\|", line.strip()[1:-1])]
+        rows.append(dict(id=cells[0], value=float(cells[3]), verdict=cells[4]))
     return pd.DataFrame(rows)
 
 
@@ -267,9 +315,12 @@ def claims_markdown(df: pd.DataFrame) -> str:
     """The claims table as Markdown (numbers to 4 significant digits)."""
     lines = ["| id | claim | measure | value | verdict | figure | reproduce |",
              "|---|---|---|---|---|---|---|"]
+    def cell(text: str) -> str:
+        return str(text).replace("|", "\\|")  # norms |x| must not end a table cell
+
     for r in df.itertuples():
-        lines.append(f"| {r.id} | {r.claim} | {r.measure} | {r.value:.4g} | {r.verdict} | "
-                     f"{r.figure} | `{r.command}` |")
+        lines.append(f"| {r.id} | {cell(r.claim)} | {cell(r.measure)} | {r.value:.4g} | "
+                     f"{cell(r.verdict)} | {r.figure} | `{r.command}` |")
     return "\n".join(lines)
 
 

@@ -218,6 +218,17 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def cmd_claims(args) -> int:
+    from .claims import claims_markdown, claims_table, update_appendix
+
+    only = [s.strip() for s in args.only.split(",")] if args.only else None
+    df = claims_table(only)
+    if args.write:
+        update_appendix(args.write, df)
+    print(claims_markdown(df))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``fourier-sac`` (``--help`` on each subcommand)."""
     parser = argparse.ArgumentParser(
@@ -274,6 +285,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--raw", action="store_true", help="unnormalised sinc weights")
     p.add_argument("--out", default=None, help="CSV output")
     p.set_defaults(func=cmd_filter)
+
+    p = sub.add_parser("claims", help="decide the paper's claims with numbers")
+    p.add_argument("--only", default=None, help="comma-separated claim ids (C1,C2,...)")
+    p.add_argument("--write", default=None, metavar="APPENDIX",
+                   help="rewrite the claims table in this paper_appendix.md")
+    p.set_defaults(func=cmd_claims)
 
     sub.add_parser("sac", help="train the deep SAC (see 'fourier-sac sac --help')",
                    add_help=False)

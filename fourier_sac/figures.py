@@ -82,16 +82,16 @@ SIZES: dict[str, dict[str, dict]] = {
     "coupling_entropy": {
         "tiny": dict(n_states=6, n_actions=8, cutoff=1, max_frequency=3, n_temperatures=3,
                      n_seeds=2),
-        "small": dict(n_states=20, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=12,
-                      n_seeds=10),
+        "small": dict(n_states=20, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=14,
+                      n_seeds=16),
         "full": dict(n_states=30, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=20,
                      n_seeds=30),
     },
     "attenuation": {
         "tiny": dict(n_states=6, n_actions=8, cutoff=1, max_frequency=3, n_temperatures=3,
                      n_seeds=2),
-        "small": dict(n_states=20, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=12,
-                      n_seeds=10),
+        "small": dict(n_states=20, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=14,
+                      n_seeds=16),
         "full": dict(n_states=30, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=20,
                      n_seeds=30),
     },
@@ -123,8 +123,8 @@ SIZES: dict[str, dict[str, dict]] = {
     "error_entropy": {
         "tiny": dict(n_states=6, n_actions=8, cutoff=1, max_frequency=3, n_temperatures=3,
                      n_seeds=2, taps=3),
-        "small": dict(n_states=20, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=10,
-                      n_seeds=6, taps=3),
+        "small": dict(n_states=20, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=12,
+                      n_seeds=10, taps=3),
         "full": dict(n_states=30, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=16,
                      n_seeds=16, taps=3),
     },
@@ -147,8 +147,8 @@ SIZES: dict[str, dict[str, dict]] = {
     "policy_iteration": {
         "tiny": dict(n_states=6, n_actions=8, cutoff=1, max_frequency=3, n_temperatures=2,
                      n_seeds=1, floors=(0.0, 1e-3), taps=3, max_iter=10),
-        "small": dict(n_states=20, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=8,
-                      n_seeds=3, floors=(0.0, 1e-3), taps=3, max_iter=50),
+        "small": dict(n_states=20, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=10,
+                      n_seeds=4, floors=(0.0, 1e-3), taps=3, max_iter=50),
         "full": dict(n_states=30, n_actions=16, cutoff=2, max_frequency=5, n_temperatures=14,
                      n_seeds=8, floors=(0.0, 1e-3), taps=3, max_iter=50),
     },
@@ -189,9 +189,19 @@ def _norm_n(x: np.ndarray, n: np.ndarray) -> float:
     return float(np.sqrt((n * x**2).sum()))
 
 
+#: Largest policy std the adaptive sinc filter uses: its taps then span ``|delta| <= 1``,
+#: the whole periodic axis. (The circular std of a near-uniform policy grows without
+#: bound, ~11.8 at the uniform policy, and taps spread over many turns of the circle
+#: would no longer low-pass anything.)
+SINC_MAX_STD = 0.5
+
+
 def _sinc_target(mdp: TabularMDP, policy: np.ndarray, taps: int) -> Target:
-    """The paper's normalised sinc filter with the policy's own width per state."""
-    std = np.maximum(policy_std(policy, mdp.grid), 1e-3)
+    """The paper's normalised sinc filter with the policy's own width per state.
+
+    The width is the policy's std, clipped to ``[1e-3, SINC_MAX_STD]``.
+    """
+    std = np.clip(policy_std(policy, mdp.grid), 1e-3, SINC_MAX_STD)
     H = sinc_filter(mdp.n_actions, std, taps, grid=mdp.grid)
     return Target("filtered", H, label=f"sinc K={taps}")
 
@@ -345,7 +355,7 @@ def make_orthogonality(small: bool = False, rng=None) -> pd.DataFrame:
     """``max |q_classic - q_bandlimited|`` against the policy's high-band content.
 
     Policies ``(1 - lam) uniform + lam pi_sharp`` with ``pi_sharp`` the Boltzmann policy
-    of ``Q*`` at temperature 0.05, for ``lam = 0`` and ``lam`` from ``1e-6`` to 1,
+    of ``Q*`` at temperature 0.1, for ``lam = 0`` and ``lam`` from ``1e-6`` to 1,
     evaluated at temperature 0.3 on-policy and under a fixed arbitrary off-policy
     density. At ``lam = 0`` (no high-band content) the two fixed points must coincide
     for *any* density, since ``P_pi Phi^H = 0`` then.
@@ -359,15 +369,15 @@ def make_orthogonality(small: bool = False, rng=None) -> pd.DataFrame:
     -------
     pandas.DataFrame
         ``seed``, ``density`` (``"on-policy"``, ``"off-policy"``), ``mix`` (``lam``),
-        ``high_content`` ``|pi phi^H|_F``, ``max_diff`` ``max |q_c - q_b|``, ``q_scale``
-        ``max |q_c|``, ``temperature`` (of the evaluation) and ``floor`` (where zeros
-        are drawn on the log axes).
+        ``high_content`` ``|pi phi^H|_F``, ``max_diff`` ``max |q_c - q_b|`` (NaN where a
+        system was singular), ``q_scale`` ``max |q_c|``, ``temperature`` (of the
+        evaluation) and ``floor`` (where zeros are drawn on the log axes).
     """
     sz = _size("orthogonality", small)
     basis = _basis(sz)
     S, A = sz["n_states"], sz["n_actions"]
     mixes = np.concatenate([[0.0], np.geomspace(1e-6, 1.0, sz["n_mix"] - 1)])
-    T_eval, T_sharp = 0.3, 0.05
+    T_eval, T_sharp = 0.3, 0.1
     rows = []
     for seed in _seeds(rng, sz["n_seeds"]):
         mdp = _garnet(sz, seed)
@@ -380,13 +390,15 @@ def make_orthogonality(small: bool = False, rng=None) -> pd.DataFrame:
             pi = (1.0 - lam) * uni + lam * sharp
             content = float(np.linalg.norm(pi @ basis.high))
             for dname, dens in (("on-policy", None), ("off-policy", off)):
-                qc = solve_fixed_point(mdp, pi, basis, T_eval, "classic", dens).q
-                qb = solve_fixed_point(mdp, pi, basis, T_eval, "bandlimited", dens).q
+                try:
+                    qc = solve_fixed_point(mdp, pi, basis, T_eval, "classic", dens).q
+                    qb = solve_fixed_point(mdp, pi, basis, T_eval, "bandlimited", dens).q
+                    diff, scale = float(np.abs(qc - qb).max()), float(np.abs(qc).max())
+                except SingularSystemError:  # a sharp policy's on-policy Gram blocks
+                    diff = scale = np.nan
                 rows.append(dict(seed=seed, density=dname, mix=float(lam),
-                                 high_content=content,
-                                 max_diff=float(np.abs(qc - qb).max()),
-                                 q_scale=float(np.abs(qc).max()), temperature=T_eval,
-                                 floor=FLOOR))
+                                 high_content=content, max_diff=diff, q_scale=scale,
+                                 temperature=T_eval, floor=FLOOR))
     return pd.DataFrame(rows)
 
 
@@ -497,7 +509,8 @@ def make_error_entropy(small: bool = False, rng=None) -> pd.DataFrame:
     """Relative ``N``-norm error of each target's fixed point against the exact soft Q.
 
     Targets: classic, band-limited, the paper's normalised sinc filter (``K`` from
-    :data:`SIZES`, width the policy's own std per state) and the low-resolution
+    :data:`SIZES`, width the policy's own std per state, at most
+    :data:`SINC_MAX_STD`) and the low-resolution
     solution (the classic target on the low band alone); ``best`` is the
     ``N``-projection of the exact soft Q on the whole basis (the best any critic in the
     basis can do). Boltzmann policies of ``Q*`` over :data:`T_RANGE`, on-policy and

@@ -285,7 +285,7 @@ def plot_orthogonality(df: pd.DataFrame) -> Figure:
     styles = {"on-policy": dict(ls="-", marker="o", ms=3.5),
               "off-policy": dict(ls="--", marker="s", ms=4.5, mfc="none")}
     for (dens, seed), g in df.groupby(["density", "seed"], sort=False):
-        g = g.sort_values("mix")
+        g = g[np.isfinite(g.max_diff)].sort_values("mix")
         x = np.where(g.mix > 0, g.high_content, xfloor)
         y = np.maximum(g.max_diff, yfloor)
         first = seed == df[df.density == dens].seed.iloc[0]
@@ -297,7 +297,7 @@ def plot_orthogonality(df: pd.DataFrame) -> Figure:
                 color=colors.get(dens, "C2"))
     ax.set_xscale("log")
     ax.set_yscale("log")
-    eps = np.finfo(float).eps * float(df.q_scale.max())
+    eps = np.finfo(float).eps * float(np.nanmax(df.q_scale))
     ax.axhline(eps, color="grey", lw=0.8, ls=":")
     ax.text(0.98, eps * 2.0, r"rounding level $\epsilon\,\max|q|$", fontsize=7.5,
             color="grey", ha="right", transform=ax.get_yaxis_transform())

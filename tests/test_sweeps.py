@@ -168,3 +168,12 @@ def test_killed_sweep_resumes_to_the_same_table(tmp_path):
                           progress=False)
     pd.testing.assert_frame_equal(resumed, full)
     assert len(resumed) == 16
+
+
+def test_unpicklable_factory_on_an_executor_is_refused(setup):
+    from concurrent.futures import ThreadPoolExecutor
+
+    _, basis = setup
+    with ThreadPoolExecutor(1) as ex, pytest.raises(ValueError, match="must be picklable"):
+        coupling_sweep(lambda s: random_mdp(4, 16, rng=s), basis, temperatures=[1.0],
+                       seeds=[0], executor=ex)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import pickle
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -348,8 +349,18 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         if bar is not None:
             bar.update(1)
 
+    factory = callable(mdp) and not isinstance(mdp, TabularMDP)
+    picklable = True
+    if factory:
+        try:
+            pickle.dumps(mdp)
+        except (pickle.PicklingError, AttributeError, TypeError):
+            picklable = False
+    if executor is not None and not picklable:
+        raise ValueError("mdp: an MDP factory run on an executor must be picklable (a "
+                         "module-level function or functools.partial, not a lambda)")
     own_pool = None
-    if executor is None and todo:
+    if executor is None and todo and picklable:
         n_workers = workers if workers is not None else (os.cpu_count() or 1)
         if n_workers > 1 and len(todo) >= 32:
             own_pool = executor = ProcessPoolExecutor(n_workers)

@@ -1,0 +1,208 @@
+"""The figure registry: data functions, plot functions and the render driver (tiny sizes)."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.figure import Figure
+
+from fourier_sac import figures as F
+from fourier_sac import plotting
+
+# Sharp policies make Gram blocks ill-conditioned; the figures report it, the tests don't care.
+pytestmark = pytest.mark.filterwarnings("ignore::fourier_sac.IllConditionedWarning")
+
+#: Columns that must be finite (on the rows that are defined) for each figure.
+KEY_COLUMNS = {
+    "coupling_entropy": ["entropy_q50", "coupling_norm_q50"],
+    "attenuation": ["entropy_q50", "v_lh_norm_q50", "delta_lh_norm_q50", "ratio_q50"],
+    "heatmaps": ["value", "row", "col"],
+    "orthogonality": ["high_content", "max_diff"],
+    "filter_response": ["omega", "gain"],
+    "appendix_b": ["x", "value"],
+    "error_entropy": ["entropy_q50", "error_q50"],
+    "learning_dynamics": ["iteration", "error_low", "error_q"],
+    "noise_gain": ["length", "gain_low", "gain_high", "gain_q"],
+    "policy_iteration": ["soft_return", "optimal_return", "rel_gap"],
+    "deep_crosscheck": ["energy", "high_fraction"],
+}
+
+
+def _needs(name):
+    if name == "deep_crosscheck":
+        pytest.importorskip("torch")
+        pytest.importorskip("gymnasium")
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    """``small=True`` means the ``"tiny"`` sizes for the whole module."""
+    with pytest.MonkeyPatch.context() as mp:
+        for sizes in F.SIZES.values():
+            mp.setitem(sizes, "small", sizes["tiny"])
+        yield
+
+
+@pytest.fixture(scope="module")
+def frames(tiny):
+    """Each registered figure's data at the tiny size, computed once (lazily)."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            _needs(name)
+            with F.blas_threads(1):
+                cache[name] = F.FIGURES[name].data(True, np.random.default_rng(0))
+        return cache[name]
+
+    return get
+
+
+def test_registry():
+    assert list(F.FIGURES) == list(KEY_COLUMNS)
+    for name, spec in F.FIGURES.items():
+        assert spec.name == name and name.isidentifier() and name == name.lower()
+        assert spec.title and spec.description.endswith(".")
+        assert callable(spec.data) and callable(spec.plot)
+        assert spec.plot is getattr(plotting, f"plot_{name}")
+        assert spec.data is getattr(F, f"make_{name}")
+
+
+@pytest.mark.parametrize("name", list(KEY_COLUMNS))
+def test_data_is_tidy_and_finite(frames, name):
+    df = frames(name)
+    assert isinstance(df, pd.DataFrame) and len(df) > 0
+    rows = df
+    if "n_valid" in df:  # quantiles of groups where every MDP was singular are NaN
+        rows = df[df.n_valid > 0]
+        assert len(rows) > 0
+    for col in KEY_COLUMNS[name]:
+        vals = rows[col].to_numpy(float)
+        if name == "learning_dynamics" and col == "error_high":
+            vals = vals[rows.target != "lowres"]
+        assert np.isfinite(vals).all(), (name, col)
+
+
+@pytest.mark.parametrize("name", list(KEY_COLUMNS))
+def test_plot_is_labelled(frames, name):
+    import matplotlib.pyplot as plt
+
+    before = plt.get_fignums()
+    fig = F.FIGURES[name].plot(frames(name))
+    assert isinstance(fig, Figure)
+    assert plt.get_fignums() == before  # no pyplot state
+    axes = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    assert axes
+    assert any(ax.get_xlabel() for ax in axes) or fig.get_supxlabel()
+    assert any(ax.get_ylabel() for ax in axes)
+    for ax in axes:
+        ss = ax.get_subplotspec()
+        edge = ss.is_first_row() or ss.is_last_row() or ss.is_first_col()
+        if edge:  # panels inside a grid share the labels of the outer ones
+            assert ax.get_title() or ax.get_xlabel() or ax.get_ylabel(), (name, ax)
+        assert ax.has_data()
+    if name != "heatmaps":  # every other figure draws several series
+        assert fig.legends or any(ax.get_legend() is not None for ax in axes), name
+    w, h = fig.get_size_inches()
+    assert w == pytest.approx(6.4) and 3.5 <= h <= 6.5
+
+
+def test_render_figures_writes_png_and_csv(tiny, tmp_path, capsys):
+    paths = F.render_figures(tmp_path / "out", only="filter_response, orthogonality",
+                             small=True)
+    names = ["filter_response", "orthogonality"]
+    assert paths == [tmp_path / "out" / f"{n}.{ext}" for n in names for ext in ("png", "csv")]
+    for p in paths:
+        assert p.stat().st_size > 0
+    assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    df = pd.read_csv(paths[1])
+    expected = F.make_filter_response(True, np.random.default_rng(0))
+    np.testing.assert_allclose(df.gain, expected.gain)
+    err = capsys.readouterr().err
+    assert "[1/2] filter_response:" in err and "[2/2] orthogonality:" in err
+    # always regenerated, and quiet on request
+    again = F.render_figures(tmp_path / "out", only=["orthogonality"], small=True,
+                             progress=False)
+    assert again == paths[2:] and capsys.readouterr().err == ""
+
+
+def test_render_figures_rejects_unknown_names(tmp_path):
+    with pytest.raises(ValueError, match="unknown figure.*'nope'"):
+        F.render_figures(tmp_path, only="nope,heatmaps")
+    with pytest.raises(ValueError, match="at least one figure"):
+        F.render_figures(tmp_path, only=" , ")
+
+
+def test_same_seed_same_data(tiny):
+    a = F.make_orthogonality(True, F._figure_rng(3, "orthogonality"))
+    b = F.make_orthogonality(True, F._figure_rng(3, "orthogonality"))
+    pd.testing.assert_frame_equal(a, b)
+
+
+# ---------------------------------------------------------------- mathematics
+def test_orthogonality_at_zero_high_band_content(frames):
+    df = frames("orthogonality")
+    zero = df[df.mix == 0]
+    assert set(zero.density) == {"on-policy", "off-policy"}
+    assert (zero.high_content < 1e-12).all()
+    # the uniform policy: classic and band-limited fixed points coincide for any density
+    assert (zero.max_diff < 1e-10).all()
+    # and they differ once the policy has high-band content, about linearly in it
+    sharp = df[df.mix == 1]
+    assert (sharp.max_diff > 1e-6).all()
+    small = df[(df.mix > 0) & (df.mix < 1e-3)]
+    ratio = small.max_diff / small.high_content
+    assert ratio.max() / ratio.min() < 10
+
+
+def test_filter_dc_gains(frames):
+    df = frames("filter_response")
+    dc = df[df.omega == 0].set_index(["filter", "normalized", "source"]).gain
+    for K in (2, 3, 4):
+        for source in ("closed form", "grid"):
+            assert dc[(f"sinc K={K}", True, source)] == pytest.approx(1.0, abs=1e-12)
+    for source in ("closed form", "grid"):
+        assert dc[("sinc K=2", False, source)] == pytest.approx(1 + 4 / np.pi, abs=1e-12)
+        assert dc[("gaussian kernel", True, source)] == pytest.approx(1.0, abs=1e-9)
+        assert dc[("ideal low-pass", True, source)] == pytest.approx(1.0, abs=1e-12)
+    # the ideal low-pass keeps exactly the modes up to w_cutoff
+    grid = df[(df["filter"] == "ideal low-pass") & (df.source == "grid") & df.normalized]
+    w_cut = df.w_cutoff.iloc[0]
+    np.testing.assert_allclose(grid.gain, (grid.omega <= w_cut + 1e-9).astype(float),
+                               atol=1e-12)
+
+
+def test_classic_coupling_is_local_on_policy(frames):
+    """On-policy the classic Gamma^LH is block diagonal: Gamma_s = V_LL,s^-1 V_LH,s."""
+    df = frames("heatmaps")
+    sz = F.SIZES["heatmaps"]["tiny"]
+    basis = F._basis(sz)
+    L, H, S = basis.n_low, basis.n_high, sz["n_states"]
+    mask = np.kron(np.eye(S), np.ones((L, H))).astype(bool)
+    for T, g in df[df.matrix == "Gamma_LH classic"].groupby("temperature"):
+        gamma = np.zeros((S * L, S * H))
+        gamma[g.row, g.col] = g.value
+        assert np.abs(gamma[~mask]).max() < 1e-10 * np.abs(gamma).max(), T
+        v = df[(df.matrix == "V") & (df.temperature == T)]
+        V = np.zeros((S * (L + H),) * 2)
+        V[v.row, v.col] = v.value
+        for s in range(S):
+            lo = slice(s * L, (s + 1) * L)
+            hi = slice(S * L + s * H, S * L + (s + 1) * H)
+            np.testing.assert_allclose(gamma[lo, s * H:(s + 1) * H],
+                                       np.linalg.solve(V[lo, lo], V[lo, hi]), atol=1e-9)
+
+
+def test_error_entropy_on_policy_classic_is_the_projection(frames):
+    df = frames("error_entropy")
+    on = df[(df.density == "on-policy") & (df.n_valid == df.n_mdps)]
+    best = on[on.target == "best"].set_index("temperature").error_q50
+    classic = on[on.target == "classic"].set_index("temperature").error_q50
+    np.testing.assert_allclose(classic, best.loc[classic.index], rtol=1e-6, atol=1e-12)
+
+
+def test_blas_threads_restores():
+    handles = F._openblas_handles()
+    before = [get() for get, _ in handles]
+    with F.blas_threads(1):
+        assert all(get() == 1 for get, _ in handles)
+    assert [get() for get, _ in handles] == before
