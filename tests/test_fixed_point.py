@@ -269,3 +269,17 @@ def test_singular_system_is_reported():
     # A filter with DC gain 2 doubles K: discount * rho(K) = 1, a singular system.
     with pytest.raises(fs.SingularSystemError, match=r"singular.*condition"):
         fs.solve_fixed_point(mdp, pi, basis, 0.0, target=2.0 * np.eye(A))
+
+
+def test_sharp_policy_warns_with_the_condition_number(small_mdp):
+    """A nearly greedy on-policy density makes V_s ill-conditioned: warn, name the figure."""
+    basis = fs.FourierBasis(12, 2, 4)
+    q = np.random.default_rng(0).standard_normal((7, 12))
+    pi = fs.boltzmann_policy(q, 0.1)
+    with pytest.warns(fs.IllConditionedWarning, match=r"ill-conditioned: condition \d"):
+        fp = fs.solve_fixed_point(small_mdp, pi, basis, 0.1)
+    assert fp.condition_blocks > 1e9 and np.isfinite(fp.q).all()
+    greedy = fs.boltzmann_policy(q, 0.0)
+    # one action per state carries all the density: V_s has rank 1 < 9 columns
+    with pytest.raises(fs.SingularSystemError, match=r"singular at 7 state\(s\).*condition inf"):
+        fs.solve_fixed_point(small_mdp, greedy, basis, 0.0)
