@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -311,7 +312,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        from threadpoolctl import threadpool_limits
+
+        # many small dense solves: one BLAS thread is far faster on a shared machine
+        with threadpool_limits(limits=int(os.environ.get("OPENBLAS_NUM_THREADS", 1)),
+                               user_api="blas"):
+            return args.func(args)
     except KeyboardInterrupt:
         print("fourier-sac: interrupted (finished sweep points are kept in the results file)",
               file=sys.stderr)

@@ -16,7 +16,6 @@ well under five minutes on two cores) and ``"full"`` (the default, a few minutes
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import functools
 import sys
 import time
@@ -28,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 from . import plotting
 from ._linalg import IllConditionedWarning, SingularSystemError
@@ -435,7 +435,7 @@ def make_filter_response(small: bool = False, rng=None) -> pd.DataFrame:
     om_grid = mode_angular_frequency(basis)
     keep = np.r_[0, np.flatnonzero(np.diff(om_grid) > 0) + 1]  # one column per frequency
     om_grid = om_grid[keep]
-    om = np.linspace(0.0, om_grid[-1], 801)
+    om = np.linspace(0.0, om_grid[-1], 401)
     rows = []
 
     def add(name, normalized, source, omega, gain):
@@ -861,51 +861,16 @@ FIGURES: dict[str, FigureSpec] = {spec.name: spec for spec in _SPECS}
 
 
 # ------------------------------------------------------------------------ driver
-def _openblas_handles() -> list[tuple[Callable, Callable]]:
-    """``(get, set)`` thread-count functions of every OpenBLAS loaded in this process."""
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = sorted({line.split()[-1] for line in fh
-                            if "openblas" in line.split()[-1].lower()})
-    except (OSError, IndexError):  # not Linux: leave the thread count alone
-        return []
-    names = [("scipy_openblas_get_num_threads64_", "scipy_openblas_set_num_threads64_"),
-             ("scipy_openblas_get_num_threads", "scipy_openblas_set_num_threads"),
-             ("openblas_get_num_threads64_", "openblas_set_num_threads64_"),
-             ("openblas_get_num_threads", "openblas_set_num_threads")]
-    out = []
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for get, set_ in names:
-            if hasattr(lib, get) and hasattr(lib, set_):
-                getf, setf = getattr(lib, get), getattr(lib, set_)
-                getf.restype, setf.argtypes = ctypes.c_int, [ctypes.c_int]
-                out.append((getf, setf))
-                break
-    return out
-
-
 @contextlib.contextmanager
 def blas_threads(n: int = 1) -> Iterator[None]:
-    """Limit every loaded OpenBLAS to ``n`` threads inside the block (then restore).
+    """Limit the BLAS thread pools to ``n`` threads inside the block (then restore).
 
     The figures solve thousands of small dense problems (``100 x 100`` SVDs and
     solves), which multi-threaded OpenBLAS runs far slower than a single thread, by
-    two orders of magnitude when the cores are shared with other work. Without
-    OpenBLAS (or off Linux) this does nothing.
+    two orders of magnitude when the cores are shared with other work.
     """
-    handles = _openblas_handles()
-    before = [get() for get, _ in handles]
-    for _, set_ in handles:
-        set_(int(n))
-    try:
+    with threadpool_limits(limits=int(n), user_api="blas"):
         yield
-    finally:
-        for (_, set_), k in zip(handles, before, strict=True):
-            set_(k)
 
 
 def _figure_rng(seed: int, name: str) -> np.random.Generator:
@@ -931,6 +896,8 @@ def _select(only: str | Iterable[str] | None) -> list[str]:
 def render_figures(out_dir, only: str | Iterable[str] | None = None, small: bool = False,
                    seed: int = 0, progress: bool = True) -> list[Path]:
     """Compute, plot and write figures: ``<name>.png`` (dpi 120) and ``<name>.csv`` each.
+
+    The CSV holds the figure's DataFrame with 10 significant digits.
 
     Every figure is regenerated from scratch (existing files are overwritten).
 
@@ -974,7 +941,7 @@ def render_figures(out_dir, only: str | Iterable[str] | None = None, small: bool
             fig = spec.plot(df)
             png, csv = out / f"{name}.png", out / f"{name}.csv"
             fig.savefig(png, dpi=120)
-            df.to_csv(csv, index=False)
+            df.to_csv(csv, index=False, float_format="%.10g")
             paths += [png, csv]
             if progress:
                 print(f"[{i}/{len(names)}] {name}: {time.perf_counter() - t0:.1f} s -> {png}",

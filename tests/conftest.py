@@ -3,8 +3,13 @@
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from threadpoolctl import threadpool_limits
 
 import fourier_sac as fs
+
+# Thousands of tiny dense solves: threaded BLAS on 2 shared cores was seen ~100x slower
+# than one thread, so the whole test session runs single-threaded BLAS.
+_BLAS_LIMIT = threadpool_limits(limits=1, user_api="blas")
 
 
 def random_mdp(n_states, n_actions, *, rng=0, discount=0.9, sparse=False, sparsity=None,

@@ -200,9 +200,14 @@ def test_error_entropy_on_policy_classic_is_the_projection(frames):
     np.testing.assert_allclose(classic, best.loc[classic.index], rtol=1e-6, atol=1e-12)
 
 
-def test_blas_threads_restores():
-    handles = F._openblas_handles()
-    before = [get() for get, _ in handles]
-    with F.blas_threads(1):
-        assert all(get() == 1 for get, _ in handles)
-    assert [get() for get, _ in handles] == before
+def test_blas_threads_limits_inside_the_block():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas()
+        with F.blas_threads(1):
+            assert all(n == 1 for n in blas())
+        assert blas() == before

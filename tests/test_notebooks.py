@@ -64,8 +64,8 @@ def test_notebook_runs(path, jupyter_path, tmp_path, monkeypatch):
         if importlib.util.find_spec(module) is None:
             pytest.skip(f"{path.name} needs {module}")
     monkeypatch.setenv("FOURIER_SAC_SMALL", "1")
-    monkeypatch.setenv("JUPYTER_PATH",
-                       os.pathsep.join([str(jupyter_path), os.environ.get("JUPYTER_PATH", "")]))
+    extra = [p for p in os.environ.get("JUPYTER_PATH", "").split(os.pathsep) if p]
+    monkeypatch.setenv("JUPYTER_PATH", os.pathsep.join([str(jupyter_path), *extra]))
     # one BLAS / torch thread per kernel: tiny problems, and no oversubscription
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
     client = nbclient.NotebookClient(nb, timeout=300, kernel_name=KERNEL_NAME,
