@@ -219,6 +219,21 @@ def _raw_sinc_divergence():
     return float(fp.radius), verdict
 
 
+def _classic_coupling_local():
+    """Share of |Gamma^LH|_F^2 outside the state-diagonal blocks, band-limited minus classic."""
+    mdp, basis = _setup(S=8, A=16, kmax=5)
+    pi = soft_value_iteration(mdp, 0.3).policy
+    L, H = basis.n_low, basis.n_high
+    shares = {}
+    for target in ("classic", "bandlimited"):
+        G = solve_fixed_point(mdp, pi, basis, 0.3, target).coupling.reshape(8, L, 8, H)
+        diag = sum(float((G[s, :, s, :] ** 2).sum()) for s in range(8))
+        shares[target] = 1.0 - diag / float((G**2).sum())
+    verdict = ("refuted: on-policy the classic coupling is local (block diagonal)"
+               if shares["classic"] < 1e-12 else "confirmed")
+    return shares["classic"], verdict
+
+
 CLAIMS = [
     Claim("C1", "Block closed forms (eqs. WL_1, WH_2 and classic versions) solve the projected "
           "equation", "max relative deviation from the direct solve", "-", _closed_forms),
@@ -266,6 +281,9 @@ CLAIMS = [
     Claim("C17", "The paper's raw sinc weights as a target filter (discount 0.9, K = 2)",
           "spectral radius of projected value iteration", "filter_response",
           _raw_sinc_divergence),
+    Claim("C18", "Classic Gamma^LH is densely populated (each high coefficient moves many low "
+          "ones); band-limiting localises it", "share of the classic coupling's energy "
+          "outside the per-state blocks (on-policy)", "heatmaps", _classic_coupling_local),
 ]
 
 

@@ -85,7 +85,7 @@ def _targets(spec: str, mdp, policy):
         if name in ("classic", "bandlimited"):
             out.append(name)
         elif name.startswith("sinc:") or name == "gaussian":
-            std = np.maximum(policy_std(policy, mdp.grid), 1e-3)
+            std = np.clip(policy_std(policy, mdp.grid), 1e-3, 1 / np.sqrt(3))
             if name == "gaussian":
                 H = gaussian_kernel_filter(mdp.n_actions, std, grid=mdp.grid)
             else:

@@ -155,7 +155,9 @@ def _targets_for(point: dict, targets, mdp, policy, basis):
     """The targets of a point; filter-length sweeps add the paper's sinc filter."""
     out = list(targets)
     if point.get("kind") == "filter_taps":
-        std = np.maximum(policy_std(policy, mdp.grid), 1e-3)
+        # a near-uniform periodic policy has an unbounded circular std; cap it at the std of
+        # the uniform law on [-1, 1] so the taps do not wrap around the circle many times
+        std = np.clip(policy_std(policy, mdp.grid), 1e-3, 1 / np.sqrt(3))
         H = sinc_filter(mdp.n_actions, std, int(point["value"]), grid=mdp.grid)
         out.append(Target("filtered", H, label=f"sinc K={int(point['value'])}"))
     return out
