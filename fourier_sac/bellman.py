@@ -27,6 +27,7 @@ __all__ = [
     "soft_optimal_bellman",
     "soft_value_iteration",
     "SoftValueIteration",
+    "soft_state_value",
 ]
 
 
@@ -98,7 +99,18 @@ def exact_soft_q(mdp: TabularMDP, policy: np.ndarray, temperature: float) -> np.
     return mdp.rewards + mdp.discount * mdp.expect_next(v)
 
 
-def _soft_max(q: np.ndarray, temperature: float) -> np.ndarray:
+def soft_state_value(q: np.ndarray, temperature: float) -> np.ndarray:
+    """``temperature * logsumexp(q / temperature)`` per state (the max at temperature 0), (S,).
+
+    Shifted by the row maximum, so tiny temperatures give the max instead of overflowing.
+
+    Examples
+    --------
+    >>> soft_state_value(np.array([[0.0, 1.0]]), 0.0)
+    array([1.])
+    >>> soft_state_value(np.array([[0.0, 0.0]]), 1.0)
+    array([0.69314718])
+    """
     qmax = q.max(axis=1)
     if temperature == 0.0:
         return qmax
@@ -112,7 +124,7 @@ def _soft_max(q: np.ndarray, temperature: float) -> np.ndarray:
 def soft_optimal_bellman(mdp: TabularMDP, temperature: float, q: np.ndarray) -> np.ndarray:
     """``(T* q)(s, a) = r + discount * E_{s'}[temperature * logsumexp(q(s', .) / temperature)]``."""
     temperature = check_temperature(temperature)
-    return mdp.rewards + mdp.discount * mdp.expect_next(_soft_max(q, temperature))
+    return mdp.rewards + mdp.discount * mdp.expect_next(soft_state_value(q, temperature))
 
 
 @dataclass(frozen=True, eq=False)
@@ -209,5 +221,5 @@ def soft_value_iteration(mdp: TabularMDP, temperature: float, *, tol: float = 1e
             f"soft_value_iteration ({method}) did not converge in {max_iter} iterations: "
             f"Bellman residual {residual:.3g} > tol {tol:.3g}"
         )
-    v = _soft_max(q, temperature)
+    v = soft_state_value(q, temperature)
     return SoftValueIteration(q, v, boltzmann_policy(q, temperature), it, residual, method)

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
-from scipy.special import logsumexp, rel_entr
+from scipy.special import rel_entr
 
 from .._linalg import RCOND_SINGULAR, SingularSystemError
 from .._validation import (
@@ -48,7 +48,7 @@ from .._validation import (
     check_temperature,
 )
 from ..basis import FourierBasis
-from ..bellman import exact_soft_v
+from ..bellman import exact_soft_v, soft_state_value
 from ..fixed_point import projected_blocks
 from ..mdp import TabularMDP
 
@@ -165,17 +165,6 @@ class SoftLPResult:
     initial: np.ndarray
 
 
-def _soft_state_max(q: np.ndarray, temperature: float) -> np.ndarray:
-    """``temperature * logsumexp(q / temperature)`` per row (the max at temperature 0)."""
-    qmax = q.max(axis=1)
-    if temperature == 0.0:
-        return qmax
-    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-        z = (q - qmax[:, None]) / temperature
-    z = np.where(q == qmax[:, None], 0.0, np.nan_to_num(z, nan=-np.inf))
-    return qmax + temperature * logsumexp(z, axis=1)
-
-
 def soft_optimal_lp(mdp: TabularMDP, temperature: float, *, solver: str | None = None,
                     initial=None, solver_options: dict | None = None) -> SoftLPResult:
     """Solve the entropy-regularised dual LP over state-action occupancies with cvxpy.
@@ -282,7 +271,7 @@ def soft_optimal_lp(mdp: TabularMDP, temperature: float, *, solver: str | None =
     # Certificate: any policy's exact return bounds V* from below; V + c with
     # c = max(T* V - V)^+ / (1 - gamma) satisfies V + c >= T*(V + c), so bounds it above.
     lower = float(mu @ exact_soft_v(mdp, policy, temperature))
-    tv = _soft_state_max(mdp.rewards + gamma * mdp.expect_next(v_dual), temperature)
+    tv = soft_state_value(mdp.rewards + gamma * mdp.expect_next(v_dual), temperature)
     c = max(float((tv - v_dual).max()), 0.0) / (1.0 - gamma)
     upper = float(mu @ v_dual) + c
     gap = max(upper - lower, 0.0)
