@@ -36,7 +36,8 @@ import torch
 from .config import SACConfig, preset
 from .envs import TabularMDPEnv
 
-__all__ = ["critic_on_grid", "policy_on_grid", "crosscheck", "filter_comparison"]
+__all__ = ["critic_on_grid", "policy_on_grid", "continuous_entropy_mdp", "buffer_density",
+           "crosscheck", "filter_comparison"]
 
 
 def _unwrap_lift(trainer) -> TabularMDPEnv:
@@ -98,7 +99,13 @@ def policy_on_grid(agent, mdp, n_samples: int = 4096, seed: int = 0):
     return policy, -logp.double().numpy().reshape(S, n_samples).mean(axis=1)
 
 
-def _entropy_corrected(mdp, policy, entropy, temperature):
+def continuous_entropy_mdp(mdp, policy, entropy, temperature):
+    """The MDP whose grid soft Q matches SAC's continuous-entropy critic.
+
+    SAC's bonus is the actor's differential entropy ``entropy`` (S,) per state, the
+    tabular theory's the grid entropy of ``policy``; the difference, discounted and
+    propagated one step, is folded into the rewards.
+    """
     from fourier_sac.mdp import TabularMDP
     from fourier_sac.policies import entropy as grid_entropy
 
@@ -106,7 +113,8 @@ def _entropy_corrected(mdp, policy, entropy, temperature):
     return TabularMDP(mdp.transitions, mdp.rewards + shift, mdp.discount, mdp.initial, mdp.grid)
 
 
-def _replay_density(trainer, mdp, floor: float = 1e-6) -> np.ndarray:
+def buffer_density(trainer, mdp, floor: float = 1e-6) -> np.ndarray:
+    """The replay buffer's state-action density on the grid, (S, A), floored to be positive."""
     buf = trainer.buffer
     n = len(buf)
     states = buf.obs[:n].argmax(axis=1)
@@ -165,9 +173,9 @@ def crosscheck(trainer, basis=None, *, temperature: float | None = None,
     alpha = agent.alpha if temperature is None else float(temperature)
     learned = critic_on_grid(agent, mdp, reduce)
     policy, entropy = policy_on_grid(agent, mdp, n_samples, seed)
-    corrected = _entropy_corrected(mdp, policy, entropy, alpha)
+    corrected = continuous_entropy_mdp(mdp, policy, entropy, alpha)
     if density == "replay":
-        n = _replay_density(trainer, mdp)
+        n = buffer_density(trainer, mdp)
     elif density == "on-policy":
         n = "on-policy"
     else:
