@@ -227,13 +227,15 @@ class TabularMDP:
         rows = (states * self.n_actions + actions).ravel()
         u = rng.random(rows.size)
         if self.is_sparse:
+            # Inverse-CDF sampling on one running sum over all stored entries: row r's
+            # cumulative probabilities are cum[lo:hi] - cum[lo - 1], so one searchsorted
+            # serves every sample.
             P = self._flat
-            out = np.empty(rows.size, dtype=int)
-            for i, r in enumerate(rows):
-                lo, hi = P.indptr[r], P.indptr[r + 1]
-                c = np.cumsum(P.data[lo:hi])
-                j = min(int(np.searchsorted(c, u[i] * c[-1], side="right")), hi - lo - 1)
-                out[i] = P.indices[lo + j]
+            cum = np.cumsum(P.data)
+            lo, hi = P.indptr[rows], P.indptr[rows + 1]
+            base = np.where(lo > 0, cum[np.maximum(lo - 1, 0)], 0.0)
+            j = np.searchsorted(cum, base + u * (cum[hi - 1] - base), side="right")
+            out = P.indices[np.clip(j, lo, hi - 1)]
         else:
             c = np.cumsum(self._flat[rows], axis=1)
             out = np.minimum((c < (u * c[:, -1])[:, None]).sum(axis=1), self.n_states - 1)
