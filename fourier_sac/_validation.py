@@ -11,6 +11,8 @@ import numbers
 
 import numpy as np
 
+from ._linalg import SingularSystemError
+
 #: Tolerance on row sums of stochastic arrays (transitions, policies).
 STOCHASTIC_TOL = 1e-8
 
@@ -122,7 +124,8 @@ def check_density(density, n_states: int, n_actions: int, name: str = "density")
     zero = np.flatnonzero(per_state <= 0)
     if zero.size:
         shown = ", ".join(map(str, zero[:10])) + (", ..." if zero.size > 10 else "")
-        raise ValueError(
+        # a SingularSystemError (a ValueError): the system it would build is singular
+        raise SingularSystemError(
             f"{name} is zero on {zero.size} state(s) [{shown}]; every state needs positive "
             "density (a zero state makes the Gram block V_s singular)"
         )

@@ -192,9 +192,7 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) ->
                      replay_from)
         rows = point_metrics(mdp, basis, policy, T, _targets_for(point, targets, mdp, policy,
                                                                   basis), n)
-    except (SingularSystemError, ValueError) as exc:
-        if "zero on" not in str(exc) and not isinstance(exc, SingularSystemError):
-            raise
+    except SingularSystemError:
         # a density with empty states (e.g. a greedy chain) makes every target singular
         rows = [dict(target=Target.parse(t).name, entropy=float(
             normalized_entropy(policy).mean()), **{c: np.nan for c in METRIC_COLUMNS[1:]})
