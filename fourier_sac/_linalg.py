@@ -128,14 +128,15 @@ def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto"
             def cb(_, count=count):
                 count[0] += 1
 
-            x, code = solver(A, b, rtol=tol, atol=0.0, callback=cb, **kw)
+            x, _ = solver(A, b, rtol=tol, atol=0.0, callback=cb, **kw)
+            # judged by the true residual, not by whether the strict rtol was met
             res = float(np.linalg.norm(A @ x - b) / bnorm)
-            if code == 0 and np.all(np.isfinite(x)) and res < 1e-8:
+            if np.all(np.isfinite(x)) and res < 1e-8:
                 return x, SolveInfo(name_k, res, None, count[0])
         if not sp.issparse(A):
             raise SingularSystemError(
                 f"Krylov solvers on {name} did not converge: relative residual {res:.3g} "
-                f"after {count[0]} GMRES iterations (the system is singular or badly conditioned)"
+                f"after {count[0]} GMRES iterations"
             )
         method = "splu"
     if method == "splu":

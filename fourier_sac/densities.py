@@ -8,7 +8,14 @@ import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
 from ._linalg import DENSE_MAX, SingularSystemError, solve_linear
-from ._validation import as_float_array, check_density, check_policy
+from ._validation import (
+    STOCHASTIC_TOL,
+    as_float_array,
+    check_density,
+    check_nonnegative,
+    check_policy,
+    check_shape,
+)
 from .mdp import TabularMDP
 
 __all__ = [
@@ -96,8 +103,25 @@ def _stationary(mdp: TabularMDP, pi: np.ndarray) -> np.ndarray:
         if d is None:
             op = spla.LinearOperator((S, S), matvec=lambda x: x - PT @ x + x.sum() / S,
                                      dtype=float)
-            d, _ = solve_linear(op, rhs, "the stationary system I - P_pi^T + 11^T/S",
-                                method="krylov")
+            try:
+                d, _ = solve_linear(op, rhs, "the stationary system I - P_pi^T + 11^T/S",
+                                    method="krylov")
+                # slowly mixing chains are ill-conditioned: refine until d is stationary
+                for _ in range(4):
+                    if np.abs(PT @ d - d).sum() < 1e-14 * np.abs(d).sum():
+                        break
+                    e, _ = solve_linear(op, rhs - op @ d, "the stationary refinement",
+                                        method="krylov")
+                    d = d + e
+                if np.abs(PT @ d - d).sum() >= 1e-12 * np.abs(d).sum():
+                    raise SingularSystemError("the Krylov stationary law is not accurate")
+            except SingularSystemError:
+                # slowly mixing or periodic chains: a sparse LU of I - P_pi^T with one
+                # balance equation replaced by the normalisation (chains fill in little)
+                B = (sp.identity(S, format="csr") - PT).tolil()
+                B[0, :] = np.ones(S)
+                d, _ = solve_linear(B.tocsc(), np.eye(1, S, 0).ravel(),
+                                    "the stationary system with sum(d) = 1", method="splu")
     else:
         Pd = Ppi.toarray() if sp.issparse(Ppi) else Ppi
         B = np.eye(S) - Pd.T + 1.0 / S
@@ -136,7 +160,14 @@ def discounted_density(mdp: TabularMDP, policy: np.ndarray, initial=None) -> np.
     reached get zero density, which :func:`~fourier_sac.solve_fixed_point` rejects.
     """
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
-    mu = mdp.initial if initial is None else as_float_array(initial, "initial", ndim=1)
+    if initial is None:
+        mu = mdp.initial
+    else:
+        mu = as_float_array(initial, "initial", ndim=1)
+        check_shape(mu, (mdp.n_states,), "initial")
+        check_nonnegative(mu, "initial")
+        if abs(mu.sum() - 1.0) > STOCHASTIC_TOL:
+            raise ValueError(f"initial sums to {mu.sum():.6g}, expected 1")
     Ppi = mdp.state_matrix(pi)
     S = mdp.n_states
     Id = sp.identity(S, format="csr") if sp.issparse(Ppi) else np.eye(S)
@@ -178,7 +209,8 @@ def resolve_density(mdp: TabularMDP, policy: np.ndarray, density) -> np.ndarray:
     """Turn a density specification into a validated ``(S, A)`` array.
 
     ``None`` or ``"on-policy"``: :func:`stationary_density` of ``policy``;
-    ``"discounted"``: :func:`discounted_density`; an array: validated as given.
+    ``"discounted"``: :func:`discounted_density`; an array: validated. The result is
+    normalised to sum to 1 (the fixed points do not depend on the scale of ``N``).
     """
     if density is None or (isinstance(density, str) and density == "on-policy"):
         n = stationary_density(mdp, policy)
@@ -190,4 +222,7 @@ def resolve_density(mdp: TabularMDP, policy: np.ndarray, density) -> np.ndarray:
         )
     else:
         n = density
-    return check_density(n, mdp.n_states, mdp.n_actions)
+    n = check_density(n, mdp.n_states, mdp.n_actions)
+    # the fixed point does not depend on the scale of N; a unit total keeps the block
+    # norms comparable and far from overflow
+    return n / n.sum()

@@ -344,7 +344,8 @@ class ProjectedSystem:
                 "m_lh_norm": m_lh}
 
     def mll_condition(self) -> float:
-        """Condition number of ``M_LL``: exact (2-norm) when small, else a 1-norm estimate."""
+        """Condition number of ``M_LL``: exact in the 2-norm for ``S * L <= 600``, else a
+        reproducible 1-norm estimate (Higham-Tisseur ``onenormest``, a lower bound)."""
         S, L = self.n_states, self.n_low
         n = S * L
         if n <= 600:
@@ -357,8 +358,15 @@ class ProjectedSystem:
                 matvec=lambda x: fwd(np.asarray(x).reshape(S, L)).ravel(),
                 rmatvec=lambda x: adj(np.asarray(x).reshape(S, L)).ravel())
 
-        a = spla.onenormest(op(self.apply_mll, self.apply_mll_t))
-        b = spla.onenormest(op(self.apply_mll_inv, self.apply_mll_inv_t))
+        # onenormest draws its start vectors from numpy's global generator: seed it and
+        # restore the caller's state, so the estimate is reproducible
+        state = np.random.get_state()  # noqa: NPY002
+        try:
+            np.random.seed(0)  # noqa: NPY002
+            a = spla.onenormest(op(self.apply_mll, self.apply_mll_t), t=4)
+            b = spla.onenormest(op(self.apply_mll_inv, self.apply_mll_inv_t), t=4)
+        finally:
+            np.random.set_state(state)  # noqa: NPY002
         return float(a * b)
 
     def coupling_operator(self) -> spla.LinearOperator:
@@ -507,15 +515,51 @@ class FixedPoint:
         return self.radius >= 1.0
 
 
+#: Chains up to this size get dense eigenvalues for the radius (ARPACK on the highly
+#: non-normal K of a projected system can miss or invent the largest eigenvalue).
+RADIUS_DENSE_MAX = 1500
+
+
+def _growth_rate(Kmat, n_iter: int = 3000, seed: int = 0) -> float:
+    """``lim ||K^m v||^(1/m)`` from a random start: the spectral radius (power method)."""
+    v = np.random.default_rng(seed).standard_normal(Kmat.shape[0])
+    v /= np.linalg.norm(v)
+    logs = np.empty(n_iter)
+    for i in range(n_iter):
+        v = Kmat @ v
+        nv = np.linalg.norm(v)
+        if nv == 0.0:
+            return 0.0
+        logs[i] = np.log(nv)
+        v /= nv
+    # the mean log growth over the second half, past the transient of a non-normal K
+    return float(np.exp(logs[n_iter // 2:].mean()))
+
+
 def chain_radius(Kmat, discount: float) -> float:
-    """Spectral radius of ``discount * K`` (dense eigenvalues when small, ARPACK when large)."""
+    """Spectral radius of ``discount * K``: projected value iteration diverges above 1.
+
+    Dense eigenvalues up to :data:`RADIUS_DENSE_MAX` states; beyond, ARPACK (six
+    eigenvalues of largest modulus from a seeded random start), accepted only when a
+    power-method growth rate agrees with it to 1e-3, else the growth rate (an estimate,
+    seen within 1e-3 of the dense value on non-normal chains) is returned.
+    """
     S = Kmat.shape[0]
-    if S <= DENSE_MAX or not sp.issparse(Kmat):
+    if S <= RADIUS_DENSE_MAX or not sp.issparse(Kmat):
         Kd = Kmat.toarray() if sp.issparse(Kmat) else Kmat
         return float(discount * np.abs(np.linalg.eigvals(Kd)).max())
-    vals = spla.eigs(sp.csr_matrix(Kmat), k=1, which="LM", tol=1e-8,
-                     return_eigenvectors=False, v0=np.ones(S))
-    return float(discount * np.abs(vals).max())
+    Kc = sp.csr_matrix(Kmat)
+    growth = _growth_rate(Kc)
+    v0 = np.random.default_rng(0).standard_normal(S)
+    try:
+        vals = spla.eigs(Kc, k=6, which="LM", tol=1e-10, ncv=40, maxiter=300,
+                         return_eigenvectors=False, v0=v0)
+        arpack = float(np.abs(vals).max())
+    except spla.ArpackNoConvergence as exc:
+        arpack = float(np.abs(exc.eigenvalues).max()) if len(exc.eigenvalues) else np.nan
+    if np.isfinite(arpack) and abs(arpack - growth) <= 1e-3 * max(growth, 1e-12):
+        return float(discount * arpack)
+    return float(discount * growth)
 
 
 def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,

@@ -71,3 +71,23 @@ def test_reducible_chains_are_reported():
         fs.resolve_density(mdp2, np.ones((2, 1)), None)
     with pytest.raises(ValueError, match="density must be None, 'on-policy', 'discounted'"):
         fs.resolve_density(mdp2, np.ones((2, 1)), "replay")
+
+
+def test_slowly_mixing_sparse_chain_matches_dense():
+    S = 1000
+    mdp = fs.chain_world(S, 8, slip=0.1, sparse=True)
+    pi = fs.uniform_policy(S, 8)
+    d = fs.stationary_state_distribution(mdp, pi)
+    ref = fs.stationary_state_distribution(mdp.to_dense(), pi)
+    assert np.abs(d - ref).max() < 1e-8 * ref.max()
+
+
+def test_discounted_density_validates_initial():
+    mdp = random_mdp(5, 3, rng=0)
+    pi = fs.uniform_policy(5, 3)
+    with pytest.raises(ValueError, match="initial sums to 0, expected 1"):
+        fs.discounted_density(mdp, pi, initial=np.zeros(5))
+    with pytest.raises(ValueError, match=r"initial must have shape \(5,\)"):
+        fs.discounted_density(mdp, pi, initial=np.ones(3) / 3)
+    with pytest.raises(ValueError, match=r"initial\[0\] is -0.5, expected >= 0"):
+        fs.discounted_density(mdp, pi, initial=np.array([-0.5, 1.5, 0, 0, 0]))

@@ -283,3 +283,36 @@ def test_sharp_policy_warns_with_the_condition_number(small_mdp):
     # one action per state carries all the density: V_s has rank 1 < 9 columns
     with pytest.raises(fs.SingularSystemError, match=r"singular at 7 state\(s\).*condition inf"):
         fs.solve_fixed_point(small_mdp, greedy, basis, 0.0)
+
+
+def test_sparse_radius_of_a_non_normal_chain_matches_dense(monkeypatch):
+    """ARPACK alone got this wrong (the all-ones start is an eigenvector of K)."""
+    import fourier_sac.fixed_point as fpm
+
+    S, A = 300, 16
+    mdp = fs.chain_world(S, A, ring=True, slip=0.0, sparse=True, grid="periodic", max_step=3)
+    pi = fs.gaussian_policy(np.full(S, 0.4), np.full(S, 0.05), A)
+    fp = fs.solve_fixed_point(mdp, pi, fs.FourierBasis(A, 1, 8), 0.5, "bandlimited",
+                              np.full((S, A), 1.0))
+    dense = 0.9 * np.abs(np.linalg.eigvals(fp.system.chain.toarray())).max()
+    monkeypatch.setattr(fpm, "RADIUS_DENSE_MAX", 50)  # force the large-S route
+    assert fpm.chain_radius(fp.system.chain, 0.9) == pytest.approx(dense, rel=2e-3)
+
+
+def test_density_scale_does_not_matter(small_mdp):
+    pi = random_policy(7, 12)
+    basis = fs.FourierBasis(12, 2, 4)
+    n = fs.stationary_density(small_mdp, pi)
+    ref = fs.solve_fixed_point(small_mdp, pi, basis, 0.2, "classic", n)
+    for scale in (1e-250, 1e200):
+        fp = fs.solve_fixed_point(small_mdp, pi, basis, 0.2, "classic", n * scale)
+        assert np.abs(fp.q - ref.q).max() < 1e-10 * np.abs(ref.q).max()
+
+
+def test_mll_condition_estimate_is_reproducible():
+    mdp = fs.garnet(150, 16, rng=0)
+    pi = fs.soft_value_iteration(mdp, 0.3).policy
+    sys_ = fs.projected_system(mdp, pi, fs.FourierBasis(16, 2, 5), 0.3)
+    est = [sys_.mll_condition() for _ in range(3)]
+    exact = np.linalg.cond(sys_.dense_low_blocks()[0], 1)
+    assert est[0] == est[1] == est[2] and 0.3 * exact <= est[0] <= exact * (1 + 1e-9)

@@ -177,3 +177,25 @@ def test_unpicklable_factory_on_an_executor_is_refused(setup):
     with ThreadPoolExecutor(1) as ex, pytest.raises(ValueError, match="must be picklable"):
         coupling_sweep(lambda s: random_mdp(4, 16, rng=s), basis, temperatures=[1.0],
                        seeds=[0], executor=ex)
+
+
+def test_results_file_keeps_columns_when_a_singular_point_comes_first(tmp_path):
+    mdp = fs.garnet(20, 8, rng=0)
+    basis = fs.FourierBasis(8, 1, 3)
+    mem = coupling_sweep(mdp, basis, temperatures=[0.0, 0.5], progress=False)
+    disk = coupling_sweep(mdp, basis, temperatures=[0.0, 0.5], progress=False,
+                          results=tmp_path / "s.csv")
+    assert mem.singular.iloc[0] and not mem.singular.iloc[2]
+    pd.testing.assert_frame_equal(mem, disk, check_exact=False, rtol=1e-12)
+
+
+def test_results_file_is_not_resumed_with_another_configuration(tmp_path):
+    mdp = fs.garnet(10, 8, rng=0)
+    path = tmp_path / "x.csv"
+    first = coupling_sweep(mdp, fs.FourierBasis(8, 1, 3), temperatures=[0.5], results=path,
+                           progress=False)
+    other = coupling_sweep(mdp, fs.FourierBasis(8, 2, 4), temperatures=[0.5], results=path,
+                           progress=False)
+    fresh = coupling_sweep(mdp, fs.FourierBasis(8, 2, 4), temperatures=[0.5], progress=False)
+    assert not np.allclose(first.coupling_norm, fresh.coupling_norm)
+    assert np.allclose(other.coupling_norm, fresh.coupling_norm, rtol=1e-12)

@@ -11,6 +11,7 @@ when the sweep is restarted, so an interrupted sweep loses nothing.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -147,8 +148,63 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
 
 
 # ------------------------------------------------------------------ points
+#: The columns of a results-file row, in a fixed order (rows of failed points hold NaN).
+ROW_COLUMNS = ("point_index", "parameter", "value", "temperature", "density", "seed",
+               "target") + METRIC_COLUMNS
+
+
 def _point_key(point: dict) -> str:
     return json.dumps({k: point[k] for k in sorted(point) if k != "index"}, sort_keys=True)
+
+
+def _digest(h, obj) -> None:
+    """Feed an array, a sparse matrix, an MDP, a basis, a target or a scalar into ``h``."""
+    if obj is None:
+        h.update(b"none")
+    elif isinstance(obj, TabularMDP):
+        P = obj.flat_transitions
+        for a in ((P.data, P.indices, P.indptr) if obj.is_sparse else (P,)):
+            _digest(h, np.asarray(a))
+        for a in (obj.rewards, obj.initial, obj.discount, obj.grid):
+            _digest(h, a)
+    elif isinstance(obj, FourierBasis):
+        h.update(repr((obj.n_actions, obj.cutoff, obj.max_frequency, obj.kind)).encode())
+    elif isinstance(obj, Target):
+        h.update(obj.name.encode())
+        _digest(h, obj.filter)
+    elif isinstance(obj, np.ndarray):
+        h.update(str((obj.dtype, obj.shape)).encode())
+        h.update(np.ascontiguousarray(obj).tobytes())
+    elif callable(obj):
+        try:
+            h.update(pickle.dumps(obj))
+        except (pickle.PicklingError, AttributeError, TypeError):
+            code = getattr(obj, "__code__", None)  # a lambda: its bytecode and constants
+            h.update(repr((getattr(obj, "__qualname__", type(obj).__name__),
+                           code.co_code if code else None,
+                           code.co_consts if code else None)).encode())
+    else:
+        h.update(repr(obj).encode())
+
+
+def _config_digest(mdp, basis, targets, options) -> str:
+    """A fingerprint of everything a point's result depends on besides the point itself,
+    so a results file is never resumed with another MDP, basis, target set or option."""
+    h = hashlib.sha1()
+    for obj in (mdp, basis):
+        _digest(h, mdp if obj is mdp and not callable(obj) else obj)
+    for t in targets:
+        _digest(h, t if isinstance(t, (str, Target)) else np.asarray(t, dtype=float))
+    for key in sorted(options):
+        h.update(key.encode())
+        val = options[key]
+        if isinstance(val, dict):
+            for k2 in sorted(val):
+                h.update(k2.encode())
+                _digest(h, val[k2])
+        else:
+            _digest(h, val)
+    return h.hexdigest()[:16]
 
 
 def _targets_for(point: dict, targets, mdp, policy, basis):
@@ -323,6 +379,9 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
                    mixing=mixing, behaviour_factor=behaviour_factor,
                    density_arrays=density_arrays)
     target_list = list(targets)
+    config = _config_digest(mdp, basis, target_list, options)
+    for p in points:
+        p["config"] = config
     done: dict[str, list[dict]] = {}
     path = Path(results) if results is not None else None
     if path is not None and path.exists() and path.stat().st_size > 0:
@@ -339,7 +398,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     def finish(key, rows):
         done[key] = rows
         if path is not None:
-            frame = pd.DataFrame(rows)
+            frame = pd.DataFrame(rows).reindex(columns=list(ROW_COLUMNS))
             frame.insert(0, "point_key", key)
             header = not path.exists() or path.stat().st_size == 0
             with open(path, "a") as fh:
@@ -389,12 +448,14 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         keys = {_point_key(p): p["index"] for p in points}
         table = table[table.point_key.isin(keys)].drop(columns="point_key")
     else:
-        table = pd.DataFrame([r for p in points for r in done[_point_key(p)]])
+        table = pd.DataFrame([r for p in points for r in done[_point_key(p)]]).reindex(
+            columns=list(ROW_COLUMNS))
     order = {t: i for i, t in enumerate(pd.unique(table.target))}
     table = table.assign(_t=table.target.map(order)).sort_values(["point_index", "_t"])
     front = ["parameter", "value", "temperature", "density", "target"]
-    if "seed" in table:
+    if seeds is not None:
         front.insert(0, "seed")
+        table["seed"] = table["seed"].astype(int)
     rest = [c for c in METRIC_COLUMNS if c in table]
     table = table[front + rest].reset_index(drop=True)
     table["singular"] = table["singular"].astype(bool)
