@@ -23,15 +23,18 @@ GENERATORS = ("garnet", "chain", "ring", "pendulum")
 
 def _add_mdp_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("MDP (when no MDP file is given)")
-    g.add_argument("--kind", choices=GENERATORS, default="garnet", help="generator")
+    g.add_argument("--kind", choices=GENERATORS, default="garnet",
+                   help="generator (pendulum: a square angle x velocity grid of about "
+                        "--states states on an interval action grid; deterministic)")
     g.add_argument("--states", type=int, default=50, help="number of states S")
     g.add_argument("--actions", type=int, default=32, help="action grid size A")
     g.add_argument("--successors", type=int, default=5, help="Garnet successors per state")
     g.add_argument("--bandwidth", type=int, default=2,
                    help="Garnet: highest frequency of the transition logits along the action "
                         "axis (-1: independent per action)")
-    g.add_argument("--reward", default="smooth",
-                   help="reward shape: smooth, rough, smooth+noise, multipeak")
+    g.add_argument("--reward", default=None,
+                   help="reward shape: smooth, rough, smooth+noise, multipeak (default: "
+                        "smooth for garnet, the goal reward for chain/ring)")
     g.add_argument("--discount", type=float, default=0.9, help="discount (the paper's gamma)")
     g.add_argument("--grid", choices=("periodic", "interval"), default="periodic",
                    help="action-grid geometry")
@@ -46,11 +49,12 @@ def _make_mdp(args):
     if args.kind == "garnet":
         bw = None if args.bandwidth < 0 else args.bandwidth
         return garnet(args.states, args.actions, args.successors, bandwidth=bw,
-                      reward=args.reward, discount=args.discount, grid=args.grid,
+                      reward=args.reward or "smooth", discount=args.discount, grid=args.grid,
                       rng=args.seed)
     if args.kind in ("chain", "ring"):
         return chain_world(args.states, args.actions, ring=args.kind == "ring",
-                           discount=args.discount, grid=args.grid, rng=args.seed)
+                           reward=args.reward or "goal", discount=args.discount,
+                           grid=args.grid, rng=args.seed)
     side = max(3, int(round(np.sqrt(args.states))))
     return inverted_pendulum(side, side, args.actions, discount=args.discount)
 
@@ -89,12 +93,16 @@ def _targets(spec: str, mdp, policy):
             if name == "gaussian":
                 H = gaussian_kernel_filter(mdp.n_actions, std, grid=mdp.grid)
             else:
-                taps = int(name.split(":", 1)[1])
-                H = sinc_filter(mdp.n_actions, std, taps, grid=mdp.grid)
+                spec_k = name.split(":", 1)[1]
+                if not spec_k.isdigit():
+                    raise ValueError(f"--targets: sinc:K needs an integer K >= 1, got {name!r}")
+                H = sinc_filter(mdp.n_actions, std, int(spec_k), grid=mdp.grid)
             out.append(Target("filtered", H, label=name))
         else:
             raise ValueError(f"--targets: unknown target {name!r} (classic, bandlimited, "
                              "sinc:K, gaussian)")
+    if not out:
+        raise ValueError("--targets: give at least one target")
     return out
 
 
@@ -158,6 +166,8 @@ def cmd_sweep(args) -> int:
     densities = [d.strip() for d in args.density.split(",")]
     targets = [t.strip() for t in args.targets.split(",") if t.strip()]
     bad = [t for t in targets if t not in ("classic", "bandlimited")]
+    if not targets:
+        raise ValueError("--targets: give at least one target")
     if bad:
         # filters depend on each point's policy; the Python API's filter_taps grid has them
         raise ValueError(f"--targets: a temperature sweep takes classic and bandlimited, "
