@@ -166,7 +166,9 @@ def _sinc_cutoff_gain():
     # normalised sinc filter, K = 4, at w_cutoff = pi / (2 sigma): an ideal low-pass has 1 or 0
     sigma = 0.2
     value = float(sinc_response(np.array([np.pi / (2 * sigma)]), 4, sigma)[0])
-    return value, "refuted: a smooth taper, not an ideal low-pass"
+    ideal = value > 0.95 or value < 0.05  # a sharp edge: passband (1) or stopband (0)
+    return value, "consistent with a sharp cutoff" if ideal else (
+        "refuted: a smooth taper, not an ideal low-pass")
 
 
 def _gaussian_bandwidth():
@@ -293,6 +295,13 @@ def claims_table(only=None) -> pd.DataFrame:
     Columns: id, claim, measure, value, verdict, figure, command. Takes a few seconds
     (small seeded problems).
     """
+    if isinstance(only, str):
+        only = [s.strip() for s in only.split(",")]
+    if only is not None:
+        unknown = sorted(set(only) - {c.id for c in CLAIMS})
+        if unknown:
+            raise ValueError(f"only: unknown claim id(s) {', '.join(unknown)} "
+                             f"(known: C1 ... C{len(CLAIMS)})")
     rows = []
     for c in CLAIMS:
         if only is not None and c.id not in only:

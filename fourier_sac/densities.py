@@ -83,8 +83,9 @@ def _closed_classes(Ppi) -> int:
     return int(n - has_exit.sum())
 
 
-def _several_classes(detail: str) -> ValueError:
-    return ValueError(
+def _several_classes(detail: str) -> SingularSystemError:
+    # a SingularSystemError (a ValueError): the stationary system I - P_pi^T is singular
+    return SingularSystemError(
         "policy's state chain has several closed classes, so its stationary distribution "
         f"is not unique ({detail}); use discounted_density instead"
     )

@@ -35,3 +35,9 @@ def test_markdown_round_trip(fresh):
     md = claims_markdown(fresh)
     assert md.count("\n") == len(fresh) + 1
     assert all(np.isfinite(fresh.value))
+
+
+def test_only_selects_exact_ids():
+    assert list(claims_table(only="C12").id) == ["C12"]
+    with pytest.raises(ValueError, match="unknown claim id"):
+        claims_table(only=["C99"])

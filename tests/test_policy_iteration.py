@@ -48,3 +48,12 @@ def test_cycle_length():
     assert cycle_length([a, b, a, b], 1e-12) == 2
     assert cycle_length([a, b, c], 1e-12) is None
     assert cycle_length([a, a], 1e-12) is None  # a fixed point is convergence, not a cycle
+
+
+def test_off_policy_density_array_and_floor_validation():
+    mdp, basis = fs.garnet(6, 8, 3, rng=0), fs.FourierBasis(8, 1, 3)
+    off = np.random.default_rng(0).uniform(0.1, 1, (6, 8))
+    spi = soft_policy_iteration(mdp, 0.5, "classic", basis, density=off)
+    assert spi.status == "converged"
+    with pytest.raises(ValueError, match=r"floor must lie in \[0, 1\], got -0.5"):
+        soft_policy_iteration(mdp, 0.5, floor=-0.5)

@@ -199,3 +199,15 @@ def test_results_file_is_not_resumed_with_another_configuration(tmp_path):
     fresh = coupling_sweep(mdp, fs.FourierBasis(8, 2, 4), temperatures=[0.5], progress=False)
     assert not np.allclose(first.coupling_norm, fresh.coupling_norm)
     assert np.allclose(other.coupling_norm, fresh.coupling_norm, rtol=1e-12)
+
+
+def test_several_closed_classes_at_low_temperature_are_flagged_not_raised():
+    S, A = 4, 8
+    P = np.zeros((S, A, S))
+    R = np.zeros((S, A))
+    for s in range(S):  # action 0 stays put (reward 1): the greedy chain has 4 closed classes
+        P[s, 0, s], R[s, 0] = 1.0, 1.0
+        P[s, 1:, :] = 1.0 / S
+    mdp = fs.TabularMDP(P, R, 0.9)
+    df = coupling_sweep(mdp, fs.FourierBasis(8, 1, 3), temperatures=[0.0, 1.0], progress=False)
+    assert df.singular.tolist() == [True, True, False, False]

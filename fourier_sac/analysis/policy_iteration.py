@@ -74,7 +74,7 @@ def cycle_length(policies: list, tol: float) -> int | None:
 def _evaluate(mdp, pi, temperature, evaluator, basis, density):
     if isinstance(evaluator, str) and evaluator == "exact":
         return exact_soft_q(mdp, pi, temperature)
-    dens = None if density == "on-policy" else density
+    dens = None if isinstance(density, str) and density == "on-policy" else density
     if isinstance(evaluator, str) and evaluator == "lowres":
         return solve_fixed_point(mdp, pi, basis.low_band(), temperature, "classic", dens).q
     return solve_fixed_point(mdp, pi, basis, temperature, evaluator, dens).q
@@ -118,6 +118,9 @@ def soft_policy_iteration(mdp: TabularMDP, temperature: float, evaluator="exact"
     """
     temperature = check_temperature(temperature)
     max_iter = check_int(max_iter, "max_iter", minimum=1)
+    floor = float(floor)
+    if not 0.0 <= floor <= 1.0:
+        raise ValueError(f"floor must lie in [0, 1], got {floor}")
     if not (isinstance(evaluator, str) and evaluator == "exact"):
         if basis is None:
             raise ValueError(f"evaluator {evaluator!r} needs a basis")
