@@ -113,3 +113,12 @@ __all__ = [
     "NoiseGain",
     "soft_optimal_lp", "SoftLPResult", "min_mspbe", "MSPBEResult", "ConvexSolverError",
 ]
+
+
+def __getattr__(name):
+    # ``fs.deep`` imports the PyTorch runner on first use, so torch stays optional
+    if name == "deep":
+        import importlib
+
+        return importlib.import_module(".deep", __name__)
+    raise AttributeError(f"module 'fourier_sac' has no attribute {name!r}")

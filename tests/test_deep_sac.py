@@ -214,3 +214,23 @@ def test_mujoco_task_smoke():
     assert cfg.filter_taps == 3
     df = train(cfg)
     assert df.step.max() <= 300 and np.isfinite(df.episode_return.dropna()).all()
+
+
+def test_review_regressions(tmp_path):
+    import fourier_sac as fs
+
+    assert fs.deep.train is train  # the Python contract: fs.deep.train(config)
+    with pytest.raises(ValueError, match=r"filter_taps must be 0 \(plain SAC\) or in 2..6"):
+        _tiny(filter_taps=1)
+    # bookkeeping fields do not make a run directory "a different config"
+    a, b = _tiny(progress_every=100), _tiny(progress_every=0, torch_threads=2)
+    assert a.same_as(b) and not a.same_as(_tiny(seed=a.seed + 1))
+    # without reward noise the noiseless return is the return; with it, they differ
+    clean = train(_tiny(steps=400, learning_starts=400))
+    ep = clean[clean.event == "train"]
+    assert np.allclose(ep.episode_return, ep.episode_return_noiseless)
+    noisy = train(_tiny(steps=400, learning_starts=400, reward_noise=1.0))
+    ep2 = noisy[noisy.event == "train"]
+    assert not np.allclose(ep2.episode_return, ep2.episode_return_noiseless)
+    # same actions (random warm-up, same seed): the noiseless return is the clean one
+    assert np.allclose(ep2.episode_return_noiseless, ep.episode_return)

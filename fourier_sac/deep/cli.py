@@ -87,7 +87,15 @@ def main(argv: list[str] | None = None) -> int:
     from .runner import train
 
     out = getattr(ns, "out", None)
-    df = train(config, out)
+    try:
+        df = train(config, out)
+    except (ValueError, OSError, RuntimeError) as exc:  # one line, no traceback
+        print(f"fourier-sac sac: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("fourier-sac sac: interrupted (rerun the same command to resume from the last "
+              "checkpoint)", file=sys.stderr)
+        return 130
     episodes = df[df.event == "train"]
     evals = df[df.event == "eval"]
     last_train = episodes.episode_return.iloc[-1] if len(episodes) else math.nan

@@ -32,6 +32,10 @@ def _opt(default, help: str, **extra):
     return field(default=default, metadata={"help": help, **extra})
 
 
+#: Fields that change how a run is reported or saved, not what it computes.
+BOOKKEEPING = ("progress_every", "checkpoint_every", "torch_threads")
+
+
 @dataclass(frozen=True)
 class SACConfig:
     """Hyper-parameters of one SAC run (one environment, one seed).
@@ -46,7 +50,7 @@ class SACConfig:
     >>> SACConfig(filter_taps=7)
     Traceback (most recent call last):
     ...
-    ValueError: filter_taps must be 0 (plain SAC) or in 1..6 (the paper uses 2, 3, 4), got 7
+    ValueError: filter_taps must be 0 (plain SAC) or in 2..6 (the paper uses 2, 3, 4), got 7
     """
 
     # ----------------------------------------------------------------- experiment
@@ -101,8 +105,8 @@ class SACConfig:
     eval_episodes: int = _opt(0, "episodes per deterministic evaluation (0 = none)")
     stop_return: float = _opt(float("nan"), "stop early once an evaluation mean reaches "
                               "this return (nan = never)")
-    checkpoint_every: int = _opt(0, "steps between checkpoints (taken at the next episode "
-                                 "end; 0 = only at the end)")
+    checkpoint_every: int = _opt(5_000, "steps between checkpoints (taken at the next "
+                                 "episode end; 0 = none, an interrupted run restarts)")
     progress_every: int = _opt(0, "steps between progress lines on stderr (0 = quiet)")
 
     def __post_init__(self):
@@ -116,8 +120,10 @@ class SACConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 bad(name, f"an integer >= {lo}", v)
-        if not isinstance(self.filter_taps, int) or not 0 <= self.filter_taps <= 6:
-            bad("filter_taps", "0 (plain SAC) or in 1..6 (the paper uses 2, 3, 4)",
+        if (not isinstance(self.filter_taps, int) or not 0 <= self.filter_taps <= 6
+                or self.filter_taps == 1):
+            # K = 1 leaves only the centre tap (sinc(+-1) = 0): plain SAC under another name
+            bad("filter_taps", "0 (plain SAC) or in 2..6 (the paper uses 2, 3, 4)",
                 self.filter_taps)
         if not 0.0 <= self.discount < 1.0:
             bad("discount", "in [0, 1)", self.discount)
@@ -162,9 +168,15 @@ class SACConfig:
         return dataclasses.replace(self, **changes)
 
     def same_as(self, other: SACConfig) -> bool:
-        """Field-wise equality that counts ``nan == nan`` (``==`` does not)."""
-        return json.dumps(self.to_dict(), sort_keys=True) == json.dumps(other.to_dict(),
-                                                                         sort_keys=True)
+        """Whether two configs describe the same run: field-wise equality (``nan == nan``)
+        except for the bookkeeping fields that do not change the result."""
+        def key(c):
+            d = c.to_dict()
+            for name in BOOKKEEPING:
+                d.pop(name, None)
+            return json.dumps(d, sort_keys=True)
+
+        return key(self) == key(other)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -48,7 +48,8 @@ __all__ = [
 
 #: Columns of the metrics table, in order. ``event`` is "train" (one row per finished
 #: training episode) or "eval" (one row per deterministic evaluation).
-METRIC_COLUMNS = ["event", "step", "episode", "episode_return", "episode_length",
+METRIC_COLUMNS = ["event", "step", "episode", "episode_return", "episode_return_noiseless",
+                  "episode_length",
                   "eval_return", "eval_std", "qf_loss", "qf_mean", "actor_loss",
                   "alpha_loss", "temperature", "sps", "wall_time"]
 _TIMING = ("sps", "wall_time")
@@ -117,6 +118,7 @@ class Trainer:
         self._last_ckpt = 0
         self._obs = None  # None: the environment must be reset before the next step
         self._ep_return, self._ep_len, self._ep_time = 0.0, 0, 0.0
+        self._ep_clean = 0.0
         self._losses: dict[str, torch.Tensor] = {}
         self._first_reset = True
         if self.out is not None:
@@ -155,10 +157,12 @@ class Trainer:
                 action = self.rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
             else:
                 action = agent.act(self._obs)
-            next_obs, reward, terminated, truncated, _ = env.step(action)
+            next_obs, reward, terminated, truncated, info = env.step(action)
             buf.add(self._obs, action, reward, next_obs, terminated)
             self._obs = next_obs
             self._ep_return += float(reward)
+            # the reward without the self-correlated noise, for honest statistics
+            self._ep_clean += float(reward) - float(info.get("reward_noise", 0.0))
             self._ep_len += 1
             self.step += 1
             if self.step > cfg.learning_starts:
@@ -176,7 +180,9 @@ class Trainer:
                 t_start = now
                 self._train_time += self._ep_time
                 row = dict(event="train", step=self.step, episode=self.episode,
-                           episode_return=self._ep_return, episode_length=self._ep_len,
+                           episode_return=self._ep_return,
+                           episode_return_noiseless=self._ep_clean,
+                           episode_length=self._ep_len,
                            temperature=agent.alpha,
                            sps=self._ep_len / max(self._ep_time, 1e-9),
                            wall_time=self._train_time)
@@ -184,6 +190,7 @@ class Trainer:
                 self.rows.append(row)
                 self.episode += 1
                 self._ep_return, self._ep_len, self._ep_time = 0.0, 0, 0.0
+                self._ep_clean = 0.0
                 self._obs = None
                 if (self.out is not None and cfg.checkpoint_every
                         and self.step - self._last_ckpt >= cfg.checkpoint_every):
