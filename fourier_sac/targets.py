@@ -87,6 +87,23 @@ class Target:
                                  f"shape {H.shape}")
         return t
 
+    @classmethod
+    def parse_many(cls, specs, n_states: int | None = None,
+                   n_actions: int | None = None) -> list[Target]:
+        """:meth:`parse` each of a sequence of specs (a single spec counts as one).
+
+        Examples
+        --------
+        >>> [t.name for t in Target.parse_many(["classic", "bandlimited"])]
+        ['classic', 'bandlimited']
+        """
+        if isinstance(specs, (str, Target, np.ndarray)):
+            specs = [specs]
+        out = [cls.parse(t, n_states, n_actions) for t in specs]
+        if not out:
+            raise ValueError("targets must name at least one target, got an empty sequence")
+        return out
+
     @property
     def name(self) -> str:
         return self.label or self.kind

@@ -62,15 +62,6 @@ _DENSE_SA_MAX = 4000
 
 
 # ------------------------------------------------------------------------ helpers
-def _parse_targets(targets, mdp: TabularMDP) -> list[Target]:
-    if isinstance(targets, (str, Target)) or (isinstance(targets, np.ndarray)):
-        targets = [targets]
-    out = [Target.parse(t, mdp.n_states, mdp.n_actions) for t in targets]
-    if not out:
-        raise ValueError("targets must name at least one target, got an empty sequence")
-    return out
-
-
 def _check_step_size(step_size, name: str = "step_size") -> float:
     if not isinstance(step_size, numbers.Real) or isinstance(step_size, bool):
         raise TypeError(f"{name} must be a real number, got {type(step_size).__name__}")
@@ -225,7 +216,7 @@ def mean_path_td(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempe
     _check_mdp(mdp)
     n_iter = check_int(n_iter, "n_iter", minimum=0)
     record_every = check_int(record_every, "record_every", minimum=1)
-    tgts = _parse_targets(targets, mdp)
+    tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
     fps = [solve_fixed_point(mdp, pi, basis, temperature, t, density) for t in tgts]
@@ -329,7 +320,7 @@ def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperatu
     _check_mdp(mdp)
     temperature = check_temperature(temperature)
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
-    tgts = _parse_targets(targets, mdp)
+    tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
     eta = _resolve_step(step_size, mdp, pi, basis, density)
     frames = []
     for tgt in tgts:

@@ -575,15 +575,6 @@ def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                            nm.system.target.name)
 
 
-def _parse_targets(targets, mdp) -> list[Target]:
-    if isinstance(targets, (str, Target, np.ndarray)):
-        targets = [targets]
-    out = [Target.parse(t, mdp.n_states, mdp.n_actions) for t in targets]
-    if not out:
-        raise ValueError("targets must name at least one target, got an empty sequence")
-    return out
-
-
 def _check_lengths(lengths) -> list[float]:
     vals = np.atleast_1d(np.asarray(lengths, dtype=float))
     if vals.ndim != 1 or vals.size == 0:
@@ -623,7 +614,7 @@ def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temper
     lens = _check_lengths(lengths)
     white = _check_white(white)
     temperature = check_temperature(temperature)
-    tgts = _parse_targets(targets, mdp)
+    tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
     maps = [_noise_map(mdp, policy, basis, temperature, t, density) for t in tgts]
     rows = []
     for length in lens:
@@ -673,7 +664,7 @@ def noise_temperature_sweep(mdp: TabularMDP, basis: FourierBasis, temperatures,
         raise ValueError("temperatures must be a non-empty sequence")
     length = _check_length(length)
     white = _check_white(white)
-    tgts = _parse_targets(targets, mdp)
+    tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
     cov = ou_covariance(mdp.n_actions, length, grid=mdp.grid, white=white)
     rows = []
     for T in temps:
