@@ -33,8 +33,8 @@ from __future__ import annotations
 import numbers
 import warnings
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 from scipy.special import rel_entr
@@ -51,6 +51,9 @@ from ..basis import FourierBasis
 from ..bellman import exact_soft_v, soft_state_value
 from ..fixed_point import projected_blocks
 from ..mdp import TabularMDP
+
+if TYPE_CHECKING:
+    import cvxpy as cp
 
 __all__ = [
     "ConvexSolverError",
@@ -84,6 +87,8 @@ class ConvexSolverError(RuntimeError):
 
 
 def _check_solver(solver, solver_options) -> tuple[str, dict]:
+    import cvxpy as cp  # imported on use: ``import fourier_sac`` stays fast
+
     if solver is None:
         solver = "CLARABEL"
     if not isinstance(solver, str) or solver.upper() not in SOLVERS:
@@ -100,6 +105,8 @@ def _check_solver(solver, solver_options) -> tuple[str, dict]:
 
 def _solve(problem: cp.Problem, solver: str, options: dict, what: str) -> str:
     """Run the solver; return cvxpy's status or raise :class:`ConvexSolverError`."""
+    import cvxpy as cp
+
     try:
         with warnings.catch_warnings():
             # cvxpy warns on "optimal_inaccurate"; the callers judge that status themselves.
@@ -243,6 +250,8 @@ def soft_optimal_lp(mdp: TabularMDP, temperature: float, *, solver: str | None =
     P = mdp.flat_transitions
     P = P if sp.issparse(P) else sp.csr_matrix(P)
     flow = (E - gamma * P).T.tocsr()
+
+    import cvxpy as cp
 
     x = cp.Variable(S * A, name="occupancy")
     d = cp.Variable(S, name="state_occupancy")
@@ -427,6 +436,8 @@ def min_mspbe(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperat
     blocks = projected_blocks(mdp, policy, basis, temperature, target, density)
     W, c, perm = _whitened_system(blocks)
     S, K = blocks.n_states, basis.n_columns
+
+    import cvxpy as cp
 
     omega = cp.Variable(S * K, name="omega")
     residual = W @ omega - c
