@@ -15,6 +15,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .errors import SingularSystemError
+
 __all__ = [
     "SingularSystemError",
     "IllConditionedWarning",
@@ -30,10 +32,6 @@ DENSE_MAX = 500
 RCOND_SINGULAR = 1e-13
 #: Reciprocal condition below which a warning is issued.
 RCOND_WARN = 1e-9
-
-
-class SingularSystemError(np.linalg.LinAlgError, ValueError):
-    """A linear system is singular or too ill-conditioned to give a trustworthy answer."""
 
 
 class IllConditionedWarning(RuntimeWarning):

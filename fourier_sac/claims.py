@@ -11,8 +11,10 @@ Run ``fourier-sac claims`` (or ``python -m fourier_sac.claims``) to print the ta
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -23,6 +25,7 @@ from .analysis.noise import noise_gain
 from .analysis.sweeps import coupling_sweep
 from .basis import FourierBasis
 from .bellman import soft_value_iteration
+from .errors import ValidationError
 from .densities import stationary_density
 from .filters import gaussian_response, sinc_filter, sinc_response, sinc_weights
 from .fixed_point import block_closed_form, dense_fixed_point, projected_blocks, solve_fixed_point
@@ -300,8 +303,8 @@ def claims_table(only=None) -> pd.DataFrame:
     if only is not None:
         unknown = sorted(set(only) - {c.id for c in CLAIMS})
         if unknown:
-            raise ValueError(f"only: unknown claim id(s) {', '.join(unknown)} "
-                             f"(known: C1 ... C{len(CLAIMS)})")
+            raise ValidationError(f"only: unknown claim id(s) {', '.join(unknown)} "
+                                  f"(known: {', '.join(c.id for c in CLAIMS)})")
     rows = []
     for c in CLAIMS:
         if only is not None and c.id not in only:
@@ -315,15 +318,59 @@ def claims_table(only=None) -> pd.DataFrame:
 START, END = "<!-- claims:start -->", "<!-- claims:end -->"
 
 
-def update_appendix(path, df: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Rewrite the claims table between the markers of ``paper_appendix.md``."""
-    df = claims_table() if df is None else df
-    text = open(path).read()
+def _table_lines(text: str, path) -> tuple[str, list[str], str]:
+    """Split ``text`` into (before the table, the table's lines, after it)."""
+    if START not in text or END not in text:
+        raise ValidationError(f"{path}: no claims table (the markers {START} and {END} "
+                              "are missing)")
     head, rest = text.split(START, 1)
-    _, tail = rest.split(END, 1)
-    with open(path, "w") as fh:
-        fh.write(head + START + "\n" + claims_markdown(df) + "\n" + END + tail)
+    body, tail = rest.split(END, 1)
+    return head, body.strip("\n").splitlines(), tail
+
+
+def _row_id(line: str) -> str | None:
+    cells = line.strip().strip("|").split("|")
+    ident = cells[0].strip() if cells else ""
+    return ident if re.fullmatch(r"C\d+", ident) else None
+
+
+def update_appendix(path, df: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Write the evaluated rows into the claims table between the markers of ``path``.
+
+    Rows of ``df`` replace the rows with the same id; every other row of the existing
+    table is kept byte for byte, and ids not yet in the table are added in the order of
+    :data:`CLAIMS`. The file is replaced atomically. ``df`` defaults to the whole
+    :func:`claims_table`.
+
+    Raises
+    ------
+    ValidationError
+        If the file has no claims table markers.
+    """
+    df = claims_table() if df is None else df
+    text = Path(path).read_text()
+    head, lines, tail = _table_lines(text, path)
+    fresh = dict(zip(df.id, claims_markdown(df).splitlines()[2:]))
+    if not lines:
+        lines = claims_markdown(df.iloc[:0]).splitlines()
+    kept = [fresh.pop(_row_id(line)) if _row_id(line) in fresh else line for line in lines]
+    order = {c.id: i for i, c in enumerate(CLAIMS)}
+    kept += [fresh[k] for k in sorted(fresh, key=lambda k: order.get(k, len(order)))]
+    tmp = Path(path).with_name(Path(path).name + ".tmp")
+    tmp.write_text(head + START + "\n" + "\n".join(kept) + "\n" + END + tail)
+    os.replace(tmp, path)
     return df
+
+
+def check_appendix(path) -> None:
+    """Raise before any claim is evaluated if ``path`` cannot take the claims table."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValidationError(f"--write: {path} does not exist (it must be a markdown file "
+                              f"holding the markers {START} and {END})")
+    _table_lines(p.read_text(), path)
+    if not os.access(p, os.W_OK) or not os.access(p.parent, os.W_OK):
+        raise ValidationError(f"--write: {path} is not writable")
 
 
 def read_appendix_table(path) -> pd.DataFrame:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import sys
 import time
 import warnings
@@ -31,6 +32,7 @@ from threadpoolctl import threadpool_limits
 
 from . import plotting
 from ._linalg import IllConditionedWarning, SingularSystemError
+from ._version import __version__
 from .analysis.policy_iteration import soft_policy_iteration
 from .analysis.sweeps import aggregate_quantiles, coupling_sweep, point_metrics
 from .basis import FourierBasis, angular_cutoff, cutoff_from_std
@@ -48,7 +50,8 @@ from .filters import (
 from .fixed_point import projected_blocks, solve_fixed_point
 from .generators import garnet, reward_shape
 from .mdp import TabularMDP, action_grid
-from .policies import entropy, normalized_entropy, policy_std, uniform_policy
+from .policies import entropy, normalized_entropy, uniform_policy
+from .provenance import provenance, write_csv
 from .targets import Target
 
 __all__ = [
@@ -187,23 +190,6 @@ def _basis(sz: dict) -> FourierBasis:
 
 def _norm_n(x: np.ndarray, n: np.ndarray) -> float:
     return float(np.sqrt((n * x**2).sum()))
-
-
-#: Largest policy std the adaptive sinc filter uses: its taps then span ``|delta| <= 1``,
-#: the whole periodic axis. (The circular std of a near-uniform policy grows without
-#: bound, ~11.8 at the uniform policy, and taps spread over many turns of the circle
-#: would no longer low-pass anything.)
-SINC_MAX_STD = 0.5
-
-
-def _sinc_target(mdp: TabularMDP, policy: np.ndarray, taps: int) -> Target:
-    """The paper's normalised sinc filter with the policy's own width per state.
-
-    The width is the policy's std, clipped to ``[1e-3, SINC_MAX_STD]``.
-    """
-    std = np.clip(policy_std(policy, mdp.grid), 1e-3, SINC_MAX_STD)
-    H = sinc_filter(mdp.n_actions, std, taps, grid=mdp.grid)
-    return Target("filtered", H, label=f"sinc K={taps}")
 
 
 def _replay(mdp: TabularMDP, temperature: float) -> np.ndarray:
@@ -509,8 +495,8 @@ def make_error_entropy(small: bool = False, rng=None) -> pd.DataFrame:
     """Relative ``N``-norm error of each target's fixed point against the exact soft Q.
 
     Targets: classic, band-limited, the paper's normalised sinc filter (``K`` from
-    :data:`SIZES`, width the policy's own std per state, at most
-    :data:`SINC_MAX_STD`) and the low-resolution
+    :data:`SIZES`, width the policy's own std per state, clipped as in
+    :meth:`~fourier_sac.targets.Target.sinc`) and the low-resolution
     solution (the classic target on the low band alone); ``best`` is the
     ``N``-projection of the exact soft Q on the whole basis (the best any critic in the
     basis can do). Boltzmann policies of ``Q*`` over :data:`T_RANGE`, on-policy and
@@ -536,7 +522,7 @@ def make_error_entropy(small: bool = False, rng=None) -> pd.DataFrame:
         for T in _temperatures(sz["n_temperatures"]):
             pi = soft_value_iteration(mdp, T).policy
             ent = float(normalized_entropy(pi).mean())
-            targets = ["classic", "bandlimited", _sinc_target(mdp, pi, sz["taps"])]
+            targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"])]
             names = ["classic", "bandlimited", targets[2].name, "lowres", "best"]
             for dname in ("on-policy", "replay"):
                 base = dict(seed=seed, temperature=float(T), density=dname, entropy=ent)
@@ -602,7 +588,7 @@ def make_learning_dynamics(small: bool = False, rng=None) -> pd.DataFrame:
     pi = soft_value_iteration(mdp, T).policy
     eta = td_step_size(mdp, pi, basis)
     every = max(1, sz["n_iter"] // sz["n_records"])
-    targets = ["classic", "bandlimited", _sinc_target(mdp, pi, sz["taps"])]
+    targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"])]
     df = mean_path_td(mdp, pi, basis, T, targets, step_size=eta, n_iter=sz["n_iter"],
                       record_every=every)
     low = mean_path_td(mdp, pi, basis.low_band(), T, ["classic"], step_size=eta,
@@ -642,7 +628,7 @@ def make_noise_gain(small: bool = False, rng=None) -> pd.DataFrame:
     mdp = _garnet(sz, _seeds(rng, 1)[0])
     T = sz["temperature"]
     pi = soft_value_iteration(mdp, T).policy
-    targets = ["classic", "bandlimited", _sinc_target(mdp, pi, sz["taps"])]
+    targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"])]
     lengths = np.geomspace(0.02, 2.0, sz["n_lengths"])
     df = noise_sweep(mdp, pi, basis, T, targets, lengths=lengths, white=0.0)
     return df.assign(temperature=T, entropy=float(normalized_entropy(pi).mean()))
@@ -940,8 +926,12 @@ def render_figures(out_dir, only: str | Iterable[str] | None = None, small: bool
                 df = spec.data(small, _figure_rng(seed, name))
             fig = spec.plot(df)
             png, csv = out / f"{name}.png", out / f"{name}.csv"
-            fig.savefig(png, dpi=120)
-            df.to_csv(csv, index=False, float_format="%.10g")
+            settings = dict(figure=name, small=bool(small), seed=int(seed),
+                            **_size(name, small))
+            record = json.dumps(provenance(settings), sort_keys=True)
+            fig.savefig(png, dpi=120, metadata={"Software": f"fourier_sac {__version__}",
+                                                "Description": record})
+            write_csv(df, csv, settings, float_format="%.10g")
             paths += [png, csv]
             if progress:
                 print(f"[{i}/{len(names)}] {name}: {time.perf_counter() - t0:.1f} s -> {png}",

@@ -76,6 +76,21 @@ def _check_basis(mdp: TabularMDP, basis: FourierBasis) -> None:
         )
 
 
+def _support_hint(density: np.ndarray, n_features: int) -> str:
+    """Why a Gram block is singular when the density sits on too few actions, and what to do."""
+    support = (density > 0).sum(axis=1)
+    thin = np.flatnonzero(support < n_features)
+    if thin.size == 0:
+        return ""
+    s = int(thin[np.argmin(support[thin])])
+    return (f"; the density is positive on only {int(support[s])} of {density.shape[1]} "
+            f"actions at state {s}, fewer than the {n_features} basis columns. A hard-greedy "
+            "policy (temperature 0) visits one action per state: give a density with "
+            "support on the action grid, e.g. density='mixed' (the policy with an "
+            "exploration floor; on the command line --density mixed) or 'behaviour', or "
+            "evaluate a policy with a floor, fs.mix_policy(policy, 0.1)")
+
+
 def _gram_condition(Vt: np.ndarray, pivots: np.ndarray, what: str) -> float:
     """Check the Gram blocks ``(K, K, S)`` and return the largest condition number.
 
@@ -402,7 +417,10 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     phi = basis.matrix
     Vt = gram_blocks_t(n, phi)
     chol, pivots = cholesky_t(Vt)
-    cond = _gram_condition(Vt, pivots, "the Gram block V_s = phi^T diag(n_s) phi")
+    try:
+        cond = _gram_condition(Vt, pivots, "the Gram block V_s = phi^T diag(n_s) phi")
+    except SingularSystemError as exc:
+        raise SingularSystemError(f"{exc}{_support_hint(n, basis.n_columns)}") from None
     m = tgt.mean_features(pi, basis)
     mt = np.ascontiguousarray(m.T)
     Vm = cho_solve_t(chol, mt).T

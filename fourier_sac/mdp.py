@@ -10,7 +10,9 @@ sparse all the way through.
 
 from __future__ import annotations
 
+import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +28,7 @@ from ._validation import (
     check_row_stochastic,
     check_shape,
 )
+from .errors import ValidationError
 
 __all__ = ["TabularMDP", "action_grid", "GRIDS"]
 
@@ -63,6 +66,32 @@ def action_grid(n_actions: int, grid: str = "periodic") -> np.ndarray:
     if grid == "periodic":
         return -1.0 + 2.0 * a / n_actions
     return -1.0 + (2.0 * a + 1.0) / n_actions
+
+
+def _transition_sizes(P) -> tuple[int, int] | None:
+    """``(S, A)`` implied by the transitions alone (``None`` when they are malformed)."""
+    shape = getattr(P, "shape", None)
+    if shape is None:
+        shape = np.shape(P)
+    if sp.issparse(P) and len(shape) == 2 and shape[1] > 0 and shape[0] % shape[1] == 0:
+        return shape[1], shape[0] // shape[1]
+    if not sp.issparse(P) and len(shape) == 3 and shape[0] == shape[2]:
+        return shape[0], shape[1]
+    return None
+
+
+def _check_rewards_match(P, reward_shape: tuple[int, int]) -> None:
+    """Blame a rewards/transitions size mismatch on the rewards when the transitions are
+    well formed (a transposed ``(A, S)`` reward array is named as such)."""
+    sizes = _transition_sizes(P)
+    if sizes is None or tuple(reward_shape) == sizes:
+        return
+    S, A = sizes
+    hint = " (transposed? pass rewards.T)" if tuple(reward_shape) == (A, S) else ""
+    raise ValidationError(
+        f"rewards must have shape (S, A) = ({S}, {A}) to match the transitions "
+        f"({S} states, {A} actions), got {tuple(reward_shape)}{hint}"
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,10 +134,11 @@ class TabularMDP:
         rewards = as_float_array(self.rewards, "rewards", ndim=2)
         S, A = rewards.shape
         if S < 1 or A < 1:
-            raise ValueError(
+            raise ValidationError(
                 f"rewards must have at least one state and action, got {rewards.shape}"
             )
         P = self.transitions
+        _check_rewards_match(P, rewards.shape)
         if sp.issparse(P):
             P = sp.csr_matrix(P, dtype=float)
             check_shape(P, (S * A, S), "transitions (sparse, rows s*A + a)")
@@ -170,6 +200,12 @@ class TabularMDP:
     def flat_transitions(self):
         """Transitions as an ``(S*A, S)`` matrix (a view for dense, CSR for sparse)."""
         return self._flat
+
+    @property
+    def nonzero_transitions(self) -> int:
+        """Number of nonzero transition probabilities ``p(s'|s,a) > 0``."""
+        data = self._flat.data if self.is_sparse else self._flat
+        return int(np.count_nonzero(data))
 
     @property
     def nnz(self) -> int:
@@ -318,10 +354,27 @@ class TabularMDP:
         return P, self.rewards.copy()
 
     # -------------------------------------------------------------------- I/O
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the MDP to an ``.npz`` file (no pickles)."""
+    def save(self, path: str | os.PathLike, *, settings: dict | None = None) -> None:
+        """Write the MDP to an ``.npz`` file (no pickles).
+
+        Parameters
+        ----------
+        path : str or path-like
+            The file; numpy adds ``.npz`` when the name lacks it.
+        settings : dict, optional
+            What produced the MDP (generator, seed, ...), stored with the package and
+            library versions as the entry ``provenance`` (a JSON string); see
+            :func:`fourier_sac.provenance.read_provenance`.
+        """
+        from .provenance import provenance
+
+        record = provenance(dict(n_states=self.n_states, n_actions=self.n_actions,
+                                 discount=self.discount, grid=self.grid,
+                                 nonzero_transitions=self.nonzero_transitions,
+                                 **(settings or {})))
         arrays = dict(rewards=self.rewards, discount=np.float64(self.discount),
-                      initial=self.initial, grid=np.array(self.grid))
+                      initial=self.initial, grid=np.array(self.grid),
+                      provenance=np.array(json.dumps(record, sort_keys=True)))
         if self.is_sparse:
             P = self._flat
             arrays.update(format=np.array("csr"), data=P.data, indices=P.indices,
@@ -332,14 +385,52 @@ class TabularMDP:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> TabularMDP:
-        """Read an MDP written by :meth:`save` (``allow_pickle=False``)."""
-        with np.load(path, allow_pickle=False) as f:
-            fmt = str(f["format"])
+        """Read an MDP from an ``.npz`` file (``allow_pickle=False``).
+
+        Besides the files :meth:`save` writes, a plain ``np.savez(path,
+        transitions=P, rewards=R, discount=g)`` loads too (``P`` dense ``(S, A, S)``;
+        optional ``initial`` and ``grid``), and so do CSR arrays ``data``, ``indices``,
+        ``indptr``, ``shape`` in place of ``transitions``.
+
+        Raises
+        ------
+        ValidationError
+            The file is not an ``.npz`` archive, or lacks a required entry (named).
+        """
+        try:
+            archive = np.load(path, allow_pickle=False)
+        except (ValueError, EOFError, zipfile.BadZipFile) as exc:
+            # numpy's text here would suggest allow_pickle=True: never relay it
+            raise ValidationError(f"{os.fspath(path)}: not a fourier_sac MDP file (not an "
+                                  ".npz archive)") from None
+        if not isinstance(archive, np.lib.npyio.NpzFile):
+            raise ValidationError(f"{os.fspath(path)}: not a fourier_sac MDP file (a single "
+                                  ".npy array, expected an .npz archive)")
+        with archive as f:
+            keys = set(f.files)
+
+            def need(key):
+                if key not in keys:
+                    raise ValidationError(f"{os.fspath(path)}: not a fourier_sac MDP file: "
+                                          f"missing key {key!r} (has: "
+                                          f"{', '.join(sorted(keys)) or 'nothing'})")
+                return f[key]
+
+            fmt = str(f["format"]) if "format" in keys else (
+                "dense" if "transitions" in keys or "data" not in keys else "csr")
             if fmt == "csr":
-                P = sp.csr_matrix((f["data"], f["indices"], f["indptr"]),
-                                  shape=tuple(int(v) for v in f["shape"]))
+                P = sp.csr_matrix((need("data"), need("indices"), need("indptr")),
+                                  shape=tuple(int(v) for v in need("shape")))
             elif fmt == "dense":
-                P = f["transitions"]
+                P = need("transitions")
             else:
-                raise ValueError(f"{path}: unknown transitions format {fmt!r}")
-            return cls(P, f["rewards"], float(f["discount"]), f["initial"], str(f["grid"]))
+                raise ValidationError(f"{os.fspath(path)}: unknown transitions format {fmt!r} "
+                                      "(known: dense, csr)")
+            rewards = need("rewards")
+            discount = need("discount")
+            if np.ndim(discount) != 0:
+                raise ValidationError(f"{os.fspath(path)}: discount must be a scalar, got "
+                                      f"shape {np.shape(discount)}")
+            initial = f["initial"] if "initial" in keys else None
+            grid = str(f["grid"]) if "grid" in keys else "periodic"
+            return cls(P, rewards, float(discount), initial, grid)

@@ -5,8 +5,10 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
+import fourier_sac as fs
 from fourier_sac import figures as F
 from fourier_sac import plotting
+from fourier_sac.provenance import read_csv, read_provenance
 
 # Sharp policies make Gram blocks ill-conditioned; the figures report it, the tests don't care.
 pytestmark = pytest.mark.filterwarnings("ignore::fourier_sac.IllConditionedWarning")
@@ -114,9 +116,16 @@ def test_render_figures_writes_png_and_csv(tiny, tmp_path, capsys):
     for p in paths:
         assert p.stat().st_size > 0
     assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    df = pd.read_csv(paths[1])
+    df = read_csv(paths[1])
     expected = F.make_filter_response(True, np.random.default_rng(0))
     np.testing.assert_allclose(df.gain, expected.gain)
+    # the CSV and the PNG record what produced them
+    record = read_provenance(paths[1])
+    assert record["fourier_sac"] == fs.__version__
+    assert record["settings"]["figure"] == "filter_response" and record["settings"]["small"]
+    from PIL import Image
+
+    assert '"figure": "filter_response"' in Image.open(paths[0]).info["Description"]
     err = capsys.readouterr().err
     assert "[1/2] filter_response:" in err and "[2/2] orthogonality:" in err
     # always regenerated, and quiet on request

@@ -1,0 +1,135 @@
+"""What produced an output file: settings and versions, stored inside the file itself.
+
+Every file the toolkit writes records the configuration that produced it and the
+versions of the package, numpy, scipy and pandas, in the way its format allows:
+
+- CSV: a first line ``# fourier_sac: {...}`` (a JSON object); :func:`read_csv` (or
+  ``pandas.read_csv(path, comment="#")``) reads the table past it;
+- parquet: the key-value metadata entry ``fourier_sac`` (a JSON string);
+- ``.npz``: an entry ``provenance`` holding a JSON string (no pickles);
+- JSON: a top-level field ``provenance``.
+
+:func:`read_provenance` reads the record back from any of them.
+
+Examples
+--------
+>>> import pandas as pd, tempfile, pathlib
+>>> path = pathlib.Path(tempfile.mkdtemp()) / "t.csv"
+>>> write_csv(pd.DataFrame(dict(x=[1, 2])), path, dict(discount=0.9))
+>>> read_provenance(path)["settings"]
+{'discount': 0.9}
+>>> read_csv(path).x.tolist()
+[1, 2]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from ._version import __version__
+
+__all__ = ["provenance", "write_csv", "read_csv", "write_parquet", "read_provenance",
+           "CSV_PREFIX"]
+
+#: The first line of every CSV the toolkit writes starts with this.
+CSV_PREFIX = "# fourier_sac: "
+
+
+def _jsonable(obj):
+    """Settings as plain JSON: numpy scalars and arrays, paths and tuples converted."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist() if obj.size <= 64 else f"array{obj.shape}"
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if obj is None or isinstance(obj, (str, int, float, bool)):
+        return obj
+    return repr(obj)
+
+
+def provenance(settings: dict | None = None) -> dict:
+    """The record stored with an output: ``settings`` plus the versions that produced it.
+
+    Parameters
+    ----------
+    settings : dict, optional
+        Everything the output depends on (MDP file or generator and seed, sizes,
+        discount, temperature, basis, targets, density, ...).
+
+    Returns
+    -------
+    dict
+        ``{"fourier_sac": version, "numpy": ..., "scipy": ..., "pandas": ...,
+        "python": ..., "settings": {...}}``, JSON-serialisable.
+    """
+    import pandas as pd
+    import scipy
+
+    return {"fourier_sac": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
+            "pandas": pd.__version__, "python": platform.python_version(),
+            "settings": _jsonable(settings or {})}
+
+
+def write_csv(df, path, settings: dict | None = None, **to_csv) -> None:
+    """Write ``df`` to ``path`` as CSV with the provenance line first."""
+    with open(path, "w", newline="") as fh:
+        fh.write(CSV_PREFIX + json.dumps(provenance(settings), sort_keys=True) + "\n")
+        df.to_csv(fh, index=False, **to_csv)
+
+
+def read_csv(path, **kwargs):
+    """Read a CSV written by :func:`write_csv`; the record is in ``df.attrs["provenance"]``."""
+    import pandas as pd
+
+    df = pd.read_csv(path, comment="#", **kwargs)
+    record = _csv_record(path)
+    if record is not None:
+        df.attrs["provenance"] = record
+    return df
+
+
+def _csv_record(path) -> dict | None:
+    with open(path) as fh:
+        first = fh.readline()
+    if first.startswith(CSV_PREFIX):
+        return json.loads(first[len(CSV_PREFIX):])
+    return None
+
+
+def write_parquet(df, path, settings: dict | None = None) -> None:
+    """Write ``df`` to ``path`` as parquet with the record as key-value metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    meta = dict(table.schema.metadata or {})
+    meta[b"fourier_sac"] = json.dumps(provenance(settings), sort_keys=True).encode()
+    pq.write_table(table.replace_schema_metadata(meta), path)
+
+
+def read_provenance(path) -> dict | None:
+    """The record stored in a CSV, parquet, ``.npz`` or JSON output (``None`` if absent)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix in (".parquet", ".pq"):
+        import pyarrow.parquet as pq
+
+        meta = pq.read_schema(path).metadata or {}
+        raw = meta.get(b"fourier_sac")
+        return json.loads(raw) if raw is not None else None
+    if suffix == ".npz":
+        with np.load(path, allow_pickle=False) as f:
+            return json.loads(str(f["provenance"])) if "provenance" in f.files else None
+    if suffix == ".json":
+        return json.loads(path.read_text()).get("provenance")
+    return _csv_record(path)
