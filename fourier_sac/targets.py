@@ -16,10 +16,28 @@ import numpy as np
 
 from ._validation import as_float_array
 from .basis import FourierBasis
+from .filters import gaussian_kernel_filter, sinc_filter
+from .policies import policy_std
 
-__all__ = ["Target", "TARGET_NAMES"]
+__all__ = ["Target", "TARGET_NAMES", "TARGET_SPECS", "FILTER_STD_MIN", "FILTER_STD_MAX"]
 
 TARGET_NAMES = ("classic", "bandlimited", "filtered")
+
+#: The target specs :meth:`Target.parse_spec` reads (``K`` the sinc half-length ``taps``).
+TARGET_SPECS = ("classic", "bandlimited", "sinc:K", "gaussian")
+
+#: Smallest policy std a policy-adaptive filter uses: a (near-)deterministic policy has
+#: std 0, where the filter would collapse to the identity and the std to a division by 0.
+FILTER_STD_MIN = 1e-3
+#: Largest policy std a policy-adaptive filter uses. The sinc taps sit at
+#: ``delta_k = 2 std k / taps`` (:func:`~fourier_sac.filters.sinc_shifts`), so at
+#: ``std = 0.5`` they span ``|delta| <= 1``: the whole periodic axis (a circle of length
+#: 2), with the cutoff ``pi / (2 std) = pi`` at the lowest non-constant DFT mode. A wider
+#: std would wrap weighted taps past the antipode and alias; the circular std of a
+#: near-uniform periodic policy grows without bound (about 11.8 at the uniform policy).
+#: (The std of the uniform law on [-1, 1], ``1/sqrt(3) = 0.577``, once used instead, is a
+#: property of a policy, not of the filter, and lets ``taps >= 8`` wrap.)
+FILTER_STD_MAX = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,6 +120,142 @@ class Target:
         out = [cls.parse(t, n_states, n_actions) for t in specs]
         if not out:
             raise ValueError("targets must name at least one target, got an empty sequence")
+        return out
+
+    @staticmethod
+    def filter_std(policy: np.ndarray, grid: str = "periodic") -> np.ndarray:
+        """The per-state width of the policy-adaptive filters: the policy's std, clipped.
+
+        ``policy_std(policy, grid)`` clipped to ``[FILTER_STD_MIN, FILTER_STD_MAX]`` =
+        ``[1e-3, 0.5]``: the floor keeps deterministic policies finite, the cap keeps the
+        sinc taps (at ``|delta| <= 2 std``) inside the periodic axis; see
+        :data:`FILTER_STD_MAX`.
+
+        Examples
+        --------
+        >>> Target.filter_std(np.full((2, 8), 1 / 8))    # uniform: capped
+        array([0.5, 0.5])
+        >>> Target.filter_std(np.eye(8)[:1])               # deterministic: floored
+        array([0.001])
+        """
+        pi = as_float_array(policy, "policy", ndim=2)
+        return np.clip(policy_std(pi, grid), FILTER_STD_MIN, FILTER_STD_MAX)
+
+    @classmethod
+    def sinc(cls, policy: np.ndarray, grid: str, taps: int, *, normalize: bool = True,
+             label: str | None = None) -> Target:
+        """The paper's sinc-filter target with the policy's own width in every state.
+
+        The filter :func:`~fourier_sac.filters.sinc_filter` has ``2 taps + 1`` taps at
+        shifts ``delta_k = 2 std k / taps`` with weights ``sinc(k / taps)``, and one
+        width per state, ``std = Target.filter_std(policy, grid)``: the policy's std
+        (:func:`~fourier_sac.policies.policy_std`) clipped to
+        ``[FILTER_STD_MIN, FILTER_STD_MAX] = [1e-3, 0.5]``. The cap 0.5 is the largest
+        std whose taps stay inside the periodic axis (``|delta| <= 1`` on a circle of
+        length 2); the circular std of a near-uniform periodic policy is unbounded, and
+        wider taps would wrap around the circle and alias. The same clip applies on an
+        interval grid, so that the target is one function of the policy.
+
+        Parameters
+        ----------
+        policy : (S, A) ndarray
+        grid : {"periodic", "interval"}
+            The action grid's geometry (``mdp.grid``).
+        taps : int
+            The half-length ``K >= 1`` of the filter.
+        normalize : bool
+            Unit DC gain (the default; the raw weights inflate the discount).
+        label : str, optional
+            Default ``"sinc K=<taps>"``.
+
+        Examples
+        --------
+        >>> pi = np.full((3, 8), 1 / 8)
+        >>> t = Target.sinc(pi, "periodic", 2)
+        >>> t.name, t.filter.shape
+        ('sinc K=2', (3, 8, 8))
+        >>> bool(np.allclose(t.filter.sum(axis=-1), 1.0))
+        True
+        """
+        pi = as_float_array(policy, "policy", ndim=2)
+        H = sinc_filter(pi.shape[1], cls.filter_std(pi, grid), taps, grid=grid,
+                        normalize=normalize)
+        return cls("filtered", H, label=label or f"sinc K={taps}")
+
+    @classmethod
+    def gaussian(cls, policy: np.ndarray, grid: str, label: str | None = None) -> Target:
+        """The Gaussian policy-kernel target (Appendix B) with the policy's own width.
+
+        ``(H q)[a] = E_{a' ~ N(x_a, std)}[q(a')]``
+        (:func:`~fourier_sac.filters.gaussian_kernel_filter`), one width per state from
+        :meth:`filter_std`, the same clipped std as :meth:`sinc`, so that the two
+        filtered targets compare at the same width.
+
+        Examples
+        --------
+        >>> t = Target.gaussian(np.full((2, 8), 1 / 8), "periodic")
+        >>> t.name, t.filter.shape
+        ('gaussian', (2, 8, 8))
+        """
+        pi = as_float_array(policy, "policy", ndim=2)
+        H = gaussian_kernel_filter(pi.shape[1], cls.filter_std(pi, grid), grid=grid)
+        return cls("filtered", H, label=label or "gaussian")
+
+    @classmethod
+    def parse_spec(cls, text: str, policy: np.ndarray | None = None,
+                   grid: str = "periodic") -> list[Target]:
+        """Targets from a comma-separated spec such as ``"classic,bandlimited,sinc:3"``.
+
+        Each item is one of :data:`TARGET_SPECS`: ``classic``, ``bandlimited``,
+        ``sinc:K`` (:meth:`sinc` with ``taps = K``) or ``gaussian`` (:meth:`gaussian`);
+        the filtered targets are labelled by their spec (``"sinc:3"``) and need the
+        evaluated ``policy`` and the grid.
+
+        Raises
+        ------
+        ValueError
+            Naming the argument, the rule and the value, e.g. ``targets: unknown target
+            'foo'; known: classic, bandlimited, sinc:K, gaussian``.
+
+        Examples
+        --------
+        >>> pi = np.full((3, 8), 1 / 8)
+        >>> [t.name for t in Target.parse_spec("classic, sinc:2,gaussian", pi)]
+        ['classic', 'sinc:2', 'gaussian']
+        >>> Target.parse_spec("foo")
+        Traceback (most recent call last):
+        ...
+        ValueError: targets: unknown target 'foo'; known: classic, bandlimited, sinc:K, gaussian
+        >>> Target.parse_spec("sinc:0", pi)
+        Traceback (most recent call last):
+        ...
+        ValueError: targets: sinc:K needs an integer K >= 1, got 'sinc:0'
+        """
+        if not isinstance(text, str):
+            raise TypeError(f"targets must be a string such as 'classic,bandlimited', got "
+                            f"{type(text).__name__}")
+        out = []
+        for name in (s.strip() for s in text.split(",")):
+            if not name:
+                continue
+            if name in ("classic", "bandlimited"):
+                out.append(cls(name))
+                continue
+            if name != "gaussian" and not name.startswith("sinc:"):
+                raise ValueError(f"targets: unknown target {name!r}; known: "
+                                 f"{', '.join(TARGET_SPECS)}")
+            if policy is None:
+                raise ValueError(f"targets: {name!r} adapts to the policy, so it needs one; "
+                                 "got policy=None")
+            if name == "gaussian":
+                out.append(cls.gaussian(policy, grid, label=name))
+                continue
+            taps = name.split(":", 1)[1]
+            if not (taps.isdigit() and int(taps) >= 1):
+                raise ValueError(f"targets: sinc:K needs an integer K >= 1, got {name!r}")
+            out.append(cls.sinc(policy, grid, int(taps), label=name))
+        if not out:
+            raise ValueError(f"targets: give at least one target, got {text!r}")
         return out
 
     @property

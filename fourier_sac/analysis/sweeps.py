@@ -25,10 +25,11 @@ import pandas as pd
 
 from .._linalg import SingularSystemError
 from .._validation import check_temperature
+from ..errors import ValidationError
+from ..provenance import CSV_PREFIX, provenance, read_provenance
 from ..basis import FourierBasis
 from ..bellman import exact_soft_q, soft_value_iteration
 from ..densities import replay_density, stationary_density
-from ..filters import sinc_filter
 from ..fixed_point import solve_fixed_point
 from ..mdp import TabularMDP
 from ..policies import (
@@ -36,13 +37,12 @@ from ..policies import (
     gaussian_policy,
     mix_policy,
     normalized_entropy,
-    policy_std,
 )
 from ..targets import Target
 from .policy_iteration import soft_policy_iteration
 
 __all__ = ["coupling_sweep", "point_metrics", "aggregate_quantiles", "DENSITIES",
-           "METRIC_COLUMNS"]
+           "METRIC_COLUMNS", "SETTING_COLUMNS"]
 
 #: Named densities a sweep understands (an (S, A) array is also accepted).
 DENSITIES = ("on-policy", "mixed", "behaviour", "replay")
@@ -149,8 +149,12 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
 
 # ------------------------------------------------------------------ points
 #: The columns of a results-file row, in a fixed order (rows of failed points hold NaN).
+#: Columns that say which problem and basis a row belongs to, so that the tables of two
+#: sweeps can be concatenated and still told apart.
+SETTING_COLUMNS = ("n_states", "n_actions", "discount", "basis", "cutoff", "max_frequency")
+
 ROW_COLUMNS = ("point_index", "parameter", "value", "temperature", "density", "seed",
-               "target") + METRIC_COLUMNS
+               "target") + SETTING_COLUMNS + METRIC_COLUMNS
 
 
 def _point_key(point: dict) -> str:
@@ -207,15 +211,64 @@ def _config_digest(mdp, basis, targets, options) -> str:
     return h.hexdigest()[:16]
 
 
+def _fingerprint(obj) -> str:
+    h = hashlib.sha1()
+    _digest(h, obj)
+    return h.hexdigest()[:16]
+
+
+def _sweep_settings(mdp, basis, targets, options) -> dict:
+    """The configuration of a sweep in readable form, recorded in its results file.
+
+    Two sweeps may share a results file only when these agree (the grid values and the
+    densities swept may differ: they are points, keyed one by one).
+    """
+    if isinstance(mdp, TabularMDP):
+        m = dict(mdp=f"sha1:{_fingerprint(mdp)}", n_states=mdp.n_states,
+                 n_actions=mdp.n_actions, discount=mdp.discount, grid=mdp.grid)
+    else:
+        m = dict(mdp=f"factory {getattr(mdp, '__qualname__', type(mdp).__name__)} "
+                     f"sha1:{_fingerprint(mdp)}")
+    out = dict(m, basis=basis.kind, basis_actions=basis.n_actions, cutoff=basis.cutoff,
+               max_frequency=basis.max_frequency,
+               targets=[t.name for t in Target.parse_many(targets)] if targets else [],
+               target_filters=_fingerprint([np.asarray(t.filter) for t in
+                                            Target.parse_many(targets) if t.filter is not None]
+                                           ) if targets else None)
+    for key in sorted(options):
+        val = options[key]
+        if isinstance(val, (int, float, str)) or val is None:
+            out[key] = val
+        elif isinstance(val, dict):
+            out[key] = {k: f"sha1:{_fingerprint(v)}" for k, v in sorted(val.items())}
+        else:
+            out[key] = f"sha1:{_fingerprint(np.asarray(val, dtype=float))}"
+    return out
+
+
+def _check_same_settings(path: Path, stored: dict | None, settings: dict) -> None:
+    """Refuse to resume a results file written by another configuration, naming the
+    first setting that differs."""
+    if stored is None:
+        raise ValidationError(
+            f"results: {path} has no fourier_sac configuration record (not written by "
+            "coupling_sweep, or by an older version), so it cannot be resumed safely; give "
+            "another file, or overwrite=True (command line: --force) to start it anew")
+    for key in list(settings) + [k for k in stored if k not in settings]:
+        there, here = stored.get(key, "<absent>"), settings.get(key, "<absent>")
+        if there != here:
+            raise ValidationError(
+                f"results: {path} holds a sweep with another configuration ({key}: "
+                f"{there!r} there, {here!r} here); resume only with the same settings, or "
+                "give another file, or overwrite=True (command line: --force) to replace it")
+
+
 def _targets_for(point: dict, targets, mdp, policy, basis):
     """The targets of a point; filter-length sweeps add the paper's sinc filter."""
     out = list(targets)
     if point.get("kind") == "filter_taps":
-        # a near-uniform periodic policy has an unbounded circular std; cap it at the std of
-        # the uniform law on [-1, 1] so the taps do not wrap around the circle many times
-        std = np.clip(policy_std(policy, mdp.grid), 1e-3, 1 / np.sqrt(3))
-        H = sinc_filter(mdp.n_actions, std, int(point["value"]), grid=mdp.grid)
-        out.append(Target("filtered", H, label=f"sinc K={int(point['value'])}"))
+        # the policy's std, clipped to the filter's width range (Target.filter_std)
+        out.append(Target.sinc(policy, mdp.grid, int(point["value"])))
     return out
 
 
@@ -257,7 +310,9 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) ->
             r.update(singular=True, diverges=True)
     for r in rows:
         r.update(point_index=point["index"], parameter=kind, value=float(value),
-                 density=point["density"], temperature=float(T))
+                 density=point["density"], temperature=float(T), n_states=mdp.n_states,
+                 n_actions=mdp.n_actions, discount=mdp.discount, basis=basis.kind,
+                 cutoff=basis.cutoff, max_frequency=basis.max_frequency)
         if "seed" in point:
             r["seed"] = point["seed"]
     return rows
@@ -282,7 +337,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
                    seeds: Sequence[int] | None = None, mixing: float = 0.1,
                    behaviour_factor: float = 4.0, executor: Executor | None = None,
                    workers: int | None = None, results: str | os.PathLike | None = None,
-                   progress: bool | None = None) -> pd.DataFrame:
+                   overwrite: bool = False, progress: bool | None = None) -> pd.DataFrame:
     """Sweep the coupling and fixed-point metrics over a grid of policies.
 
     Exactly one grid is given:
@@ -318,7 +373,14 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     results : path, optional
         A CSV file that finished points are appended to as they complete; points already
         in it are skipped, so an interrupted sweep resumes where it stopped and returns
-        the same table as an uninterrupted one.
+        the same table as an uninterrupted one. Its first line records the sweep's
+        configuration (:func:`fourier_sac.provenance.read_provenance`); a file written
+        by another configuration (MDP, basis, targets, options) is refused with the
+        first differing setting named. The grid values and densities may differ: a
+        larger grid resumes the points it shares.
+    overwrite : bool
+        Replace a ``results`` file written by another configuration instead of
+        refusing it.
     progress : bool, optional
         A progress bar (default: on for 20 points or more).
 
@@ -326,7 +388,8 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     -------
     pandas.DataFrame
         One row per (point, target): ``parameter``, ``value``, ``temperature``,
-        ``density``, ``target`` and :data:`METRIC_COLUMNS` (``coupling_norm`` is the
+        ``density``, ``target``, the problem and basis (:data:`SETTING_COLUMNS`) and
+        :data:`METRIC_COLUMNS` (``coupling_norm`` is the
         spectral norm of ``Gamma^LH``, ``radius`` the spectral radius of projected value
         iteration, ``singular`` / ``diverges`` the flags).
 
@@ -380,14 +443,21 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
                    density_arrays=density_arrays)
     target_list = list(targets)
     config = _config_digest(mdp, basis, target_list, options)
+    settings = dict(_sweep_settings(mdp, basis, target_list, options), config=config)
     for p in points:
         p["config"] = config
     done: dict[str, list[dict]] = {}
     path = Path(results) if results is not None else None
     if path is not None and path.exists() and path.stat().st_size > 0:
-        old = pd.read_csv(path)
-        for key, grp in old.groupby("point_key", sort=False):
-            done[key] = grp.drop(columns="point_key").to_dict("records")
+        stored = read_provenance(path)
+        if overwrite and (stored is None or stored.get("settings") != settings):
+            path.unlink()
+        else:
+            _check_same_settings(path, None if stored is None else stored.get("settings"),
+                                 settings)
+            old = pd.read_csv(path, comment="#")
+            for key, grp in old.groupby("point_key", sort=False):
+                done[key] = grp.drop(columns="point_key").to_dict("records")
     todo = [p for p in points if _point_key(p) not in done]
     show = (len(points) >= 20) if progress is None else progress
     bar = None
@@ -402,6 +472,9 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
             frame.insert(0, "point_key", key)
             header = not path.exists() or path.stat().st_size == 0
             with open(path, "a") as fh:
+                if header:
+                    fh.write(CSV_PREFIX + json.dumps(provenance(settings), sort_keys=True)
+                             + "\n")
                 frame.to_csv(fh, header=header, index=False)
                 fh.flush()
                 os.fsync(fh.fileno())
@@ -444,9 +517,11 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     if path is not None:
         # the table is always read back from the file, so a resumed sweep and an
         # uninterrupted one return identical values
-        table = pd.read_csv(path)
+        table = pd.read_csv(path, comment="#")
         keys = {_point_key(p): p["index"] for p in points}
-        table = table[table.point_key.isin(keys)].drop(columns="point_key")
+        table = table[table.point_key.isin(keys)]
+        # indices of this call's grid (a resumed file may hold points of a smaller grid)
+        table = table.assign(point_index=table.point_key.map(keys)).drop(columns="point_key")
     else:
         table = pd.DataFrame([r for p in points for r in done[_point_key(p)]]).reindex(
             columns=list(ROW_COLUMNS))
@@ -457,7 +532,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         front.insert(0, "seed")
         table["seed"] = table["seed"].astype(int)
     rest = [c for c in METRIC_COLUMNS if c in table]
-    table = table[front + rest].reset_index(drop=True)
+    table = table[front + list(SETTING_COLUMNS) + rest].reset_index(drop=True)
     table["singular"] = table["singular"].astype(bool)
     table["diverges"] = table["diverges"].astype(bool)
     return table
