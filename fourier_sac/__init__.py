@@ -9,7 +9,8 @@ ground truth (:mod:`~fourier_sac.bellman`), the target critics and action-axis f
 (:mod:`~fourier_sac.fixed_point`).
 """
 
-from ._linalg import IllConditionedWarning, SingularSystemError, SolveInfo
+from ._linalg import IllConditionedWarning, SolveInfo
+from ._version import __version__
 from .analysis import (
     ConvexSolverError,
     MSPBEResult,
@@ -51,6 +52,7 @@ from .densities import (
     stationary_density,
     stationary_state_distribution,
 )
+from .errors import SingularSystemError, ValidationError, ValidationTypeError
 from .filters import (
     frequency_response,
     gaussian_kernel_filter,
@@ -85,9 +87,8 @@ from .policies import (
     policy_std,
     uniform_policy,
 )
+from .provenance import read_csv, read_provenance
 from .targets import Target
-
-__version__ = "0.1.0"
 
 __all__ = [
     "TabularMDP", "action_grid",
@@ -105,7 +106,8 @@ __all__ = [
     "mode_angular_frequency",
     "FixedPoint", "ProjectedSystem", "projected_system", "solve_fixed_point", "ProjectedBlocks",
     "projected_blocks", "dense_fixed_point", "block_closed_form", "chain_radius",
-    "SingularSystemError", "IllConditionedWarning", "SolveInfo",
+    "SingularSystemError", "IllConditionedWarning", "SolveInfo", "ValidationError",
+    "ValidationTypeError", "read_provenance", "read_csv", "__version__",
     "coupling_sweep", "point_metrics", "aggregate_quantiles",
     "soft_policy_iteration", "SoftPolicyIteration",
     "mean_path_td", "td_rates", "sampled_td", "SampledTD",

@@ -25,8 +25,8 @@ from .analysis.noise import noise_gain
 from .analysis.sweeps import coupling_sweep
 from .basis import FourierBasis
 from .bellman import soft_value_iteration
-from .errors import ValidationError
 from .densities import stationary_density
+from .errors import ValidationError
 from .filters import gaussian_response, sinc_filter, sinc_response, sinc_weights
 from .fixed_point import block_closed_form, dense_fixed_point, projected_blocks, solve_fixed_point
 from .generators import garnet
@@ -350,7 +350,7 @@ def update_appendix(path, df: pd.DataFrame | None = None) -> pd.DataFrame:
     df = claims_table() if df is None else df
     text = Path(path).read_text()
     head, lines, tail = _table_lines(text, path)
-    fresh = dict(zip(df.id, claims_markdown(df).splitlines()[2:]))
+    fresh = dict(zip(df.id, claims_markdown(df).splitlines()[2:], strict=True))
     if not lines:
         lines = claims_markdown(df.iloc[:0]).splitlines()
     kept = [fresh.pop(_row_id(line)) if _row_id(line) in fresh else line for line in lines]

@@ -13,6 +13,7 @@ from conftest import random_mdp
 
 import fourier_sac as fs
 from fourier_sac.analysis.sweeps import aggregate_quantiles, coupling_sweep, point_metrics
+from fourier_sac.provenance import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -194,11 +195,45 @@ def test_results_file_is_not_resumed_with_another_configuration(tmp_path):
     path = tmp_path / "x.csv"
     first = coupling_sweep(mdp, fs.FourierBasis(8, 1, 3), temperatures=[0.5], results=path,
                            progress=False)
+    before = path.read_bytes()
+    with pytest.raises(fs.ValidationError, match=r"cutoff: 1 there, 2 here"):
+        coupling_sweep(mdp, fs.FourierBasis(8, 2, 4), temperatures=[0.5], results=path,
+                       progress=False)
+    with pytest.raises(fs.ValidationError, match=r"discount: 0.9 there, 0.8 here"):
+        coupling_sweep(fs.garnet(10, 8, discount=0.8, rng=0), fs.FourierBasis(8, 1, 3),
+                       temperatures=[0.5], results=path, progress=False)
+    with pytest.raises(fs.ValidationError, match=r"targets: \['classic', 'bandlimited'\] "
+                                                 r"there, \['classic'\] here"):
+        coupling_sweep(mdp, fs.FourierBasis(8, 1, 3), temperatures=[0.5], results=path,
+                       targets=["classic"], progress=False)
+    assert path.read_bytes() == before          # refused runs leave the file untouched
     other = coupling_sweep(mdp, fs.FourierBasis(8, 2, 4), temperatures=[0.5], results=path,
-                           progress=False)
+                           overwrite=True, progress=False)
     fresh = coupling_sweep(mdp, fs.FourierBasis(8, 2, 4), temperatures=[0.5], progress=False)
     assert not np.allclose(first.coupling_norm, fresh.coupling_norm)
     assert np.allclose(other.coupling_norm, fresh.coupling_norm, rtol=1e-12)
+    assert len(read_csv(path)) == len(fresh)    # replaced, not mixed
+    assert (other.cutoff == 2).all() and (other.max_frequency == 4).all()
+
+
+def test_results_file_without_a_record_is_refused(tmp_path):
+    path = tmp_path / "foreign.csv"
+    path.write_text("point_key,target\nx,classic\n")
+    with pytest.raises(fs.ValidationError, match="no fourier_sac configuration record"):
+        coupling_sweep(fs.garnet(6, 8, rng=0), fs.FourierBasis(8, 1, 3), temperatures=[0.5],
+                       results=path, progress=False)
+    assert path.read_text() == "point_key,target\nx,classic\n"
+
+
+def test_a_larger_grid_resumes_the_shared_points(tmp_path):
+    mdp, basis = fs.garnet(8, 8, rng=1), fs.FourierBasis(8, 1, 3)
+    path = tmp_path / "grow.csv"
+    coupling_sweep(mdp, basis, temperatures=[0.5, 1.0], results=path, progress=False)
+    grown = coupling_sweep(mdp, basis, temperatures=[0.2, 0.5, 1.0], results=path,
+                           progress=False)
+    fresh = coupling_sweep(mdp, basis, temperatures=[0.2, 0.5, 1.0], progress=False)
+    assert grown["value"].tolist() == fresh["value"].tolist()
+    np.testing.assert_allclose(grown.coupling_norm, fresh.coupling_norm, rtol=1e-12)
 
 
 def test_several_closed_classes_at_low_temperature_are_flagged_not_raised():

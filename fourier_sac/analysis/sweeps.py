@@ -25,11 +25,10 @@ import pandas as pd
 
 from .._linalg import SingularSystemError
 from .._validation import check_temperature
-from ..errors import ValidationError
-from ..provenance import CSV_PREFIX, provenance, read_provenance
 from ..basis import FourierBasis
 from ..bellman import exact_soft_q, soft_value_iteration
 from ..densities import replay_density, stationary_density
+from ..errors import ValidationError
 from ..fixed_point import solve_fixed_point
 from ..mdp import TabularMDP
 from ..policies import (
@@ -38,6 +37,7 @@ from ..policies import (
     mix_policy,
     normalized_entropy,
 )
+from ..provenance import CSV_PREFIX, provenance, read_provenance
 from ..targets import Target
 from .policy_iteration import soft_policy_iteration
 
@@ -254,7 +254,10 @@ def _check_same_settings(path: Path, stored: dict | None, settings: dict) -> Non
             f"results: {path} has no fourier_sac configuration record (not written by "
             "coupling_sweep, or by an older version), so it cannot be resumed safely; give "
             "another file, or overwrite=True (command line: --force) to start it anew")
-    for key in list(settings) + [k for k in stored if k not in settings]:
+    keys = list(settings) + [k for k in stored if k not in settings]
+    # readable settings first: a fingerprint names a difference, not what it is
+    keys.sort(key=lambda k: k == "config" or "sha1:" in str(settings.get(k, "")))
+    for key in keys:
         there, here = stored.get(key, "<absent>"), settings.get(key, "<absent>")
         if there != here:
             raise ValidationError(
