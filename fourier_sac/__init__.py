@@ -44,7 +44,10 @@ from .bellman import (
     soft_value_iteration,
 )
 from .densities import (
+    DENSITY_NAMES,
     behaviour_density,
+    behaviour_policy,
+    density_by_name,
     discounted_density,
     replay_density,
     resolve_density,
@@ -97,7 +100,8 @@ __all__ = [
     "uniform_policy", "boltzmann_policy", "gaussian_policy", "mix_policy", "entropy",
     "normalized_entropy", "policy_std",
     "state_chain", "stationary_state_distribution", "stationary_density", "discounted_density",
-    "behaviour_density", "replay_density", "resolve_density",
+    "behaviour_density", "replay_density", "resolve_density", "DENSITY_NAMES", "density_by_name",
+    "behaviour_policy",
     "soft_reward", "soft_bellman", "exact_soft_v", "exact_soft_q", "soft_optimal_bellman",
     "soft_value_iteration", "SoftValueIteration",
     "Target",

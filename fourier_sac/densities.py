@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import difflib
+import numbers
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
@@ -16,9 +19,15 @@ from ._validation import (
     check_policy,
     check_shape,
 )
+from .errors import ValidationError, ValidationTypeError
 from .mdp import TabularMDP
+from .policies import boltzmann_policy, mix_policy
 
 __all__ = [
+    "DENSITY_NAMES",
+    "check_density_name",
+    "behaviour_policy",
+    "density_by_name",
     "state_chain",
     "stationary_state_distribution",
     "stationary_density",
@@ -27,6 +36,18 @@ __all__ = [
     "replay_density",
     "resolve_density",
 ]
+
+#: Every density name, with what it is. ``None`` means ``"on-policy"``, and an (S, A)
+#: array is accepted wherever a name is. :func:`density_by_name` builds them.
+DENSITY_NAMES = {
+    "on-policy": "the stationary density d(s) pi(a|s) of the evaluated policy",
+    "discounted": "the policy's normalised discounted occupancy from mdp.initial",
+    "mixed": "the stationary density of the policy mixed with a uniform floor `mixing`",
+    "behaviour": "the stationary density of the broader policy pi^(1/behaviour_factor), "
+                 "the Boltzmann policy at behaviour_factor times the temperature",
+    "replay": "a replay buffer's: the mixture of the stationary densities of `replay_from` "
+              "(default a geometric path of six policies from the uniform one to pi)",
+}
 
 
 def state_chain(mdp: TabularMDP, policy: np.ndarray):
@@ -206,21 +227,119 @@ def replay_density(mdp: TabularMDP, policies, weights=None) -> np.ndarray:
     return sum(wi * stationary_density(mdp, p) for wi, p in zip(w, pols, strict=True))
 
 
-def resolve_density(mdp: TabularMDP, policy: np.ndarray, density) -> np.ndarray:
+def check_density_name(name) -> str:
+    """``name`` if it is in :data:`DENSITY_NAMES` (``None`` gives ``"on-policy"``).
+
+    Examples
+    --------
+    >>> check_density_name(None)
+    'on-policy'
+    >>> check_density_name("on-polcy")
+    Traceback (most recent call last):
+    ...
+    fourier_sac.errors.ValidationError: density: unknown name 'on-polcy' (did you mean \
+'on-policy'?); known: on-policy, discounted, mixed, behaviour, replay
+    """
+    if name is None:
+        return "on-policy"
+    if not isinstance(name, str):
+        raise ValidationTypeError(f"density: a name must be a string, got "
+                                  f"{type(name).__name__}")
+    if name not in DENSITY_NAMES:
+        close = difflib.get_close_matches(name, list(DENSITY_NAMES), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValidationError(f"density: unknown name {name!r}{hint}; known: "
+                              f"{', '.join(DENSITY_NAMES)}")
+    return name
+
+
+def behaviour_policy(policy: np.ndarray, factor: float) -> np.ndarray:
+    """``pi^(1/factor)`` normalised: the Boltzmann policy at ``factor`` times the temperature.
+
+    A Boltzmann policy ``pi ~ exp(q / T)`` becomes ``exp(q / (factor T))``; zero
+    entries stay zero.
+
+    Examples
+    --------
+    >>> behaviour_policy(np.array([[0.8, 0.2, 0.0]]), 2.0).round(4)
+    array([[0.6667, 0.3333, 0.    ]])
+    """
+    if not isinstance(factor, numbers.Real) or isinstance(factor, bool):
+        raise ValidationTypeError(f"behaviour_factor must be a real number, got "
+                                  f"{type(factor).__name__}")
+    if not (np.isfinite(factor) and factor > 0):
+        raise ValidationError(f"behaviour_factor must be finite and > 0, got {factor}")
+    with np.errstate(divide="ignore"):
+        logp = np.log(np.asarray(policy, dtype=float))
+    return boltzmann_policy(np.where(np.isfinite(logp), logp, -1e300), float(factor))
+
+
+def density_by_name(mdp: TabularMDP, policy: np.ndarray, name, *, mixing: float = 0.1,
+                    behaviour_factor: float = 4.0, replay_from=None) -> np.ndarray:
+    """The ``(S, A)`` density called ``name`` (:data:`DENSITY_NAMES`) for ``policy``.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+    policy : (S, A) ndarray
+        The evaluated policy.
+    name : str or None
+        ``None`` or ``"on-policy"``: :func:`stationary_density`; ``"discounted"``:
+        :func:`discounted_density`; ``"mixed"``: the stationary density of
+        ``mix_policy(policy, mixing)``; ``"behaviour"``: of
+        ``behaviour_policy(policy, behaviour_factor)``; ``"replay"``:
+        :func:`replay_density` of ``replay_from``.
+    mixing : float in [0, 1]
+        The exploration floor of ``"mixed"``.
+    behaviour_factor : float, > 0
+        The temperature factor of ``"behaviour"``.
+    replay_from : sequence of (S, A) ndarrays, optional
+        The policies of ``"replay"`` (default: ``behaviour_policy(policy, 1 / t)`` for
+        ``t`` in ``linspace(0, 1, 6)``, ``t = 0`` the uniform policy).
+
+    Returns
+    -------
+    (S, A) ndarray
+        Unvalidated (it may vanish on states); :func:`resolve_density` checks and
+        normalises it.
+
+    Examples
+    --------
+    >>> P = np.full((3, 2, 3), 1 / 3)
+    >>> mdp = TabularMDP(P, np.zeros((3, 2)), 0.9)
+    >>> pi = np.array([[0.9, 0.1]] * 3)
+    >>> density_by_name(mdp, pi, "mixed", mixing=0.5)[0].round(4)
+    array([0.2333, 0.1   ])
+    """
+    name = check_density_name(name)
+    if name == "on-policy":
+        return stationary_density(mdp, policy)
+    if name == "discounted":
+        return discounted_density(mdp, policy)
+    if name == "mixed":
+        return stationary_density(mdp, mix_policy(policy, mixing))
+    if name == "behaviour":
+        return stationary_density(mdp, behaviour_policy(policy, behaviour_factor))
+    if replay_from is None:
+        # a geometric path from the uniform policy to pi, as a buffer would have seen it
+        pi = check_policy(policy, mdp.n_states, mdp.n_actions)
+        replay_from = [behaviour_policy(pi, 1.0 / t) if t > 0
+                       else np.full_like(pi, 1 / pi.shape[1]) for t in np.linspace(0.0, 1.0, 6)]
+    return replay_density(mdp, replay_from)
+
+
+def resolve_density(mdp: TabularMDP, policy: np.ndarray, density, *, mixing: float = 0.1,
+                    behaviour_factor: float = 4.0, replay_from=None) -> np.ndarray:
     """Turn a density specification into a validated ``(S, A)`` array.
 
-    ``None`` or ``"on-policy"``: :func:`stationary_density` of ``policy``;
-    ``"discounted"``: :func:`discounted_density`; an array: validated. The result is
-    normalised to sum to 1 (the fixed points do not depend on the scale of ``N``).
+    ``None`` or a name of :data:`DENSITY_NAMES`: :func:`density_by_name` (with
+    ``mixing``, ``behaviour_factor`` and ``replay_from``); an array: validated. The
+    result is normalised to sum to 1 (the fixed points do not depend on the scale of
+    ``N``).
     """
-    if density is None or (isinstance(density, str) and density == "on-policy"):
-        n = stationary_density(mdp, policy)
-    elif isinstance(density, str) and density == "discounted":
-        n = discounted_density(mdp, policy)
-    elif isinstance(density, str):
-        raise ValueError(
-            f"density must be None, 'on-policy', 'discounted' or an (S, A) array, got {density!r}"
-        )
+    if density is None or isinstance(density, str):
+        n = density_by_name(mdp, policy, density, mixing=mixing,
+                            behaviour_factor=behaviour_factor, replay_from=replay_from)
     else:
         n = density
     n = check_density(n, mdp.n_states, mdp.n_actions)

@@ -597,8 +597,10 @@ def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     target : {"classic", "bandlimited"}, (A, A) or (S, A, A) ndarray, or Target
         The target critic: ``Phi omega``, the ideal low-pass ``Phi^L omega^L``, or a
         filter ``H`` applied along the action axis to ``Phi omega``.
-    density : None, "on-policy", "discounted" or (S, A) ndarray
-        The state-action weighting ``N`` (default: on-policy stationary ``d(s) pi(a|s)``).
+    density : None, a name of :data:`~fourier_sac.densities.DENSITY_NAMES` or (S, A) ndarray
+        The state-action weighting ``N`` (default: on-policy stationary ``d(s) pi(a|s)``);
+        a name is built by :func:`~fourier_sac.densities.resolve_density` with its default
+        options (``mixing=0.1``, ``behaviour_factor=4.0``), pass an array for others.
     method : {"auto", "dense", "krylov", "gmres", "splu"}
         How to solve the ``S x S`` system.
 

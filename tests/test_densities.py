@@ -69,8 +69,37 @@ def test_reducible_chains_are_reported():
     mdp2 = fs.TabularMDP(P2, np.zeros((2, 1)), 0.9)
     with pytest.raises(ValueError, match=r"zero on 1 state\(s\) \[0\]"):
         fs.resolve_density(mdp2, np.ones((2, 1)), None)
-    with pytest.raises(ValueError, match="density must be None, 'on-policy', 'discounted'"):
-        fs.resolve_density(mdp2, np.ones((2, 1)), "replay")
+    with pytest.raises(ValueError, match=r"density: unknown name 'replya' \(did you mean "
+                                         r"'replay'\?\); known: on-policy, discounted, mixed, "
+                                         "behaviour, replay"):
+        fs.resolve_density(mdp2, np.ones((2, 1)), "replya")
+    with pytest.raises(ValueError, match="density: unknown name 'zzz'; known:"):
+        fs.resolve_density(mdp2, np.ones((2, 1)), "zzz")
+
+
+def test_every_density_name_resolves_the_same_everywhere():
+    """resolve_density, solve_fixed_point and coupling_sweep read one registry."""
+    mdp = fs.garnet(6, 8, rng=3)
+    basis = fs.FourierBasis(8, 1, 2)
+    pi = fs.soft_value_iteration(mdp, 0.5).policy
+    assert tuple(fs.DENSITY_NAMES) == fs.analysis.DENSITIES
+    mixed = fs.stationary_density(mdp, fs.mix_policy(pi, 0.3))
+    np.testing.assert_allclose(fs.resolve_density(mdp, pi, "mixed", mixing=0.3), mixed)
+    broad = fs.behaviour_policy(pi, 2.0)
+    np.testing.assert_allclose(fs.resolve_density(mdp, pi, "behaviour", behaviour_factor=2.0),
+                               fs.behaviour_density(mdp, broad))
+    np.testing.assert_allclose(fs.resolve_density(mdp, pi, None),
+                               fs.resolve_density(mdp, pi, "on-policy"))
+    np.testing.assert_allclose(fs.resolve_density(mdp, pi, "replay", replay_from=[pi, broad]),
+                               fs.replay_density(mdp, [pi, broad]))
+    for name in fs.DENSITY_NAMES:
+        n = fs.resolve_density(mdp, pi, name)
+        fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, "classic", density=name)
+        np.testing.assert_allclose(fp.system.n, n)
+        df = fs.coupling_sweep(mdp, basis, stds=[0.3], density=name, progress=False)
+        assert list(df.density.unique()) == [name]
+    with pytest.raises(ValueError, match="behaviour_factor must be finite and > 0, got 0"):
+        fs.resolve_density(mdp, pi, "behaviour", behaviour_factor=0.0)
 
 
 def test_slowly_mixing_sparse_chain_matches_dense():

@@ -88,8 +88,11 @@ def test_other_grids_and_densities(setup):
     assert {"sinc K=2", "sinc K=3"} <= set(ft.target)
     with pytest.raises(ValueError, match="exactly one of temperatures"):
         coupling_sweep(mdp, basis, temperatures=[1.0], stds=[0.1])
-    with pytest.raises(ValueError, match="density must be one of"):
+    with pytest.raises(ValueError, match="density: unknown name 'buffer'; known: on-policy, "
+                                         "discounted, mixed, behaviour, replay"):
         coupling_sweep(mdp, basis, temperatures=[1.0], density="buffer")
+    with pytest.raises(ValueError, match=r"'on-polcy' \(did you mean 'on-policy'\?\)"):
+        coupling_sweep(mdp, basis, temperatures=[1.0], density="on-polcy")
 
 
 def test_greedy_policy_is_flagged_singular(setup):

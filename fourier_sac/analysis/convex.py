@@ -387,7 +387,8 @@ def min_mspbe(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperat
         As for :func:`~fourier_sac.fixed_point.solve_fixed_point`: ``policy`` (S, A),
         ``basis`` with ``mdp.n_actions`` actions, ``target`` ``"classic"``,
         ``"bandlimited"``, an ``(A, A)`` or ``(S, A, A)`` filter or a Target, ``density``
-        ``None`` (on-policy), ``"discounted"`` or an (S, A) array.
+        ``None`` (on-policy), a name of :data:`~fourier_sac.densities.DENSITY_NAMES` or an
+        (S, A) array.
     solver : {"CLARABEL", "SCS"} or None
     regularization : float, >= 0
         Ridge weight on ``|omega|^2`` (0 by default).

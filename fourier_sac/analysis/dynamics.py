@@ -121,7 +121,7 @@ def td_step_size(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, densi
     mdp : TabularMDP
     policy : (S, A) ndarray
     basis : FourierBasis
-    density : None, "on-policy", "discounted" or (S, A) ndarray
+    density : None, a name of :data:`~fourier_sac.densities.DENSITY_NAMES` or (S, A) ndarray
         The weighting ``N`` (default on-policy).
     method : {"auto", "eigen", "bound"}
 
@@ -178,7 +178,7 @@ def mean_path_td(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempe
     targets : sequence of target specs
         Each ``"classic"``, ``"bandlimited"``, a filter array or a
         :class:`~fourier_sac.targets.Target` (its ``name`` labels the rows).
-    density : None, "on-policy", "discounted" or (S, A) ndarray
+    density : None, a name of :data:`~fourier_sac.densities.DENSITY_NAMES` or (S, A) ndarray
         The weighting ``N`` (default on-policy), shared by all targets.
     step_size : float, optional
         The common ``eta``; default :func:`td_step_size` (stable for the classic target).

@@ -461,7 +461,7 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
     target : "classic", "bandlimited", filter array or Target
     length : float, > 0
         OU correlation length along the action axis (``mdp.grid`` geometry).
-    density : None, "on-policy", "discounted" or (S, A) ndarray
+    density : None, a name of :data:`~fourier_sac.densities.DENSITY_NAMES` or (S, A) ndarray
     white : float, >= 0
         Added white-noise variance.
     covariance : (A, A) or (S, A, A) ndarray, optional

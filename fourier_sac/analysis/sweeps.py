@@ -27,14 +27,13 @@ from .._linalg import SingularSystemError
 from .._validation import check_temperature
 from ..basis import FourierBasis
 from ..bellman import exact_soft_q, soft_value_iteration
-from ..densities import replay_density, stationary_density
+from ..densities import DENSITY_NAMES, check_density_name, density_by_name
 from ..errors import ValidationError
 from ..fixed_point import solve_fixed_point
 from ..mdp import TabularMDP
 from ..policies import (
     boltzmann_policy,
     gaussian_policy,
-    mix_policy,
     normalized_entropy,
 )
 from ..provenance import CSV_PREFIX, provenance, read_provenance
@@ -44,8 +43,9 @@ from .policy_iteration import soft_policy_iteration
 __all__ = ["coupling_sweep", "point_metrics", "aggregate_quantiles", "DENSITIES",
            "METRIC_COLUMNS", "SETTING_COLUMNS"]
 
-#: Named densities a sweep understands (an (S, A) array is also accepted).
-DENSITIES = ("on-policy", "mixed", "behaviour", "replay")
+#: Named densities a sweep understands, those of :data:`~fourier_sac.densities.DENSITY_NAMES`
+#: (an (S, A) array is also accepted).
+DENSITIES = tuple(DENSITY_NAMES)
 
 #: Metric columns of every sweep row.
 METRIC_COLUMNS = (
@@ -57,32 +57,6 @@ METRIC_COLUMNS = (
 
 def _norm_n(x: np.ndarray, n: np.ndarray) -> float:
     return float(np.sqrt((n * x**2).sum()))
-
-
-def _behaviour_policy(pi: np.ndarray, factor: float) -> np.ndarray:
-    """``pi^(1/factor)`` normalised: the Boltzmann policy at ``factor`` times the temperature."""
-    with np.errstate(divide="ignore"):
-        logp = np.log(pi)
-    return boltzmann_policy(np.where(np.isfinite(logp), logp, -1e300), factor)
-
-
-def _density(mdp, pi, temperature, density, mixing, behaviour_factor, replay_from):
-    if not isinstance(density, str):
-        return np.asarray(density, dtype=float)
-    if density == "on-policy":
-        return stationary_density(mdp, pi)
-    if density == "mixed":
-        return stationary_density(mdp, mix_policy(pi, mixing))
-    if density == "behaviour":
-        return stationary_density(mdp, _behaviour_policy(pi, behaviour_factor))
-    if density == "replay":
-        if replay_from is not None:
-            return replay_density(mdp, replay_from)
-        # a geometric path from the uniform policy to pi, as a buffer would have seen it
-        path = [_behaviour_policy(pi, 1.0 / t) if t > 0 else np.full_like(pi, 1 / pi.shape[1])
-                for t in np.linspace(0.0, 1.0, 6)]
-        return replay_density(mdp, path)
-    raise ValueError(f"density must be one of {DENSITIES} or an (S, A) array, got {density!r}")
 
 
 def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
@@ -300,8 +274,10 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) ->
         basis = FourierBasis(basis.n_actions, int(value), basis.max_frequency, basis.kind)
     dens_spec = options["density_arrays"].get(point["density"], point["density"])
     try:
-        n = _density(mdp, policy, T, dens_spec, options["mixing"], options["behaviour_factor"],
-                     replay_from)
+        n = (density_by_name(mdp, policy, dens_spec, mixing=options["mixing"],
+                             behaviour_factor=options["behaviour_factor"],
+                             replay_from=replay_from)
+             if isinstance(dens_spec, str) else np.asarray(dens_spec, dtype=float))
         rows = point_metrics(mdp, basis, policy, T, _targets_for(point, targets, mdp, policy,
                                                                   basis), n)
     except SingularSystemError:
@@ -362,7 +338,8 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     targets : sequence of target specs
         ``"classic"``, ``"bandlimited"``, filter arrays or :class:`~fourier_sac.Target`.
     density : str, (S, A) ndarray, or a sequence of them
-        ``"on-policy"``; ``"mixed"`` (the stationary density of the policy mixed with a
+        A name of :data:`~fourier_sac.densities.DENSITY_NAMES`: ``"on-policy"``;
+        ``"discounted"``; ``"mixed"`` (the stationary density of the policy mixed with a
         ``mixing`` exploration floor); ``"behaviour"`` (of the broader policy
         ``pi^(1/behaviour_factor)``, the Boltzmann policy at ``behaviour_factor`` times the
         temperature); ``"replay"`` (a mixture of the stationary densities of the policies
@@ -423,10 +400,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     density_arrays, density_names = {}, []
     for i, dspec in enumerate(densities):
         if isinstance(dspec, str):
-            if dspec not in DENSITIES:
-                raise ValueError(f"density must be one of {DENSITIES} or an (S, A) array, "
-                                 f"got {dspec!r}")
-            density_names.append(dspec)
+            density_names.append(check_density_name(dspec))
         else:
             name = f"array{i}"
             density_arrays[name] = np.asarray(dspec, dtype=float)
