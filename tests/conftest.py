@@ -12,6 +12,18 @@ import fourier_sac as fs
 _BLAS_LIMIT = threadpool_limits(limits=1, user_api="blas")
 
 
+@pytest.fixture(autouse=True)
+def _cwd_in_temporary_directory(tmp_path_factory, monkeypatch):
+    """Run every test in a fresh temporary directory, so nothing lands in the working tree.
+
+    MuJoCo writes ``MUJOCO_LOG.TXT`` into the current directory, and CLI defaults such as
+    ``--out figures`` are relative; tests reach repository files through ``__file__``.
+    A directory of its own, not ``tmp_path``, so tests that list ``tmp_path`` see only
+    what they wrote there.
+    """
+    monkeypatch.chdir(tmp_path_factory.mktemp("cwd"))
+
+
 def random_mdp(n_states, n_actions, *, rng=0, discount=0.9, sparse=False, sparsity=None,
                grid="periodic"):
     """A random MDP with every transition row strictly positive (so irreducible)."""
