@@ -2,33 +2,129 @@
 
 Subcommands: ``generate`` (an MDP to ``.npz``), ``solve`` (a projected fixed point),
 ``sweep`` (a resumable coupling sweep), ``figures`` (the closed-form figures),
-``filter`` (a filter's frequency response) and ``sac`` (the deep runner). Errors are
-reported as one line on stderr with exit code 2, without a traceback.
+``filter`` (a filter's frequency response), ``claims`` (the paper's claims, decided)
+and ``sac`` (the deep runner).
+
+Bad input (the toolkit's own :class:`~fourier_sac.ValidationError`, a bad option, a
+file that cannot be read or written) is reported as one line on stderr with exit
+status 2, before any output is written; any other exception is a bug and keeps its
+traceback. Every output location is checked (missing folders created) before the work
+starts, an existing output file is replaced only with ``--force``, and every output
+records the settings and versions that produced it
+(:func:`fourier_sac.provenance.read_provenance`).
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
+import hashlib
 import json
 import os
 import sys
 from pathlib import Path
 
-import numpy as np
+from ._version import __version__
+from .errors import USER_ERRORS, ValidationError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "OneLineParser"]
 
 GENERATORS = ("garnet", "chain", "ring", "pendulum")
+POLICIES = ("soft-optimal", "uniform", "gaussian")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line (``prog: error: ...``), exit 2.
+
+    argparse prints the whole usage before a bad option; a user needs the one line
+    that says what is wrong (``--help`` shows the usage).
+    """
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that shows every default."""
+
+
+def _choice(flag: str, value: str, known) -> str:
+    """``value`` if it is one of ``known``; else a one-line error with the closest name."""
+    known = list(known)
+    if value in known:
+        return value
+    close = difflib.get_close_matches(value, known, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise ValidationError(f"{flag}: unknown value {value!r}{hint}; known: {', '.join(known)}")
+
+
+def _positive(kind):
+    """An argparse type: ``kind`` (int or float) and > 0, with a one-line message."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a {kind.__name__}, got {text!r}") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return value
+
+    parse.__name__ = f"positive {kind.__name__}"
+    return parse
+
+
+def _nonnegative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text}")
+    return value
+
+
+# --------------------------------------------------------------- outputs
+def _output_file(path: str | os.PathLike, force: bool, flag: str = "--out") -> Path:
+    """Check before any work that ``path`` can be written: its folder is created if
+    missing and must be writable, and an existing file is replaced only with ``--force``."""
+    p = Path(path)
+    if p.is_dir():
+        raise ValidationError(f"{flag}: {p} is a directory, expected a file name")
+    if p.exists() and not force:
+        raise ValidationError(f"{flag}: {p} exists; pass --force to replace it")
+    _output_dir(p.parent if str(p.parent) else Path("."), flag)
+    return p
+
+
+def _output_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ValidationError(f"{flag}: {p} exists and is not a directory")
+    p.mkdir(parents=True, exist_ok=True)
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ValidationError(f"{flag}: the directory {p} is not writable")
+    return p
+
+
+def _sha1(path) -> str:
+    h = hashlib.sha1()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:16]
+
+
+# -------------------------------------------------------------------- MDP
 def _add_mdp_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("MDP (when no MDP file is given)")
     g.add_argument("--kind", choices=GENERATORS, default="garnet",
                    help="generator (pendulum: a square angle x velocity grid of about "
                         "--states states on an interval action grid; deterministic)")
-    g.add_argument("--states", type=int, default=50, help="number of states S")
-    g.add_argument("--actions", type=int, default=32, help="action grid size A")
-    g.add_argument("--successors", type=int, default=5, help="Garnet successors per state")
+    g.add_argument("--states", type=_positive(int), default=50, help="number of states S")
+    g.add_argument("--actions", type=_positive(int), default=32, help="action grid size A")
+    g.add_argument("--successors", type=_positive(int), default=5,
+                   help="Garnet successors per state")
     g.add_argument("--bandwidth", type=int, default=2,
                    help="Garnet: highest frequency of the transition logits along the action "
                         "axis (-1: independent per action)")
@@ -40,11 +136,25 @@ def _add_mdp_options(p: argparse.ArgumentParser) -> None:
                    help="action-grid geometry")
 
 
+def _mdp_settings(args) -> dict:
+    """What the MDP of a command is: its file (with a fingerprint) or its generator."""
+    if getattr(args, "mdp", None):
+        return dict(mdp_file=str(args.mdp), mdp_sha1=_sha1(args.mdp))
+    return dict(generator=args.kind, states=args.states, actions=args.actions,
+                successors=args.successors, bandwidth=args.bandwidth, reward=args.reward,
+                discount=args.discount, grid=args.grid, seed=args.seed)
+
+
 def _make_mdp(args):
+    import numpy as np
+
     from . import chain_world, garnet, inverted_pendulum
 
     if getattr(args, "mdp", None):
         from .mdp import TabularMDP
+
+        if not Path(args.mdp).is_file():
+            raise ValidationError(f"mdp: no such file {args.mdp!r}")
         return TabularMDP.load(args.mdp)
     if args.kind == "garnet":
         bw = None if args.bandwidth < 0 else args.bandwidth
@@ -59,7 +169,8 @@ def _make_mdp(args):
     return inverted_pendulum(side, side, args.actions, discount=args.discount)
 
 
-def _add_basis_options(p: argparse.ArgumentParser) -> None:
+# ------------------------------------------------------ basis and targets
+def _add_basis_options(p: argparse.ArgumentParser, densities) -> None:
     g = p.add_argument_group("basis and evaluation")
     g.add_argument("--cutoff", type=int, default=2, help="highest frequency of the low band")
     g.add_argument("--max-frequency", type=int, default=6, help="highest basis frequency")
@@ -69,7 +180,7 @@ def _add_basis_options(p: argparse.ArgumentParser) -> None:
                    help="comma-separated targets: classic, bandlimited, sinc:K (the paper's "
                         "sinc filter with 2K+1 taps), gaussian (the policy kernel)")
     g.add_argument("--density", default="on-policy",
-                   help="on-policy, mixed, behaviour, replay (sweeps), discounted (solve)")
+                   help=f"state-action density: {', '.join(densities)}")
 
 
 def _basis(args, mdp):
@@ -79,34 +190,14 @@ def _basis(args, mdp):
     return FourierBasis(mdp.n_actions, args.cutoff, args.max_frequency, kind)
 
 
-def _targets(spec: str, mdp, policy):
-    from .filters import gaussian_kernel_filter, sinc_filter
-    from .policies import policy_std
-    from .targets import Target
-
-    out = []
-    for name in [s.strip() for s in spec.split(",") if s.strip()]:
-        if name in ("classic", "bandlimited"):
-            out.append(name)
-        elif name.startswith("sinc:") or name == "gaussian":
-            std = np.clip(policy_std(policy, mdp.grid), 1e-3, 1 / np.sqrt(3))
-            if name == "gaussian":
-                H = gaussian_kernel_filter(mdp.n_actions, std, grid=mdp.grid)
-            else:
-                spec_k = name.split(":", 1)[1]
-                if not spec_k.isdigit():
-                    raise ValueError(f"--targets: sinc:K needs an integer K >= 1, got {name!r}")
-                H = sinc_filter(mdp.n_actions, std, int(spec_k), grid=mdp.grid)
-            out.append(Target("filtered", H, label=name))
-        else:
-            raise ValueError(f"--targets: unknown target {name!r} (classic, bandlimited, "
-                             "sinc:K, gaussian)")
-    if not out:
-        raise ValueError("--targets: give at least one target")
-    return out
+def _basis_settings(args) -> dict:
+    return dict(basis=args.basis or "auto", cutoff=args.cutoff,
+                max_frequency=args.max_frequency)
 
 
 def _policy(args, mdp):
+    import numpy as np
+
     from .bellman import soft_value_iteration
     from .policies import gaussian_policy, uniform_policy
 
@@ -120,23 +211,45 @@ def _policy(args, mdp):
 
 # --------------------------------------------------------------- commands
 def cmd_generate(args) -> int:
+    out = _output_file(args.out, args.force)
     mdp = _make_mdp(args)
-    mdp.save(args.out)
-    print(json.dumps(dict(out=str(args.out), states=mdp.n_states, actions=mdp.n_actions,
-                          sparse=mdp.is_sparse, nnz=mdp.nnz, discount=mdp.discount)))
+    settings = dict(command="generate", **_mdp_settings(args))
+    with open(out, "wb") as fh:             # the name exactly as given (numpy adds .npz)
+        mdp.save(fh, settings=settings)
+    print(json.dumps(dict(out=str(out), states=mdp.n_states, actions=mdp.n_actions,
+                          format="csr" if mdp.is_sparse else "dense",
+                          nnz=mdp.nonzero_transitions, stored_entries=mdp.nnz,
+                          discount=mdp.discount)))
     return 0
 
 
 def cmd_solve(args) -> int:
-    from .fixed_point import solve_fixed_point
+    import numpy as np
 
+    from .densities import DENSITY_NAMES
+    from .fixed_point import solve_fixed_point
+    from .provenance import provenance
+    from .targets import Target
+
+    density = _choice("--density", args.density, DENSITY_NAMES)
+    npz = json_path = None
+    if args.out:
+        npz = _output_file(args.out, args.force)
+        json_path = _output_file(npz.with_suffix(".json") if npz.suffix == ".npz"
+                                 else npz.with_name(npz.name + ".json"), args.force)
     mdp = _make_mdp(args)
     basis = _basis(args, mdp)
+    # the names are checked before the policy is computed (filters are built for it below)
+    Target.parse_spec(args.targets, np.full((1, mdp.n_actions), 1 / mdp.n_actions), mdp.grid)
     pi = _policy(args, mdp)
-    density = None if args.density == "on-policy" else args.density
+    settings = dict(command="solve", **_mdp_settings(args), n_states=mdp.n_states,
+                    n_actions=mdp.n_actions, discount=mdp.discount, policy=args.policy,
+                    std=args.std if args.policy == "gaussian" else None,
+                    temperature=args.temperature, **_basis_settings(args),
+                    basis_kind=basis.kind, targets=args.targets, density=density)
     summary = {}
     arrays = {"policy": pi}
-    for target in _targets(args.targets, mdp, pi):
+    for target in Target.parse_spec(args.targets, pi, mdp.grid):
         fp = solve_fixed_point(mdp, pi, basis, args.temperature, target, density)
         name = fp.target.name
         arrays[f"{name}/omega"] = fp.omega
@@ -145,9 +258,12 @@ def cmd_solve(args) -> int:
         summary[name] = dict(residual=fp.residual, condition_blocks=fp.condition_blocks,
                              coupling_norm=fp.coupling_norm, radius=fp.radius,
                              diverges=fp.diverges, solver=fp.solve_info.method)
-    if args.out:
-        np.savez_compressed(args.out, **{k.replace("/", "__"): v for k, v in arrays.items()})
-        Path(args.out).with_suffix(".json").write_text(json.dumps(summary, indent=2))
+    record = provenance(settings)
+    if npz is not None:
+        arrays["provenance"] = np.array(json.dumps(record, sort_keys=True))
+        with open(npz, "wb") as fh:
+            np.savez_compressed(fh, **{k.replace("/", "__"): v for k, v in arrays.items()})
+        json_path.write_text(json.dumps(dict(summary, provenance=record), indent=2))
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -155,32 +271,51 @@ def cmd_solve(args) -> int:
 def cmd_sweep(args) -> int:
     import pandas as pd
 
-    from .analysis.sweeps import coupling_sweep
+    from .analysis.sweeps import DENSITIES, coupling_sweep
+    from .provenance import read_csv, read_provenance, write_csv, write_parquet
 
-    mdp = _make_mdp(args)
-    basis = _basis(args, mdp)
     out = Path(args.out)
-    # finished points go to a CSV record beside the output (rerunning resumes from it);
-    # the tidy table is written to --out at the end
-    record = out.with_suffix(out.suffix + ".partial.csv")
-    densities = [d.strip() for d in args.density.split(",")]
+    if out.suffix not in (".csv", ".parquet", ".pq"):
+        raise ValidationError(f"--out must end in .csv or .parquet, got {out.name!r}")
+    densities = [_choice("--density", d.strip(), DENSITIES) for d in args.density.split(",")
+                 if d.strip()]
+    if not densities:
+        raise ValidationError("--density: give at least one density")
     targets = [t.strip() for t in args.targets.split(",") if t.strip()]
-    bad = [t for t in targets if t not in ("classic", "bandlimited")]
     if not targets:
-        raise ValueError("--targets: give at least one target")
+        raise ValidationError("--targets: give at least one target")
+    bad = [t for t in targets if t not in ("classic", "bandlimited")]
     if bad:
         # filters depend on each point's policy; the Python API's filter_taps grid has them
-        raise ValueError(f"--targets: a temperature sweep takes classic and bandlimited, "
-                         f"got {', '.join(bad)}")
-    if out.suffix not in (".csv", ".parquet", ".pq"):
-        raise ValueError(f"--out must end in .csv or .parquet, got {out.name!r}")
-    df = coupling_sweep(mdp, basis, temperatures=args.temperatures, targets=targets,
-                        density=densities if len(densities) > 1 else densities[0],
-                        workers=args.workers, results=record, progress=not args.quiet)
-    if out.suffix in (".parquet", ".pq"):
-        df.to_parquet(out, index=False)
+        raise ValidationError(f"--targets: a temperature sweep takes classic and "
+                              f"bandlimited, got {', '.join(bad)}")
+    settings = dict(command="sweep", **_mdp_settings(args), **_basis_settings(args),
+                    targets=targets, density=densities, temperatures=args.temperatures)
+    if out.exists() and not args.force:
+        stored = (read_provenance(out) or {}).get("settings")
+        if stored != settings:
+            raise ValidationError(f"--out: {out} exists and holds another sweep; pass "
+                                  "--force to replace it, or give another file")
+        df = read_csv(out) if out.suffix == ".csv" else pd.read_parquet(out)
+        if not args.quiet:
+            print(f"{out}: this sweep is complete (rerun with --force to recompute)",
+                  file=sys.stderr)
     else:
-        df.to_csv(out, index=False)
+        _output_file(out, force=True)
+        # finished points go to a record beside the output (rerunning resumes from it);
+        # the tidy table is written to --out at the end and the record removed
+        record = out.with_name(out.name + ".partial.csv")
+        mdp = _make_mdp(args)
+        basis = _basis(args, mdp)
+        df = coupling_sweep(mdp, basis, temperatures=args.temperatures, targets=targets,
+                            density=densities if len(densities) > 1 else densities[0],
+                            workers=args.workers, results=record, overwrite=args.force,
+                            progress=not args.quiet)
+        if out.suffix == ".csv":
+            write_csv(df, out, settings)
+        else:
+            write_parquet(df, out, settings)
+        record.unlink()
     if not args.quiet:
         with pd.option_context("display.width", 160, "display.max_columns", 12):
             print(df[["value", "density", "target", "entropy", "coupling_norm", "error",
@@ -189,6 +324,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_filter(args) -> int:
+    import numpy as np
     import pandas as pd
 
     from .basis import FourierBasis
@@ -199,11 +335,12 @@ def cmd_filter(args) -> int:
         sinc_filter,
         sinc_response,
     )
+    from .provenance import write_csv
 
+    out = _output_file(args.out, args.force) if args.out else None
     A = args.actions
     kind = "dft" if args.grid == "periodic" else "dct"
-    top = A // 2 if kind == "dft" else A - 1
-    basis = FourierBasis(A, 0, top, kind)
+    basis = FourierBasis(A, 0, A // 2 if kind == "dft" else A - 1, kind)
     w = mode_angular_frequency(basis)
     if args.kind == "sinc":
         H = sinc_filter(A, args.std, args.taps, grid=args.grid, normalize=not args.raw)
@@ -214,93 +351,130 @@ def cmd_filter(args) -> int:
     df = pd.DataFrame(dict(frequency=basis.frequencies, angular_frequency=w,
                            grid_gain=frequency_response(H, basis), closed_form=closed))
     df = df.drop_duplicates("frequency")
-    if args.out:
-        df.to_csv(args.out, index=False)
+    if out is not None:
+        write_csv(df, out, dict(command="filter", kind=args.kind, taps=args.taps,
+                                std=args.std, actions=A, grid=args.grid,
+                                normalized=not args.raw))
     print(df.to_string(index=False))
     return 0
 
 
 def cmd_figures(args) -> int:
-    from .figures import render_figures
+    from .figures import FIGURES, render_figures
 
-    only = [s.strip() for s in args.only.split(",")] if args.only else None
+    only = None
+    if args.only:
+        only = [_choice("--only", s.strip(), FIGURES) for s in args.only.split(",")
+                if s.strip()]
+        if not only:
+            raise ValidationError("--only: give at least one figure name")
+    _output_dir(args.out)
     render_figures(args.out, only=only, small=args.small, seed=args.seed,
                    progress=not args.quiet)
     return 0
 
 
 def cmd_claims(args) -> int:
-    from .claims import claims_markdown, claims_table, update_appendix
+    from .claims import CLAIMS, check_appendix, claims_markdown, claims_table, update_appendix
 
-    only = [s.strip() for s in args.only.split(",")] if args.only else None
+    only = None
+    if args.only:
+        only = [_choice("--only", s.strip(), [c.id for c in CLAIMS])
+                for s in args.only.split(",") if s.strip()]
+        if not only:
+            raise ValidationError("--only: give at least one claim id")
+    if args.write:
+        check_appendix(args.write)
     df = claims_table(only)
     if args.write:
-        update_appendix(args.write, df)
+        update_appendix(args.write, df)   # merges: rows not evaluated are kept as they are
     print(claims_markdown(df))
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``fourier-sac`` (``--help`` on each subcommand)."""
-    parser = argparse.ArgumentParser(
-        prog="fourier-sac",
+    from .analysis.sweeps import DENSITIES
+    from .densities import DENSITY_NAMES
+
+    parser = OneLineParser(
+        prog="fourier-sac", formatter_class=_Formatter,
         description="Band-limited Soft Actor-Critic: closed-form fixed points, sweeps, "
                     "figures and a deep SAC runner.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"fourier-sac {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
-    p = sub.add_parser("generate", help="generate an MDP and save it as .npz")
+    def add(name, help_text):
+        return sub.add_parser(name, help=help_text, description=help_text,
+                              formatter_class=_Formatter)
+
+    force = dict(action="store_true", help="replace existing output files")
+
+    p = add("generate", "generate an MDP and save it as .npz")
     _add_mdp_options(p)
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--out", required=True, help="output .npz file")
+    p.add_argument("--force", **force)
     p.set_defaults(func=cmd_generate)
 
-    p = sub.add_parser("solve", help="solve the projected fixed points of one policy")
-    p.add_argument("mdp", nargs="?", help="an MDP .npz written by 'generate'")
+    p = add("solve", "solve the projected fixed points of one policy")
+    p.add_argument("mdp", nargs="?", help="an MDP .npz written by 'generate' (or np.savez "
+                                          "with transitions, rewards, discount)")
     _add_mdp_options(p)
-    _add_basis_options(p)
-    p.add_argument("--policy", choices=("soft-optimal", "uniform", "gaussian"),
-                   default="soft-optimal", help="the evaluated policy")
-    p.add_argument("--std", type=float, default=0.2, help="std of the gaussian policy")
-    p.add_argument("--temperature", type=float, default=0.5, help="temperature (alpha)")
+    _add_basis_options(p, DENSITY_NAMES)
+    p.add_argument("--policy", choices=POLICIES, default="soft-optimal",
+                   help="the evaluated policy")
+    p.add_argument("--std", type=_positive(float), default=0.2,
+                   help="std of the gaussian policy")
+    p.add_argument("--temperature", type=_nonnegative_float, default=0.5,
+                   help="temperature (alpha)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--out", help="result .npz (a .json summary is written beside it)")
+    p.add_argument("--force", **force)
     p.set_defaults(func=cmd_solve)
 
-    p = sub.add_parser("sweep", help="a resumable temperature sweep of the coupling")
+    p = add("sweep", "a resumable temperature sweep of the coupling")
     p.add_argument("mdp", nargs="?", help="an MDP .npz written by 'generate'")
     _add_mdp_options(p)
-    _add_basis_options(p)
-    p.add_argument("--temperatures", type=float, nargs="+", required=True,
+    _add_basis_options(p, DENSITIES)
+    p.add_argument("--temperatures", type=_nonnegative_float, nargs="+", required=True,
                    help="temperatures T1 T2 ...")
-    p.add_argument("--workers", type=int, default=None, help="worker processes")
+    p.add_argument("--workers", type=_positive(int), default=None, help="worker processes")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
     p.add_argument("--out", required=True,
-                   help="results .csv (resumable) or .parquet")
+                   help="results .csv or .parquet (an interrupted sweep resumes from "
+                        "OUT.partial.csv when rerun with the same settings)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an output or a partial record of another sweep")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("figures", help="reproduce the closed-form figures")
-    p.add_argument("--only", default=None, help="comma-separated figure names")
+    p = add("figures", "reproduce the closed-form figures")
+    p.add_argument("--only", default=None, help="comma-separated figure names (default all)")
     p.add_argument("--small", action="store_true", help="a quick, small run")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--quiet", action="store_true", help="no progress output")
-    p.add_argument("--out", default="figures", help="output directory")
+    p.add_argument("--out", default="figures",
+                   help="output directory (its figures are regenerated)")
     p.set_defaults(func=cmd_figures)
 
-    p = sub.add_parser("filter", help="frequency response of an action-axis filter")
-    p.add_argument("--kind", choices=("sinc", "gaussian"), default="sinc")
-    p.add_argument("--taps", type=int, default=3, help="sinc filter K (2K+1 taps)")
-    p.add_argument("--std", type=float, default=0.2, help="policy std sigma")
-    p.add_argument("--actions", type=int, default=64, help="action grid size")
-    p.add_argument("--grid", choices=("periodic", "interval"), default="periodic")
+    p = add("filter", "frequency response of an action-axis filter")
+    p.add_argument("--kind", choices=("sinc", "gaussian"), default="sinc", help="the filter")
+    p.add_argument("--taps", type=_positive(int), default=3, help="sinc filter K (2K+1 taps)")
+    p.add_argument("--std", type=_positive(float), default=0.2, help="policy std sigma")
+    p.add_argument("--actions", type=_positive(int), default=64, help="action grid size")
+    p.add_argument("--grid", choices=("periodic", "interval"), default="periodic",
+                   help="action-grid geometry")
     p.add_argument("--raw", action="store_true", help="unnormalised sinc weights")
     p.add_argument("--out", default=None, help="CSV output")
+    p.add_argument("--force", **force)
     p.set_defaults(func=cmd_filter)
 
-    p = sub.add_parser("claims", help="decide the paper's claims with numbers")
+    p = add("claims", "decide the paper's claims with numbers")
     p.add_argument("--only", default=None, help="comma-separated claim ids (C1,C2,...)")
     p.add_argument("--write", default=None, metavar="APPENDIX",
-                   help="rewrite the claims table in this paper_appendix.md")
+                   help="write the evaluated rows into the claims table of this "
+                        "paper_appendix.md (other rows are kept)")
     p.set_defaults(func=cmd_claims)
 
     sub.add_parser("sac", help="train the deep SAC (see 'fourier-sac sac --help')",
@@ -309,13 +483,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``fourier-sac`` console script."""
+    """Entry point of the ``fourier-sac`` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "sac":
         try:
             from .deep.cli import main as sac_main
         except ImportError as exc:
-            print(f"fourier-sac sac: the deep runner needs the 'deep' extra ({exc})",
+            print(f"fourier-sac sac: error: the deep runner needs the 'deep' extra ({exc})",
                   file=sys.stderr)
             return 2
         return sac_main(argv[1:])
@@ -332,9 +506,12 @@ def main(argv: list[str] | None = None) -> int:
         print("fourier-sac: interrupted (finished sweep points are kept in the results file)",
               file=sys.stderr)
         return 130
-    except (ValueError, TypeError, OSError, MemoryError, RuntimeError,
-            np.linalg.LinAlgError) as exc:
+    except USER_ERRORS as exc:
         print(f"fourier-sac {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError as exc:
+        print(f"fourier-sac {args.command}: error: out of memory ({exc}); try a smaller "
+              "problem or the sparse form", file=sys.stderr)
         return 2
 
 

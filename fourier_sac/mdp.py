@@ -19,11 +19,13 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._validation import (
-    STOCHASTIC_TOL,
+    GRIDS,
     as_float_array,
     as_rng,
     check_discount,
+    check_distribution,
     check_finite,
+    check_grid,
     check_nonnegative,
     check_row_stochastic,
     check_shape,
@@ -31,9 +33,6 @@ from ._validation import (
 from .errors import ValidationError
 
 __all__ = ["TabularMDP", "action_grid", "GRIDS"]
-
-#: The two action-grid geometries: a circle (wrap-around) or a closed interval.
-GRIDS = ("periodic", "interval")
 
 
 def action_grid(n_actions: int, grid: str = "periodic") -> np.ndarray:
@@ -60,8 +59,7 @@ def action_grid(n_actions: int, grid: str = "periodic") -> np.ndarray:
     >>> action_grid(4, "interval")
     array([-0.75, -0.25,  0.25,  0.75])
     """
-    if grid not in GRIDS:
-        raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
+    check_grid(grid)
     a = np.arange(n_actions)
     if grid == "periodic":
         return -1.0 + 2.0 * a / n_actions
@@ -164,14 +162,8 @@ class TabularMDP:
         if self.initial is None:
             initial = np.full(S, 1.0 / S)
         else:
-            initial = as_float_array(self.initial, "initial", ndim=1)
-            check_shape(initial, (S,), "initial")
-            check_nonnegative(initial, "initial")
-            total = initial.sum()
-            if abs(total - 1.0) > STOCHASTIC_TOL:
-                raise ValueError(f"initial sums to {total:.6g}, expected 1")
-        if self.grid not in GRIDS:
-            raise ValueError(f"grid must be one of {GRIDS}, got {self.grid!r}")
+            initial = check_distribution(self.initial, S, "initial")
+        check_grid(self.grid)
         object.__setattr__(self, "transitions", P)
         object.__setattr__(self, "rewards", rewards)
         object.__setattr__(self, "discount", discount)
@@ -211,6 +203,13 @@ class TabularMDP:
     def nnz(self) -> int:
         """Number of stored transition entries (``S*A*S`` when dense)."""
         return int(self._flat.nnz) if self.is_sparse else int(self._flat.size)
+
+    def __repr__(self) -> str:
+        from ._repr import one_line
+
+        return one_line(self, f"n_states={self.n_states}", f"n_actions={self.n_actions}",
+                        "sparse" if self.is_sparse else "dense", nnz=self.nnz,
+                        discount=self.discount, grid=self.grid)
 
     # ---------------------------------------------------- the two operations
     def expect_next(self, values: np.ndarray) -> np.ndarray:
@@ -368,10 +367,10 @@ class TabularMDP:
         """
         from .provenance import provenance
 
-        record = provenance(dict(n_states=self.n_states, n_actions=self.n_actions,
-                                 discount=self.discount, grid=self.grid,
-                                 nonzero_transitions=self.nonzero_transitions,
-                                 **(settings or {})))
+        record = provenance({**(settings or {}), "n_states": self.n_states,
+                             "n_actions": self.n_actions, "discount": self.discount,
+                             "grid": self.grid,
+                             "nonzero_transitions": self.nonzero_transitions})
         arrays = dict(rewards=self.rewards, discount=np.float64(self.discount),
                       initial=self.initial, grid=np.array(self.grid),
                       provenance=np.array(json.dumps(record, sort_keys=True)))
@@ -399,7 +398,7 @@ class TabularMDP:
         """
         try:
             archive = np.load(path, allow_pickle=False)
-        except (ValueError, EOFError, zipfile.BadZipFile) as exc:
+        except (ValueError, EOFError, zipfile.BadZipFile):
             # numpy's text here would suggest allow_pickle=True: never relay it
             raise ValidationError(f"{os.fspath(path)}: not a fourier_sac MDP file (not an "
                                   ".npz archive)") from None

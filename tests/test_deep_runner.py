@@ -125,7 +125,6 @@ def test_cli_help_and_errors(capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "--filter-taps" in out and "band-limiting sinc filter" in out
-    with pytest.raises(SystemExit) as exc:
-        main(["--steps", "10", "--discount", "1.5"])
-    assert exc.value.code == 2
-    assert "discount must be in [0, 1), got 1.5" in capsys.readouterr().err
+    assert main(["--steps", "10", "--discount", "1.5"]) == 2
+    err = capsys.readouterr().err
+    assert "discount must be in [0, 1), got 1.5" in err and err.count("\n") == 1

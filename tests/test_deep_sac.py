@@ -226,10 +226,14 @@ def test_review_regressions(tmp_path):
     a, b = _tiny(progress_every=100), _tiny(progress_every=0, torch_threads=2)
     assert a.same_as(b) and not a.same_as(_tiny(seed=a.seed + 1))
     # without reward noise the noiseless return is the return; with it, they differ
-    clean = train(_tiny(steps=400, learning_starts=400))
+    from fourier_sac.deep.runner import NoUpdatesWarning
+
+    with pytest.warns(NoUpdatesWarning, match="no gradient update"):
+        clean = train(_tiny(steps=400, learning_starts=400))
     ep = clean[clean.event == "train"]
     assert np.allclose(ep.episode_return, ep.episode_return_noiseless)
-    noisy = train(_tiny(steps=400, learning_starts=400, reward_noise=1.0))
+    with pytest.warns(NoUpdatesWarning):
+        noisy = train(_tiny(steps=400, learning_starts=400, reward_noise=1.0))
     ep2 = noisy[noisy.event == "train"]
     assert not np.allclose(ep2.episode_return, ep2.episode_return_noiseless)
     # same actions (random warm-up, same seed): the noiseless return is the clean one

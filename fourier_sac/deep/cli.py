@@ -19,9 +19,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
 import sys
 import typing
 
+from ..cli import OneLineParser
+from ..errors import USER_ERRORS, ValidationError
 from .config import PRESETS, SACConfig, preset
 
 __all__ = ["build_parser", "config_from_args", "main"]
@@ -31,10 +34,13 @@ _TYPES = {int: int, float: float, str: str}
 
 def build_parser(prog: str = "fourier-sac sac") -> argparse.ArgumentParser:
     """The argument parser, generated from the :class:`SACConfig` fields."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog=prog, description="Train SAC (optionally with the paper's band-limiting filter "
         "on the target critics) and write the metrics table.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--allow-no-updates", action="store_true", default=argparse.SUPPRESS,
+                        help="run even when --steps does not exceed --learning-starts (no "
+                        "gradient update is made: the agent stays as initialised)")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="standard",
                         help="hyper-parameter preset for the options not given ('paper': "
                         "Appendix A of the paper; 'fast': a small network for CPU)")
@@ -63,10 +69,23 @@ def config_from_args(ns: argparse.Namespace) -> SACConfig:
     values = dict(vars(ns))
     name = values.pop("preset", "standard")
     values.pop("out", None)
+    values.pop("allow_no_updates", None)
     if "progress_every" not in values:
         # A command line run is usually long: report progress unless told otherwise.
         values["progress_every"] = max(1000, values.get("steps", SACConfig().steps) // 20)
     return preset(name, **values)
+
+
+def _check_run_dir(out) -> None:
+    """The run directory must be creatable and writable before training starts."""
+    from pathlib import Path
+
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        raise ValidationError(f"--out: {p} exists and is not a directory")
+    p.mkdir(parents=True, exist_ok=True)
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ValidationError(f"--out: the directory {p} is not writable")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,16 +99,24 @@ def main(argv: list[str] | None = None) -> int:
         argv = argv[1:]
     parser = build_parser()
     ns = parser.parse_args(argv)
-    try:
-        config = config_from_args(ns)
-    except ValueError as exc:
-        parser.error(str(exc))
-    from .runner import train
-
     out = getattr(ns, "out", None)
     try:
+        config = config_from_args(ns)
+        from .envs import check_env_id
+
+        check_env_id(config.env)
+        if config.steps <= config.learning_starts and not getattr(ns, "allow_no_updates",
+                                                                  False):
+            raise ValidationError(
+                f"--steps {config.steps} does not exceed --learning-starts "
+                f"{config.learning_starts}: the run would make no gradient update; raise "
+                "--steps, lower --learning-starts, or pass --allow-no-updates")
+        if out is not None:
+            _check_run_dir(out)
+        from .runner import train
+
         df = train(config, out)
-    except (ValueError, OSError, RuntimeError) as exc:  # one line, no traceback
+    except USER_ERRORS as exc:  # one line, no traceback
         print(f"fourier-sac sac: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -25,6 +25,8 @@ import json
 import os
 from dataclasses import dataclass, field
 
+from ..errors import ValidationError
+
 __all__ = ["SACConfig", "PRESETS", "preset", "paper_filter_taps"]
 
 
@@ -111,7 +113,7 @@ class SACConfig:
 
     def __post_init__(self):
         def bad(name, rule, value):
-            raise ValueError(f"{name} must be {rule}, got {value!r}")
+            raise ValidationError(f"{name} must be {rule}, got {value!r}")
 
         ints_min = dict(steps=1, batch_size=1, buffer_size=1, learning_starts=0, hidden=1,
                         layers=1, torch_threads=1, noise_grid=1, max_episode_steps=0,
@@ -186,17 +188,29 @@ class SACConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
-            raise ValueError(f"config has unknown fields {unknown}")
+            raise ValidationError(f"config has unknown fields {unknown}")
         return cls(**d)
 
     def save(self, path: str | os.PathLike) -> None:
+        """Write the fields as JSON, with a ``provenance`` field: the package, numpy,
+        scipy, pandas, torch and gymnasium versions that ran it."""
+        import gymnasium
+        import torch
+
+        from ..provenance import provenance
+
+        record = provenance(self.to_dict())
+        record.update(torch=torch.__version__, gymnasium=gymnasium.__version__)
         with open(path, "w") as fh:
-            json.dump(self.to_dict(), fh, indent=1, allow_nan=True)
+            json.dump(dict(self.to_dict(), provenance=record), fh, indent=1, allow_nan=True)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> SACConfig:
+        """Read a config written by :meth:`save` (its ``provenance`` field is ignored)."""
         with open(path) as fh:
-            return cls.from_dict(json.load(fh))
+            d = json.load(fh)
+        d.pop("provenance", None)
+        return cls.from_dict(d)
 
 
 def paper_filter_taps(env: str) -> int:
@@ -253,7 +267,7 @@ def preset(which: str, /, **fields) -> SACConfig:
     0
     """
     if which not in PRESETS:
-        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {which!r}")
+        raise ValidationError(f"preset must be one of {sorted(PRESETS)}, got {which!r}")
     env = fields.get("env", SACConfig().env)
     values = dict(PRESETS[which](env), env=env)
     values.update(fields)

@@ -11,12 +11,17 @@
 
 from __future__ import annotations
 
+import difflib
 import json
+import os
 
 import gymnasium as gym
 import numpy as np
 
+from ..errors import ValidationError
+
 __all__ = [
+    "check_env_id",
     "CorrelatedOUField",
     "SelfCorrelatedRewardNoise",
     "TabularMDPEnv",
@@ -29,7 +34,7 @@ __all__ = [
 class CorrelatedOUField:
     """An OU process at every point of a regular grid over ``[-1, 1]^d``.
 
-    The values ``x_t`` (shape ``(n,) * d``) are stationary Gaussian with
+    The values ``x_t`` (shape ``(n,) * d``) are stationary Gaussian with::
 
         cov(x_t[g], x_{t+m}[g']) = std^2 exp(-theta |m|) exp(-|g - g'|_1 / length)
 
@@ -308,7 +313,43 @@ class TabularMDPEnv(gym.Env):
 def _load_tabular(spec: str):
     from fourier_sac.mdp import TabularMDP
 
-    return TabularMDP.load(spec.split(":", 1)[1])
+    path = spec.split(":", 1)[1]
+    if not os.path.isfile(path):
+        raise ValidationError(f"env: {spec!r} names no MDP file ({path!r} does not exist)")
+    return TabularMDP.load(path)
+
+
+def check_env_id(env_id: str) -> str:
+    """``env_id`` if gymnasium knows it (or it is ``tabular:PATH`` of an existing file).
+
+    Raises
+    ------
+    ValidationError
+        Naming the environment and the registered ids closest to it.
+
+    Examples
+    --------
+    >>> check_env_id("Pendulum-v1")
+    'Pendulum-v1'
+    >>> check_env_id("Pendulm-v1")
+    Traceback (most recent call last):
+    ...
+    fourier_sac.errors.ValidationError: env: unknown environment 'Pendulm-v1' (close \
+matches: Pendulum-v1, ...
+    """
+    if env_id.startswith("tabular:"):
+        path = env_id.split(":", 1)[1]
+        if not os.path.isfile(path):
+            raise ValidationError(f"env: {env_id!r} names no MDP file ({path!r} does not "
+                                  "exist)")
+        return env_id
+    known = list(gym.envs.registry.keys())
+    if env_id in known:
+        return env_id
+    close = difflib.get_close_matches(env_id, known, n=5, cutoff=0.6)
+    hint = f" (close matches: {', '.join(close)})" if close else ""
+    raise ValidationError(f"env: unknown environment {env_id!r}{hint}; see "
+                          "gymnasium.envs.registry, or tabular:PATH for an MDP file")
 
 
 def make_env(config, *, evaluation: bool = False, seed: int | None = None) -> gym.Env:
@@ -329,7 +370,7 @@ def make_env(config, *, evaluation: bool = False, seed: int | None = None) -> gy
         env = TabularMDPEnv(_load_tabular(config.env), config.max_episode_steps or 100)
     else:
         kwargs = {"max_episode_steps": config.max_episode_steps} if config.max_episode_steps else {}
-        env = gym.make(config.env, **kwargs)
+        env = gym.make(check_env_id(config.env), **kwargs)
         space = env.action_space
         if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
             raise ValueError(f"env {config.env!r} must have a 1-D Box action space, got {space}")

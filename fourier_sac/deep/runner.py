@@ -23,6 +23,7 @@ import os
 import shutil
 import sys
 import time
+import warnings
 from collections.abc import Iterable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor
 from pathlib import Path
@@ -36,6 +37,7 @@ from .envs import make_env
 from .sac import ReplayBuffer, SACAgent
 
 __all__ = [
+    "NoUpdatesWarning",
     "Trainer",
     "train",
     "evaluate",
@@ -77,6 +79,10 @@ def _rng_state(gen: np.random.Generator) -> str:
     return json.dumps(gen.bit_generator.state)
 
 
+class NoUpdatesWarning(UserWarning):
+    """A run too short to make any gradient update (``steps <= learning_starts``)."""
+
+
 class Trainer:
     """One SAC run, resumable from its checkpoints.
 
@@ -99,6 +105,10 @@ class Trainer:
     def __init__(self, config: SACConfig, out: str | os.PathLike | None = None):
         self.config = config
         self.out = Path(out) if out is not None else None
+        if config.steps <= config.learning_starts:
+            warnings.warn(f"steps={config.steps} does not exceed learning_starts="
+                          f"{config.learning_starts}: no gradient update will be made",
+                          NoUpdatesWarning, stacklevel=2)
         torch.set_num_threads(config.torch_threads)
         self.env = make_env(config)
         self.eval_env = make_env(config, evaluation=True) if config.eval_episodes else None
