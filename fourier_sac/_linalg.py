@@ -15,6 +15,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ._repr import one_line
 from .errors import SingularSystemError
 
 __all__ = [
@@ -46,6 +47,10 @@ class SolveInfo:
     residual: float
     rcond: float | None  # 1-norm reciprocal condition estimate (dense solves only)
     iterations: int | None = None
+
+    def __repr__(self) -> str:
+        return one_line(self, method=self.method, residual=self.residual, rcond=self.rcond,
+                        iterations=self.iterations)
 
 
 def _dense_solve(A: np.ndarray, b: np.ndarray, name: str):

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._repr import one_line
 from ._validation import check_int
 
 __all__ = ["FourierBasis", "cutoff_from_std", "angular_cutoff", "KINDS"]
@@ -141,6 +142,11 @@ class FourierBasis:
         freqs.setflags(write=False)
         object.__setattr__(self, "matrix", phi)
         object.__setattr__(self, "frequencies", freqs)
+
+    def __repr__(self) -> str:
+        return one_line(self, n_actions=self.n_actions, cutoff=self.cutoff,
+                        max_frequency=self.max_frequency, kind=self.kind, K=self.n_columns,
+                        n_low=self.n_low)
 
     @property
     def n_columns(self) -> int:

@@ -15,6 +15,7 @@ import scipy.sparse as sp
 from scipy.special import logsumexp
 
 from ._linalg import solve_linear
+from ._repr import one_line
 from ._validation import as_float_array, check_int, check_policy, check_temperature
 from .mdp import TabularMDP
 from .policies import boltzmann_policy, entropy
@@ -151,6 +152,11 @@ class SoftValueIteration:
     iterations: int
     residual: float
     method: str
+
+    def __repr__(self) -> str:
+        S, A = self.q.shape
+        return one_line(self, n_states=S, n_actions=A, method=self.method,
+                        iterations=self.iterations, residual=self.residual)
 
 
 def soft_value_iteration(mdp: TabularMDP, temperature: float, *, tol: float = 1e-10,

@@ -45,6 +45,7 @@ from ._linalg import (
     SolveInfo,
     solve_linear,
 )
+from ._repr import Raw, cached, one_line
 from ._validation import check_policy, check_temperature
 from .basis import FourierBasis
 from .bellman import soft_reward
@@ -158,6 +159,12 @@ class ProjectedSystem:
     chain: object
     condition_blocks: float
     _lu_low: object = field(default=None, repr=False)
+
+    def __repr__(self) -> str:
+        return one_line(self, target=self.target.name, S=self.n_states,
+                        A=self.mdp.n_actions, K=self.basis.n_columns, n_low=self.n_low,
+                        temperature=self.temperature, discount=self.discount,
+                        chain=self.chain, condition_blocks=self.condition_blocks)
 
     @property
     def discount(self) -> float:
@@ -471,6 +478,17 @@ class FixedPoint:
     solve_info: SolveInfo
     system: ProjectedSystem = field(repr=False)
 
+    def __repr__(self) -> str:
+        S, K = self.omega.shape
+        # lazy quantities only once computed: a repr never starts a solve
+        lazy = cached(self, "radius", "coupling_norm")
+        if "radius" in lazy:  # enough digits to tell 0.99999 from divergence
+            lazy["radius"] = Raw(f"{lazy['radius']:.6g}")
+        return one_line(self, target=self.target.name, S=S, K=K, n_low=self.n_low,
+                        residual=self.residual, method=self.solve_info.method,
+                        condition_blocks=self.condition_blocks,
+                        condition_system=self.condition_system, **lazy)
+
     @cached_property
     def omega_lowres(self) -> np.ndarray:
         """The low-resolution solution ``M_LL^{-1} r_soft^L``, (S, n_low).
@@ -696,6 +714,10 @@ class ProjectedBlocks:
     n_low: int
     n_high: int
     target: Target
+
+    def __repr__(self) -> str:
+        return one_line(self, target=self.target.name, S=self.n_states, n_low=self.n_low,
+                        n_high=self.n_high, M=self.M, r_soft=self.r_soft)
 
     def block(self, name: str, part: str) -> np.ndarray:
         """A sub-block, e.g. ``block("V", "LH")`` for ``V_LH``."""

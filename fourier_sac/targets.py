@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._repr import one_line, shape
 from ._validation import as_float_array
 from .basis import FourierBasis
 from .filters import gaussian_kernel_filter, sinc_filter
@@ -77,6 +78,14 @@ class Target:
             object.__setattr__(self, "filter", H)
         elif self.filter is not None:
             raise ValueError(f"a {self.kind} target takes no filter")
+
+    def __repr__(self) -> str:
+        parts = [repr(self.kind)]
+        if self.filter is not None:
+            parts.append(f"filter={shape(self.filter)}")
+        if self.label is not None:
+            parts.append(f"label={self.label!r}")
+        return one_line(self, *parts)
 
     @classmethod
     def parse(cls, spec, n_states: int | None = None, n_actions: int | None = None) -> Target:

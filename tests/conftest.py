@@ -43,6 +43,16 @@ def random_mdp(n_states, n_actions, *, rng=0, discount=0.9, sparse=False, sparsi
     return fs.TabularMDP(P, R, discount, grid=grid)
 
 
+def assert_one_line_repr(obj, *needles):
+    """``repr(obj)`` is one short line (< 200 characters) holding each of ``needles``."""
+    r = repr(obj)
+    assert "\n" not in r and len(r) < 200, r
+    assert r.startswith(type(obj).__name__ + "("), r
+    for needle in needles:
+        assert needle in r, (needle, r)
+    return r
+
+
 def random_policy(n_states, n_actions, temperature=0.5, rng=1):
     rng = np.random.default_rng(rng)
     return fs.boltzmann_policy(rng.standard_normal((n_states, n_actions)), temperature)

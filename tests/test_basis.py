@@ -77,3 +77,11 @@ def test_validation():
         fs.FourierBasis(16, -1, 3)
     with pytest.raises(TypeError, match=r"n_actions must be an integer"):
         fs.FourierBasis(16.5, 1, 3)
+
+
+def test_repr_is_one_line_with_sizes():
+    from conftest import assert_one_line_repr
+
+    b = fs.FourierBasis(64, 2, 8, "dct")
+    assert_one_line_repr(b, "n_actions=64", "cutoff=2", "max_frequency=8", "kind='dct'",
+                         "K=9", "n_low=3")

@@ -63,3 +63,11 @@ def test_value_iteration_reports_non_convergence():
     mdp = random_mdp(5, 3, rng=0, discount=0.99)
     with pytest.raises(RuntimeError, match=r"did not converge in 3 iterations: Bellman residual"):
         fs.soft_value_iteration(mdp, 0.5, method="value", max_iter=3)
+
+
+def test_repr_is_one_line_with_sizes():
+    from conftest import assert_one_line_repr
+
+    res = fs.soft_value_iteration(random_mdp(6, 9), 0.5)
+    assert_one_line_repr(res, "n_states=6", "n_actions=9", f"iterations={res.iterations}",
+                         "residual=", f"method={res.method!r}")

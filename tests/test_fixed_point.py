@@ -316,3 +316,27 @@ def test_mll_condition_estimate_is_reproducible():
     est = [sys_.mll_condition() for _ in range(3)]
     exact = np.linalg.cond(sys_.dense_low_blocks()[0], 1)
     assert est[0] == est[1] == est[2] and 0.3 * exact <= est[0] <= exact * (1 + 1e-9)
+
+
+def test_reprs_are_one_line_and_compute_nothing_lazy():
+    from conftest import assert_one_line_repr
+
+    mdp = random_mdp(40, 16, rng=2, discount=0.99)
+    basis = fs.FourierBasis(16, 2, 6)
+    fp = fs.solve_fixed_point(mdp, random_policy(40, 16), basis, 0.5, "bandlimited")
+    assert_one_line_repr(fp, "target='bandlimited'", "S=40", "K=13", "n_low=5",
+                         "residual=", "method=")
+    assert_one_line_repr(fp.system, "target='bandlimited'", "S=40", "A=16", "K=13",
+                         "temperature=0.5", "discount=0.99", "chain=(40, 40)")
+    assert_one_line_repr(fp.solve_info, f"method={fp.solve_info.method!r}", "residual=")
+    lazy = ("omega_lowres", "coupling", "coupling_operator", "coupling_norm", "radius")
+    assert not set(lazy) & set(vars(fp)), "repr computed a lazy quantity"
+    assert "gram_low_solved" not in vars(fp.system) and "chain_low" not in vars(fp.system)
+    # once computed, the radius and the coupling norm are shown
+    fp.radius, fp.coupling_norm
+    assert_one_line_repr(fp, f"radius={fp.radius:.6g}", "coupling_norm=")
+
+    blk = fs.projected_blocks(random_mdp(5, 8), fs.uniform_policy(5, 8), fs.FourierBasis(8, 1, 3),
+                              0.5, "classic")
+    assert_one_line_repr(blk, "target='classic'", "S=5", "n_low=3", "n_high=4", "M=(35, 35)",
+                         "r_soft=(35,)")

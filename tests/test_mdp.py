@@ -115,3 +115,14 @@ def test_to_dense_refuses_huge_problems():
     mdp = fs.TabularMDP(P, np.zeros((S, A)), 0.9)
     with pytest.raises(ValueError, match=r"dense transitions would need 4.6 GB"):
         mdp.to_dense()
+
+
+def test_repr_is_one_line_with_sizes():
+    from conftest import assert_one_line_repr
+
+    mdp = random_mdp(7, 12, rng=3)
+    assert_one_line_repr(mdp, "n_states=7", "n_actions=12", "dense", "nnz=588",
+                         "discount=0.9", "grid='periodic'")
+    big = fs.garnet(200, 64, 5, rng=0, discount=0.99).to_sparse()
+    assert_one_line_repr(big, "n_states=200", "n_actions=64", "sparse",
+                         f"nnz={big.nnz}", "discount=0.99")

@@ -57,3 +57,11 @@ def test_off_policy_density_array_and_floor_validation():
     assert spi.status == "converged"
     with pytest.raises(ValueError, match=r"floor must lie in \[0, 1\], got -0.5"):
         soft_policy_iteration(mdp, 0.5, floor=-0.5)
+
+
+def test_repr_is_one_line():
+    from conftest import assert_one_line_repr, random_mdp
+
+    res = soft_policy_iteration(random_mdp(5, 8), 0.5, "exact")
+    assert_one_line_repr(res, f"status={res.status!r}", f"iterates={len(res.policies)}",
+                         "n_states=5", "n_actions=8", "soft_return=")

@@ -68,3 +68,12 @@ def test_parse_spec_needs_a_policy_only_for_filters():
     assert [t.name for t in Target.parse_spec("bandlimited")] == ["bandlimited"]
     with pytest.raises(ValueError, match="targets: 'gaussian' adapts to the policy"):
         Target.parse_spec("gaussian")
+
+
+def test_repr_shows_the_filter_shape_not_the_filter():
+    from conftest import assert_one_line_repr
+
+    assert repr(Target("classic")) == "Target('classic')"
+    pi = fs.uniform_policy(30, 64)
+    assert_one_line_repr(Target.sinc(pi, "periodic", 3), "'filtered'", "filter=(30, 64, 64)",
+                         "label=")

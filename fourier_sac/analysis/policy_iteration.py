@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from .._linalg import SingularSystemError
+from .._repr import one_line
 from .._validation import check_int, check_temperature
 from ..basis import FourierBasis
 from ..bellman import exact_soft_q, exact_soft_v
@@ -53,6 +54,13 @@ class SoftPolicyIteration:
     status: str
     cycle_length: int | None
     history: pd.DataFrame
+
+    def __repr__(self) -> str:
+        S, A = self.policy.shape
+        h = self.history
+        last = {"soft_return": h["soft_return"].iloc[-1]} if len(h) and "soft_return" in h else {}
+        return one_line(self, status=self.status, iterates=len(self.policies), n_states=S,
+                        n_actions=A, cycle_length=self.cycle_length, **last)
 
 
 def cycle_length(policies: list, tol: float) -> int | None:
