@@ -300,3 +300,14 @@ def test_temperature_zero_with_tied_actions():
     ref = float(mdp.initial @ vi.v)
     assert abs(lp.value - ref) <= 1e-6 * abs(ref)
     np.testing.assert_allclose(lp.policy.sum(axis=1), 1.0)
+
+
+def test_result_reprs_are_one_line():
+    from conftest import assert_one_line_repr, random_mdp
+
+    mdp = random_mdp(4, 6)
+    lp = soft_optimal_lp(mdp, 0.5)
+    assert_one_line_repr(lp, "n_states=4", "n_actions=6", "temperature=0.5", "value=",
+                         "gap=", "reached=4", f"status={lp.status!r}", "solver='CLARABEL'")
+    res = min_mspbe(mdp, fs.uniform_policy(4, 6), fs.FourierBasis(6, 1, 2), 0.5)
+    assert_one_line_repr(res, "S=4", "K=5", "mspbe=", "gradient_norm=", "regularization=0")

@@ -237,3 +237,13 @@ def test_sampled_td_reports_divergence(sampled_problem):
                      record_every=10)
     assert res.diverged
     assert np.isfinite(res.omega).all() and np.isfinite(res.omega_last).all()
+
+
+def test_sampled_td_repr_is_one_line():
+    from conftest import assert_one_line_repr, random_mdp
+
+    mdp = random_mdp(5, 8)
+    res = sampled_td(mdp, fs.uniform_policy(5, 8), fs.FourierBasis(8, 1, 3), 0.5, n_steps=50,
+                     rng=0)
+    assert_one_line_repr(res, "target='classic'", "S=5", "K=7", f"n_samples={res.n_samples}",
+                         "diverged=False")

@@ -253,3 +253,14 @@ def test_noise_temperature_sweep(problem):
         np.testing.assert_allclose([row.gain_low, row.gain_high, row.gain_q, row.gain_value],
                                    _vals(g), rtol=1e-12)
     assert df.entropy.is_monotonic_increasing
+
+
+def test_result_reprs_are_one_line():
+    from conftest import assert_one_line_repr, random_mdp
+
+    mdp, basis, pi = random_mdp(5, 8), fs.FourierBasis(8, 1, 3), fs.uniform_policy(5, 8)
+    g = noise_gain(mdp, pi, basis, 0.5, "bandlimited")
+    assert_one_line_repr(g, "target='bandlimited'", "omega_low=", "omega_high=", "q=",
+                         "value=", "length=0.2", "method='structured'")
+    mc = noise_monte_carlo(mdp, pi, basis, 0.5, n_samples=20, rng=0)
+    assert_one_line_repr(mc, "target='classic'", "n_samples=20", "omega_low=", "+-")

@@ -40,6 +40,7 @@ import scipy.sparse as sp
 from scipy.special import rel_entr
 
 from .._linalg import RCOND_SINGULAR, SingularSystemError
+from .._repr import one_line
 from .._validation import (
     STOCHASTIC_TOL,
     as_float_array,
@@ -170,6 +171,12 @@ class SoftLPResult:
     solver: str
     temperature: float
     initial: np.ndarray
+
+    def __repr__(self) -> str:
+        S, A = self.policy.shape
+        return one_line(self, n_states=S, n_actions=A, temperature=self.temperature,
+                        value=self.value, gap=self.gap, reached=int(np.count_nonzero(self.reached)),
+                        status=self.status, solver=self.solver)
 
 
 def soft_optimal_lp(mdp: TabularMDP, temperature: float, *, solver: str | None = None,
@@ -327,6 +334,12 @@ class MSPBEResult:
     status: str
     solver: str
     regularization: float
+
+    def __repr__(self) -> str:
+        S, K = self.omega.shape
+        return one_line(self, S=S, K=K, mspbe=self.mspbe, gradient_norm=self.gradient_norm,
+                        regularization=self.regularization, status=self.status,
+                        solver=self.solver)
 
 
 def _whitened_system(blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .._repr import one_line
 from .._validation import as_rng, check_int, check_policy, check_temperature
 from ..basis import FourierBasis
 from ..bellman import exact_soft_q
@@ -377,6 +378,14 @@ class SampledTD:
     n_samples: int
     average_start: int
     diverged: bool
+
+    def __repr__(self) -> str:
+        S, K = self.omega.shape
+        h = self.history
+        last = {"error": h["error"].iloc[-1]} if len(h) and "error" in h else {}
+        return one_line(self, target=self.fixed_point.target.name, S=S, K=K,
+                        n_samples=self.n_samples, average_start=self.average_start,
+                        diverged=self.diverged, **last)
 
     @property
     def q(self) -> np.ndarray:

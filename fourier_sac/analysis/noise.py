@@ -61,6 +61,7 @@ import scipy.sparse.linalg as spla
 
 from .._batched import cho_solve_t
 from .._linalg import SingularSystemError
+from .._repr import number, one_line
 from .._validation import (
     as_float_array,
     as_rng,
@@ -232,6 +233,11 @@ class NoiseGain:
     white: float
     method: str
 
+    def __repr__(self) -> str:
+        return one_line(self, target=self.target, omega_low=self.omega_low,
+                        omega_high=self.omega_high, q=self.q, value=self.value,
+                        length=self.length, white=self.white, method=self.method)
+
     def as_dict(self) -> dict:
         """The four gains by name."""
         return {f: getattr(self, f) for f in GAIN_FIELDS}
@@ -261,6 +267,11 @@ class NoiseMonteCarlo:
     value_se: float
     n_samples: int
     target: str
+
+    def __repr__(self) -> str:
+        est = [f"{f}={number(getattr(self, f))}+-{number(getattr(self, f + '_se'))}"
+               for f in GAIN_FIELDS]
+        return one_line(self, f"target={self.target!r}", f"n_samples={self.n_samples}", *est)
 
     def zscores(self, gain: NoiseGain) -> dict:
         """``(estimate - exact) / se`` for each gain."""
