@@ -16,7 +16,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ._repr import one_line
-from .errors import SingularSystemError
+from .errors import SingularSystemError, ValidationError
 
 __all__ = [
     "SingularSystemError",
@@ -153,6 +153,6 @@ def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto"
                 f"{name} is singular or badly conditioned: sparse LU residual {res:.3g}"
             )
         return x, SolveInfo("splu", res, None)
-    raise ValueError(
+    raise ValidationError(
         f"method must be 'auto', 'dense', 'krylov', 'gmres' or 'splu', got {method!r}"
     )

@@ -12,9 +12,16 @@ import numbers
 import numpy as np
 
 from ._linalg import SingularSystemError
+from .errors import ValidationError, ValidationTypeError
 
 #: Tolerance on row sums of stochastic arrays (transitions, policies).
 STOCHASTIC_TOL = 1e-8
+
+#: The two action-grid geometries: a circle (wrap-around) or a closed interval.
+GRIDS = ("periodic", "interval")
+#: The two basis kinds: ``"dft"``, real DFT modes on a periodic grid; ``"dct"``, DCT-II
+#: modes on an interval.
+KINDS = ("dft", "dct")
 
 
 def as_float_array(x, name: str, ndim: int | tuple[int, ...] | None = None) -> np.ndarray:
@@ -22,11 +29,12 @@ def as_float_array(x, name: str, ndim: int | tuple[int, ...] | None = None) -> n
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a numeric array, got {type(x).__name__}") from exc
+        raise ValidationTypeError(
+            f"{name} must be a numeric array, got {type(x).__name__}") from exc
     if ndim is not None:
         allowed = (ndim,) if isinstance(ndim, int) else ndim
         if arr.ndim not in allowed:
-            raise ValueError(
+            raise ValidationError(
                 f"{name} must have {' or '.join(map(str, allowed))} dimensions, "
                 f"got shape {arr.shape}"
             )
@@ -43,9 +51,9 @@ def check_finite(arr: np.ndarray, name: str) -> None:
     bad = ~np.isfinite(arr)
     if bad.any():
         if arr.ndim == 0:
-            raise ValueError(f"{name} is {arr}, expected a finite number")
+            raise ValidationError(f"{name} is {arr}, expected a finite number")
         idx = np.argwhere(bad)[0]
-        raise ValueError(
+        raise ValidationError(
             f"{name}[{_index_str(idx)}] is {arr[tuple(idx)]}, expected a finite number"
         )
 
@@ -55,12 +63,12 @@ def check_nonnegative(arr: np.ndarray, name: str) -> None:
     neg = arr < 0
     if neg.any():
         idx = np.argwhere(neg)[0]
-        raise ValueError(f"{name}[{_index_str(idx)}] is {arr[tuple(idx)]:.6g}, expected >= 0")
+        raise ValidationError(f"{name}[{_index_str(idx)}] is {arr[tuple(idx)]:.6g}, expected >= 0")
 
 
 def check_shape(arr: np.ndarray, shape: tuple[int, ...], name: str) -> None:
     if arr.shape != tuple(shape):
-        raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
+        raise ValidationError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
 
 
 def check_row_stochastic(sums: np.ndarray, name: str, tol: float = STOCHASTIC_TOL) -> None:
@@ -68,37 +76,164 @@ def check_row_stochastic(sums: np.ndarray, name: str, tol: float = STOCHASTIC_TO
     bad = np.abs(sums - 1.0) > tol
     if bad.any():
         idx = np.argwhere(bad)[0]
-        raise ValueError(
+        raise ValidationError(
             f"{name}[{_index_str(idx)}] sums to {sums[tuple(idx)]:.6g}, expected 1"
         )
 
 
 def check_discount(discount) -> float:
     if not isinstance(discount, numbers.Real) or isinstance(discount, bool):
-        raise TypeError(f"discount must be a real number, got {type(discount).__name__}")
+        raise ValidationTypeError(f"discount must be a real number, got {type(discount).__name__}")
     discount = float(discount)
     if not (0.0 <= discount < 1.0) or not np.isfinite(discount):
-        raise ValueError(f"discount must lie in [0, 1), got {discount}")
+        raise ValidationError(f"discount must lie in [0, 1), got {discount}")
     return discount
 
 
 def check_temperature(temperature) -> float:
     if not isinstance(temperature, numbers.Real) or isinstance(temperature, bool):
-        raise TypeError(f"temperature must be a real number, got {type(temperature).__name__}")
+        raise ValidationTypeError(
+            f"temperature must be a real number, got {type(temperature).__name__}")
     temperature = float(temperature)
     if not np.isfinite(temperature) or temperature < 0:
-        raise ValueError(f"temperature must be finite and >= 0, got {temperature}")
+        raise ValidationError(f"temperature must be finite and >= 0, got {temperature}")
     return temperature
+
+
+def check_real(value, name: str, *, low: float | None = None, high: float | None = None,
+               low_open: bool = False, high_open: bool = False, finite: bool = True) -> float:
+    """A real number in ``[low, high]`` (open at an end with ``low_open`` / ``high_open``),
+    finite unless ``finite=False`` (which admits infinities; NaN is always rejected).
+
+    Examples
+    --------
+    >>> check_real(0.5, "slip", low=0.0, high=1.0)
+    0.5
+    >>> check_real(0.0, "dt", low=0.0, low_open=True)
+    Traceback (most recent call last):
+    ...
+    ValueError: dt must be > 0.0, got 0.0
+    """
+    if not isinstance(value, numbers.Real) or isinstance(value, bool):
+        raise ValidationTypeError(f"{name} must be a real number, got {value!r}")
+    v = float(value)
+    if np.isnan(v) or (finite and not np.isfinite(v)):
+        raise ValidationError(f"{name} must be {'finite' if finite else 'a number'}, got {v}")
+    if low is not None and (v < low or (low_open and v == low)):
+        raise ValidationError(f"{name} must be {'>' if low_open else '>='} {low}, got {v}")
+    if high is not None and (v > high or (high_open and v == high)):
+        raise ValidationError(f"{name} must be {'<' if high_open else '<='} {high}, got {v}")
+    return v
+
+
+def check_grid(grid, name: str = "grid") -> str:
+    """One of :data:`GRIDS`."""
+    if grid not in GRIDS:
+        raise ValidationError(f"{name} must be one of {GRIDS}, got {grid!r}")
+    return grid
+
+
+def check_kind(kind, name: str = "kind") -> str:
+    """One of :data:`KINDS`."""
+    if kind not in KINDS:
+        raise ValidationError(f"{name} must be one of {KINDS}, got {kind!r}")
+    return kind
+
+
+def check_std(std, name: str = "std") -> np.ndarray:
+    """``std`` as a 0-d or 1-d float array of finite, positive values."""
+    if np.ndim(std) == 0:
+        # as_float_array would report a 0-d NaN as "std[]", so scalars are checked here.
+        try:
+            if isinstance(std, (str, bytes)):
+                raise TypeError
+            value = float(std)
+        except (TypeError, ValueError) as exc:
+            raise ValidationTypeError(
+                f"{name} must be a real number, got {type(std).__name__}") from exc
+        if not np.isfinite(value) or value <= 0:
+            raise ValidationError(f"{name} must be finite and > 0, got {value}")
+        return np.asarray(value)
+    arr = as_float_array(std, name, ndim=1)
+    if arr.size == 0:
+        raise ValidationError(f"{name} must hold at least one state, got shape (0,)")
+    bad = np.flatnonzero(arr <= 0)
+    if bad.size:
+        i = int(bad[0])
+        raise ValidationError(f"{name}[{i}] is {arr[i]:.6g}, expected > 0")
+    return arr
+
+
+def check_distribution(x, size: int, name: str = "initial") -> np.ndarray:
+    """A probability vector of length ``size`` (e.g. an initial state distribution)."""
+    mu = as_float_array(x, name, ndim=1)
+    check_shape(mu, (size,), name)
+    check_nonnegative(mu, name)
+    total = mu.sum()
+    if abs(total - 1.0) > STOCHASTIC_TOL:
+        raise ValidationError(f"{name} sums to {total:.6g}, expected 1")
+    return mu
+
+
+def check_mdp(mdp, name: str = "mdp") -> None:
+    """Raise unless ``mdp`` is a :class:`~fourier_sac.mdp.TabularMDP`."""
+    from .mdp import TabularMDP  # mdp.py imports this module
+
+    if not isinstance(mdp, TabularMDP):
+        raise ValidationTypeError(f"{name} must be a TabularMDP, got {type(mdp).__name__}")
+
+
+def check_basis(basis, n_actions: int | None = None, name: str = "basis"):
+    """Raise unless ``basis`` is a FourierBasis (on ``n_actions`` actions, when given)."""
+    from .basis import FourierBasis  # basis.py imports this module
+
+    if not isinstance(basis, FourierBasis):
+        raise ValidationTypeError(f"{name} must be a FourierBasis, got {type(basis).__name__}")
+    if n_actions is not None and basis.n_actions != n_actions:
+        raise ValidationError(f"{name} has {basis.n_actions} actions but the MDP has {n_actions}; "
+                         "they must match")
+    return basis
+
+
+def check_filter(H, n_actions: int, name: str = "H") -> np.ndarray:
+    """An ``(A, A)`` or ``(S, A, A)`` action-axis filter on ``n_actions`` actions."""
+    H = as_float_array(H, name, ndim=(2, 3))
+    A = n_actions
+    if H.shape[-2:] != (A, A):
+        raise ValidationError(
+            f"{name} must have shape ({A}, {A}) or (S, {A}, {A}) to match basis.n_actions={A}, "
+            f"got {H.shape}"
+        )
+    return H
+
+
+def check_covariance(cov, n_states: int, n_actions: int,
+                     name: str = "covariance") -> np.ndarray:
+    """An (A, A) or (S, A, A) symmetric positive semi-definite covariance."""
+    C = as_float_array(cov, name, ndim=(2, 3))
+    A = n_actions
+    if C.shape not in ((A, A), (n_states, A, A)):
+        raise ValidationError(f"{name} must have shape ({A}, {A}) or ({n_states}, {A}, {A}), "
+                         f"got {C.shape}")
+    asym = float(np.abs(C - np.swapaxes(C, -1, -2)).max())
+    scale = float(np.abs(C).max()) or 1.0
+    if asym > 1e-10 * scale:
+        raise ValidationError(f"{name} must be symmetric, got an asymmetry of {asym:.3g}")
+    low = float(np.linalg.eigvalsh(C).min())
+    if low < -1e-10 * scale:
+        raise ValidationError(f"{name} must be positive semi-definite, got an eigenvalue "
+                         f"{low:.3g}")
+    return C
 
 
 def check_int(value, name: str, minimum: int | None = None, maximum: int | None = None) -> int:
     if not isinstance(value, numbers.Integral) or isinstance(value, bool):
-        raise TypeError(f"{name} must be an integer, got {value!r}")
+        raise ValidationTypeError(f"{name} must be an integer, got {value!r}")
     value = int(value)
     if minimum is not None and value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+        raise ValidationError(f"{name} must be >= {minimum}, got {value}")
     if maximum is not None and value > maximum:
-        raise ValueError(f"{name} must be <= {maximum}, got {value}")
+        raise ValidationError(f"{name} must be <= {maximum}, got {value}")
     return value
 
 
@@ -138,4 +273,5 @@ def as_rng(rng) -> np.random.Generator:
         return rng
     if rng is None or isinstance(rng, numbers.Integral):
         return np.random.default_rng(rng)
-    raise TypeError(f"rng must be an int, a numpy Generator or None, got {type(rng).__name__}")
+    raise ValidationTypeError(
+        f"rng must be an int, a numpy Generator or None, got {type(rng).__name__}")

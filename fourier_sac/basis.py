@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._repr import one_line
-from ._validation import check_int
+from ._validation import KINDS, check_grid, check_int, check_kind, check_std
+from .errors import ValidationError
 
 __all__ = ["FourierBasis", "cutoff_from_std", "angular_cutoff", "KINDS"]
 
-#: ``"dft"``: real DFT modes on a periodic grid; ``"dct"``: DCT-II modes on an interval.
-KINDS = ("dft", "dct")
+_KIND_OF_GRID = {"periodic": "dft", "interval": "dct"}
 
 
 def angular_cutoff(std):
@@ -28,14 +28,7 @@ def angular_cutoff(std):
     >>> angular_cutoff(0.25)
     6.283185307179586
     """
-    std = np.asarray(std, dtype=float)
-    bad = ~(np.isfinite(std) & (std > 0))
-    if bad.any():
-        if std.ndim == 0:
-            raise ValueError(f"std must be finite and > 0, got {std}")
-        i = tuple(int(j) for j in np.argwhere(bad)[0])
-        raise ValueError(f"std{list(i)} is {std[i]}, expected finite and > 0")
-    out = np.pi / (2.0 * std)
+    out = np.pi / (2.0 * check_std(std))
     return float(out) if out.ndim == 0 else out
 
 
@@ -52,8 +45,7 @@ def cutoff_from_std(std: float, kind: str = "dft") -> int:
     >>> cutoff_from_std(0.1, "dft"), cutoff_from_std(0.1, "dct")
     (5, 10)
     """
-    if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    check_kind(kind)
     w = angular_cutoff(std)
     unit = np.pi if kind == "dft" else np.pi / 2
     # The tiny slack keeps exact ratios such as 1 / (2 * 0.1) = 5 from rounding down.
@@ -125,18 +117,17 @@ class FourierBasis:
 
     def __post_init__(self):
         A = check_int(self.n_actions, "n_actions", minimum=1)
-        if self.kind not in KINDS:
-            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
-        top = A // 2 if self.kind == "dft" else A - 1
+        check_kind(self.kind)
+        top = self.top_frequency(A, self.kind)
         kmax = check_int(self.max_frequency, "max_frequency", minimum=0)
         if kmax > top:
-            raise ValueError(
+            raise ValidationError(
                 f"max_frequency must be <= {top} for a {self.kind} basis on {A} actions "
                 f"(the grid cannot hold higher frequencies), got {kmax}"
             )
         cut = check_int(self.cutoff, "cutoff", minimum=0)
         if cut > kmax:
-            raise ValueError(f"cutoff must be <= max_frequency={kmax}, got {cut}")
+            raise ValidationError(f"cutoff must be <= max_frequency={kmax}, got {cut}")
         phi, freqs = (_dft_columns if self.kind == "dft" else _dct_columns)(A, kmax)
         phi.setflags(write=False)
         freqs.setflags(write=False)
@@ -147,6 +138,44 @@ class FourierBasis:
         return one_line(self, n_actions=self.n_actions, cutoff=self.cutoff,
                         max_frequency=self.max_frequency, kind=self.kind, K=self.n_columns,
                         n_low=self.n_low)
+
+    @staticmethod
+    def top_frequency(n_actions: int, kind: str = "dft") -> int:
+        """The highest frequency a ``kind`` basis on ``n_actions`` grid points can hold.
+
+        ``A // 2`` for the DFT (the Nyquist mode), ``A - 1`` for the DCT-II; a basis with
+        ``max_frequency`` equal to it is complete (``K == A``).
+
+        Examples
+        --------
+        >>> FourierBasis.top_frequency(16, "dft"), FourierBasis.top_frequency(16, "dct")
+        (8, 15)
+        """
+        A = check_int(n_actions, "n_actions", minimum=1)
+        return A // 2 if check_kind(kind) == "dft" else A - 1
+
+    @staticmethod
+    def kind_for(grid: str) -> str:
+        """The basis kind orthogonal on ``grid``: ``"dft"`` (periodic) or ``"dct"`` (interval).
+
+        Examples
+        --------
+        >>> FourierBasis.kind_for("interval")
+        'dct'
+        """
+        return _KIND_OF_GRID[check_grid(grid)]
+
+    @classmethod
+    def complete(cls, n_actions: int, cutoff: int = 0, kind: str = "dft") -> FourierBasis:
+        """The complete basis (``max_frequency = top_frequency``), split at ``cutoff``.
+
+        Examples
+        --------
+        >>> b = FourierBasis.complete(9, cutoff=1, kind="dft")
+        >>> b.max_frequency, b.is_complete
+        (4, True)
+        """
+        return cls(n_actions, cutoff, cls.top_frequency(n_actions, kind), kind)
 
     @property
     def n_columns(self) -> int:

@@ -17,6 +17,7 @@ from scipy.special import logsumexp
 from ._linalg import solve_linear
 from ._repr import one_line
 from ._validation import as_float_array, check_int, check_policy, check_temperature
+from .errors import ValidationError
 from .mdp import TabularMDP
 from .policies import boltzmann_policy, entropy
 
@@ -200,7 +201,7 @@ def soft_value_iteration(mdp: TabularMDP, temperature: float, *, tol: float = 1e
     temperature = check_temperature(temperature)
     max_iter = check_int(max_iter, "max_iter", minimum=1)
     if method not in ("newton", "value"):
-        raise ValueError(f"method must be 'newton' or 'value', got {method!r}")
+        raise ValidationError(f"method must be 'newton' or 'value', got {method!r}")
     q = np.zeros((mdp.n_states, mdp.n_actions)) if q0 is None else as_float_array(q0, "q0", 2)
     residual = np.inf
     prev_pi = None

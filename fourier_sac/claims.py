@@ -189,7 +189,7 @@ def _onpolicy_bl_not_better():
                         progress=False)
     df = df[~df.singular].pivot_table(index="value", columns="target", values="error")
     value = float((df["bandlimited"] - df["classic"]).min())
-    return value, "confirmed (theory note 3)" if value >= -1e-12 else "refuted"
+    return value, "confirmed" if value >= -1e-12 else "refuted"
 
 
 def _offpolicy_coupling():
@@ -277,11 +277,11 @@ CLAIMS = [
     Claim("C14", "On-policy, the band-limited target is never more accurate in N-norm",
           "min over temperatures of error_bandlimited - error_classic", "error_entropy",
           _onpolicy_bl_not_better),
-    Claim("C15", "Band-limited coupling is smaller than classic mainly off-policy (theory "
-          "notes, result 4)", "fraction of points with a smaller band-limited coupling norm, "
+    Claim("C15", "Band-limited coupling is smaller than classic mainly off-policy",
+          "fraction of points with a smaller band-limited coupling norm, "
           "broader behaviour density minus on-policy", "coupling_entropy", _offpolicy_coupling),
-    Claim("C16", "Band-limited projected value iteration can diverge on-policy (theory notes, "
-          "result 5)", "max spectral radius of band-limited PVI over 6 MDPs (temperature "
+    Claim("C16", "Band-limited projected value iteration can diverge on-policy",
+          "max spectral radius of band-limited PVI over 6 MDPs (temperature "
           "0.1, discount 0.9)", "coupling_entropy", _bl_divergence),
     Claim("C17", "The paper's raw sinc weights as a target filter (discount 0.9, K = 2)",
           "spectral radius of projected value iteration", "filter_response",

@@ -242,11 +242,12 @@ def cmd_solve(args) -> int:
     # the names are checked before the policy is computed (filters are built for it below)
     Target.parse_spec(args.targets, np.full((1, mdp.n_actions), 1 / mdp.n_actions), mdp.grid)
     pi = _policy(args, mdp)
-    settings = dict(command="solve", **_mdp_settings(args), n_states=mdp.n_states,
-                    n_actions=mdp.n_actions, discount=mdp.discount, policy=args.policy,
-                    std=args.std if args.policy == "gaussian" else None,
-                    temperature=args.temperature, **_basis_settings(args),
-                    basis_kind=basis.kind, targets=args.targets, density=density)
+    settings = {"command": "solve", **_mdp_settings(args), **_basis_settings(args),
+                "n_states": mdp.n_states, "n_actions": mdp.n_actions,
+                "discount": mdp.discount, "policy": args.policy,
+                "std": args.std if args.policy == "gaussian" else None,
+                "temperature": args.temperature, "basis_kind": basis.kind,
+                "targets": args.targets, "density": density}
     summary = {}
     arrays = {"policy": pi}
     for target in Target.parse_spec(args.targets, pi, mdp.grid):

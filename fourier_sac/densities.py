@@ -12,12 +12,10 @@ import scipy.sparse.linalg as spla
 
 from ._linalg import DENSE_MAX, SingularSystemError, solve_linear
 from ._validation import (
-    STOCHASTIC_TOL,
     as_float_array,
     check_density,
-    check_nonnegative,
+    check_distribution,
     check_policy,
-    check_shape,
 )
 from .errors import ValidationError, ValidationTypeError
 from .mdp import TabularMDP
@@ -35,6 +33,7 @@ __all__ = [
     "behaviour_density",
     "replay_density",
     "resolve_density",
+    "density_norm",
 ]
 
 #: Every density name, with what it is. ``None`` means ``"on-policy"``, and an (S, A)
@@ -153,7 +152,7 @@ def _stationary(mdp: TabularMDP, pi: np.ndarray) -> np.ndarray:
         except SingularSystemError as exc:
             raise _several_classes(str(exc)) from exc
     if d.min() < -1e-8 * max(1.0, d.max()):
-        raise ValueError(
+        raise ValidationError(
             f"stationary distribution came out negative (min {d.min():.3g}): the state chain is "
             "reducible or numerically degenerate"
         )
@@ -182,14 +181,8 @@ def discounted_density(mdp: TabularMDP, policy: np.ndarray, initial=None) -> np.
     reached get zero density, which :func:`~fourier_sac.solve_fixed_point` rejects.
     """
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
-    if initial is None:
-        mu = mdp.initial
-    else:
-        mu = as_float_array(initial, "initial", ndim=1)
-        check_shape(mu, (mdp.n_states,), "initial")
-        check_nonnegative(mu, "initial")
-        if abs(mu.sum() - 1.0) > STOCHASTIC_TOL:
-            raise ValueError(f"initial sums to {mu.sum():.6g}, expected 1")
+    mu = mdp.initial if initial is None else check_distribution(initial, mdp.n_states,
+                                                                 "initial")
     Ppi = mdp.state_matrix(pi)
     S = mdp.n_states
     Id = sp.identity(S, format="csr") if sp.issparse(Ppi) else np.eye(S)
@@ -217,14 +210,26 @@ def replay_density(mdp: TabularMDP, policies, weights=None) -> np.ndarray:
     pols = [check_policy(p, mdp.n_states, mdp.n_actions, f"policies[{i}]")
             for i, p in enumerate(policies)]
     if not pols:
-        raise ValueError("policies must hold at least one policy")
+        raise ValidationError("policies must hold at least one policy")
     w = np.full(len(pols), 1.0 / len(pols)) if weights is None else as_float_array(
         weights, "weights", ndim=1)
     if w.shape != (len(pols),) or (w < 0).any() or w.sum() <= 0:
-        raise ValueError(f"weights must be {len(pols)} nonnegative numbers with a positive sum, "
+        raise ValidationError(
+            f"weights must be {len(pols)} nonnegative numbers with a positive sum, "
                          f"got {w}")
     w = w / w.sum()
     return sum(wi * stationary_density(mdp, p) for wi, p in zip(w, pols, strict=True))
+
+
+def density_norm(x: np.ndarray, density: np.ndarray) -> float:
+    """The ``N``-norm ``sqrt(sum_{s,a} n(s, a) x(s, a)^2)`` of a critic-shaped ``x``.
+
+    Examples
+    --------
+    >>> density_norm(np.array([[3.0, 4.0]]), np.array([[0.5, 0.5]]))
+    3.5355339059327378
+    """
+    return float(np.sqrt((density * np.asarray(x, dtype=float) ** 2).sum()))
 
 
 def check_density_name(name) -> str:

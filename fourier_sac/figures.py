@@ -37,7 +37,8 @@ from .analysis.policy_iteration import soft_policy_iteration
 from .analysis.sweeps import aggregate_quantiles, coupling_sweep, point_metrics
 from .basis import FourierBasis, angular_cutoff, cutoff_from_std
 from .bellman import exact_soft_q, soft_value_iteration
-from .densities import replay_density, stationary_density
+from .densities import density_norm, replay_density, stationary_density
+from .errors import ValidationError
 from .filters import (
     frequency_response,
     gaussian_kernel_filter,
@@ -50,7 +51,7 @@ from .filters import (
 from .fixed_point import projected_blocks, solve_fixed_point
 from .generators import garnet, reward_shape
 from .mdp import TabularMDP, action_grid
-from .policies import entropy, normalized_entropy, uniform_policy
+from .policies import normalized_entropy, uniform_policy
 from .provenance import provenance, write_csv
 from .targets import Target
 
@@ -186,10 +187,6 @@ def _garnet(sz: dict, seed: int, **kw) -> TabularMDP:
 
 def _basis(sz: dict) -> FourierBasis:
     return FourierBasis(sz["n_actions"], sz["cutoff"], sz["max_frequency"])
-
-
-def _norm_n(x: np.ndarray, n: np.ndarray) -> float:
-    return float(np.sqrt((n * x**2).sum()))
 
 
 def _replay(mdp: TabularMDP, temperature: float) -> np.ndarray:
@@ -474,11 +471,11 @@ def make_appendix_b(small: bool = False, rng=None) -> pd.DataFrame:
     q = reward_shape("multipeak", 1, A, n_peaks=sz["n_peaks"], peak_width=sz["peak_width"],
                      rng=_seeds(rng, 1)[0])[0]
     cut = cutoff_from_std(std, "dft")
-    basis = FourierBasis(A, cut, A // 2)
+    basis = FourierBasis.complete(A, cut)
     curves = {"Q": q, "Gaussian policy": gaussian_kernel_filter(A, std) @ q,
               "ideal low-pass": basis.lowpass() @ q}
     x = action_grid(A, "periodic")
-    freqs = np.arange(A // 2 + 1)
+    freqs = np.arange(basis.max_frequency + 1)
     rows = []
     for name, c in curves.items():
         rows.append(pd.DataFrame(dict(panel="action", x=x, curve=name, value=c)))
@@ -540,7 +537,7 @@ def make_error_entropy(small: bool = False, rng=None) -> pd.DataFrame:
                 try:
                     q_low = solve_fixed_point(mdp, pi, low, T, "classic", n).q
                     exact = exact_soft_q(mdp, pi, T)
-                    err = _norm_n(q_low - exact, n) / (_norm_n(exact, n) or 1.0)
+                    err = density_norm(q_low - exact, n) / (density_norm(exact, n) or 1.0)
                     rows.append(dict(base, target="lowres", error=err, singular=False))
                 except SingularSystemError:
                     rows.append(dict(base, target="lowres", error=np.nan, singular=True))
@@ -716,13 +713,13 @@ def make_deep_crosscheck(small: bool = False, rng=None) -> pd.DataFrame:
     import tempfile
 
     from .deep import Trainer, preset
-    from .deep.crosscheck import critic_on_grid, policy_on_grid
+    from .deep.crosscheck import continuous_entropy_mdp, critic_on_grid, policy_on_grid
 
     sz = _size("deep_crosscheck", small)
     seed = _seeds(rng, 1)[0]
     mdp = _garnet(sz, seed, discount=0.8)
     A = mdp.n_actions
-    basis = FourierBasis(A, sz["cutoff"], A // 2)
+    basis = FourierBasis.complete(A, sz["cutoff"])
     frames = []
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "mdp.npz"
@@ -740,10 +737,7 @@ def make_deep_crosscheck(small: bool = False, rng=None) -> pd.DataFrame:
             alpha = float(agent.alpha)
             # SAC's soft Q uses the actor's differential entropy; shift the rewards so
             # that the tabular soft Q does too (as crosscheck's "-continuous" rows).
-            shift = mdp.discount * alpha * mdp.expect_next(h_actor - entropy(pi))
-            lifted = TabularMDP(mdp.transitions, mdp.rewards + shift, mdp.discount,
-                                mdp.initial, mdp.grid)
-            exact = exact_soft_q(lifted, pi, alpha)
+            exact = exact_soft_q(continuous_entropy_mdp(mdp, pi, h_actor, alpha), pi, alpha)
             rmse = float(np.sqrt(np.mean((learned - exact) ** 2)))
             for name, q in (("learned", learned), ("exact soft Q", exact)):
                 coef = basis.coefficients(q)
@@ -872,10 +866,10 @@ def _select(only: str | Iterable[str] | None) -> list[str]:
     names = [n for n in names if n]
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
-        raise ValueError(f"unknown figure(s) {', '.join(map(repr, unknown))}; choose from "
+        raise ValidationError(f"unknown figure(s) {', '.join(map(repr, unknown))}; choose from "
                          f"{', '.join(FIGURES)}")
     if not names:
-        raise ValueError("only must name at least one figure")
+        raise ValidationError("only must name at least one figure")
     return list(dict.fromkeys(names))
 
 

@@ -27,9 +27,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validation import as_float_array, check_int
+from ._validation import as_float_array, check_basis, check_filter, check_grid, check_int, check_std
 from .basis import FourierBasis
-from .mdp import GRIDS, action_grid
+from .mdp import action_grid
 from .policies import gaussian_policy
 
 __all__ = [
@@ -44,53 +44,6 @@ __all__ = [
     "gaussian_response",
     "mode_angular_frequency",
 ]
-
-
-# --------------------------------------------------------------------- validation
-def _check_std(std) -> np.ndarray:
-    """``std`` as a 0-d or 1-d float array of finite, positive values."""
-    if np.ndim(std) == 0:
-        # as_float_array would report a 0-d NaN as "std[]", so scalars are checked here.
-        try:
-            if isinstance(std, (str, bytes)):
-                raise TypeError
-            value = float(std)
-        except (TypeError, ValueError) as exc:
-            raise TypeError(f"std must be a real number, got {type(std).__name__}") from exc
-        if not np.isfinite(value) or value <= 0:
-            raise ValueError(f"std must be finite and > 0, got {value}")
-        return np.asarray(value)
-    arr = as_float_array(std, "std", ndim=1)
-    if arr.size == 0:
-        raise ValueError("std must hold at least one state, got shape (0,)")
-    bad = np.flatnonzero(arr <= 0)
-    if bad.size:
-        i = int(bad[0])
-        raise ValueError(f"std[{i}] is {arr[i]:.6g}, expected > 0")
-    return arr
-
-
-def _check_grid(grid: str) -> str:
-    if grid not in GRIDS:
-        raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
-    return grid
-
-
-def _check_basis(basis) -> FourierBasis:
-    if not isinstance(basis, FourierBasis):
-        raise TypeError(f"basis must be a FourierBasis, got {type(basis).__name__}")
-    return basis
-
-
-def _check_filter(H, basis: FourierBasis) -> np.ndarray:
-    H = as_float_array(H, "H", ndim=(2, 3))
-    A = basis.n_actions
-    if H.shape[-2:] != (A, A):
-        raise ValueError(
-            f"H must have shape ({A}, {A}) or (S, {A}, {A}) to match basis.n_actions={A}, "
-            f"got {H.shape}"
-        )
-    return H
 
 
 # ------------------------------------------------------------------- sinc filter
@@ -152,7 +105,7 @@ def sinc_shifts(taps: int, std) -> np.ndarray:
            [-0.4,  0. ,  0.4]])
     """
     K = check_int(taps, "taps", minimum=1)
-    std = _check_std(std)
+    std = check_std(std)
     x = np.arange(-K, K + 1) / K
     # pi / w_cutoff with w_cutoff = pi / (2 std) is 2 std; writing it out keeps shifts that
     # should land on grid points exactly there.
@@ -208,7 +161,7 @@ def sinc_filter(
     True
     """
     A = check_int(n_actions, "n_actions", minimum=1)
-    _check_grid(grid)
+    check_grid(grid)
     w = sinc_weights(taps, normalize=normalize)
     delta = sinc_shifts(taps, std)
     per_state = delta.ndim == 2
@@ -298,8 +251,8 @@ def gaussian_kernel_filter(n_actions: int, std, *, grid: str = "periodic") -> np
     array([1.    , 0.9519, 0.9519, 0.8209, 0.8209])
     """
     A = check_int(n_actions, "n_actions", minimum=1)
-    _check_grid(grid)
-    std = _check_std(std)
+    check_grid(grid)
+    std = check_std(std)
     per_state = std.ndim == 1
     std = np.atleast_1d(std)
     x = action_grid(A, grid)
@@ -331,7 +284,7 @@ def ideal_lowpass(basis: FourierBasis) -> np.ndarray:
     >>> round(float(np.trace(P)), 12)
     3.0
     """
-    return _check_basis(basis).lowpass()
+    return check_basis(basis).lowpass()
 
 
 # ------------------------------------------------------------- frequency responses
@@ -358,8 +311,8 @@ def response_matrix(H, basis: FourierBasis) -> np.ndarray:
     >>> bool(np.allclose(R, np.diag(np.diag(R))))
     True
     """
-    basis = _check_basis(basis)
-    H = _check_filter(H, basis)
+    basis = check_basis(basis)
+    H = check_filter(H, basis.n_actions)
     phi = basis.matrix
     return phi.T @ (H @ phi)
 
@@ -391,8 +344,8 @@ def frequency_response(H, basis: FourierBasis) -> np.ndarray:
     >>> h.round(4)
     array([1.    , 0.836 , 0.836 , 0.4399, 0.4399, 0.0439, 0.0439])
     """
-    basis = _check_basis(basis)
-    H = _check_filter(H, basis)
+    basis = check_basis(basis)
+    H = check_filter(H, basis.n_actions)
     phi = basis.matrix
     # diag(phi.T (H phi)) without forming the K x K products.
     return np.einsum("ak,...ak->...k", phi, H @ phi)
@@ -400,7 +353,7 @@ def frequency_response(H, basis: FourierBasis) -> np.ndarray:
 
 def _freq_and_std(omega, std):
     omega = as_float_array(omega, "omega")
-    std = _check_std(std)
+    std = check_std(std)
     # An (S,) std puts the state axis first, ahead of omega's own axes.
     std = std.reshape(std.shape + (1,) * omega.ndim)
     return omega, std
@@ -495,6 +448,6 @@ def mode_angular_frequency(basis: FourierBasis) -> np.ndarray:
     >>> mode_angular_frequency(FourierBasis(8, 1, 2, "dct")) / np.pi
     array([0. , 0.5, 1. ])
     """
-    basis = _check_basis(basis)
+    basis = check_basis(basis)
     unit = np.pi if basis.kind == "dft" else np.pi / 2.0
     return unit * basis.frequencies.astype(float)

@@ -46,10 +46,11 @@ from ._linalg import (
     solve_linear,
 )
 from ._repr import Raw, cached, one_line
-from ._validation import check_policy, check_temperature
+from ._validation import check_basis, check_mdp, check_policy, check_temperature
 from .basis import FourierBasis
 from .bellman import soft_reward
 from .densities import resolve_density
+from .errors import ValidationError
 from .mdp import TabularMDP
 from .policies import entropy
 from .targets import Target
@@ -65,16 +66,6 @@ __all__ = [
     "dense_fixed_point",
     "block_closed_form",
 ]
-
-
-def _check_basis(mdp: TabularMDP, basis: FourierBasis) -> None:
-    if not isinstance(basis, FourierBasis):
-        raise TypeError(f"basis must be a FourierBasis, got {type(basis).__name__}")
-    if basis.n_actions != mdp.n_actions:
-        raise ValueError(
-            f"basis has {basis.n_actions} actions but the MDP has {mdp.n_actions}; "
-            "they must match"
-        )
 
 
 def _support_hint(density: np.ndarray, n_features: int) -> str:
@@ -414,11 +405,10 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
 
     Parameters are those of :func:`solve_fixed_point`.
     """
-    if not isinstance(mdp, TabularMDP):
-        raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
+    check_mdp(mdp)
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
-    _check_basis(mdp, basis)
+    check_basis(basis, mdp.n_actions)
     tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
     n = resolve_density(mdp, pi, density)
     phi = basis.matrix
@@ -756,12 +746,12 @@ def projected_blocks(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     """
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
-    _check_basis(mdp, basis)
+    check_basis(basis, mdp.n_actions)
     tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
     S, A = mdp.n_states, mdp.n_actions
     need = 8.0 * (S * A) ** 2 * 2
     if need > max_bytes:
-        raise ValueError(f"projected_blocks would need {need / 1e9:.1f} GB for P_pi at "
+        raise ValidationError(f"projected_blocks would need {need / 1e9:.1f} GB for P_pi at "
                          f"S*A = {S * A}; it is a dense reference for small problems")
     n = resolve_density(mdp, pi, density).ravel()
     P = mdp.to_dense().transitions.reshape(S * A, S)

@@ -21,15 +21,21 @@ CSR ``(S*A, S)`` otherwise (``sparse=None``); a sparse build never allocates the
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
 import scipy.sparse as sp
 from numpy.polynomial.hermite_e import hermegauss
 from scipy.special import logsumexp
 
-from ._validation import as_float_array, as_rng, check_int, check_shape
-from .mdp import GRIDS, TabularMDP, action_grid
+from ._validation import (
+    as_float_array,
+    as_rng,
+    check_grid,
+    check_int,
+    check_real,
+    check_shape,
+)
+from .errors import ValidationError, ValidationTypeError
+from .mdp import TabularMDP, action_grid
 
 __all__ = [
     "REWARD_KINDS",
@@ -54,32 +60,11 @@ _VALLEY = 0.5
 
 
 # --------------------------------------------------------------------------- helpers
-def _check_real(value, name: str, *, low: float | None = None, high: float | None = None,
-                low_open: bool = False) -> float:
-    """A finite real number in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
-    if not isinstance(value, numbers.Real) or isinstance(value, bool):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
-    v = float(value)
-    if not np.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v}")
-    if low is not None and (v < low or (low_open and v == low)):
-        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {v}")
-    if high is not None and v > high:
-        raise ValueError(f"{name} must be <= {high}, got {v}")
-    return v
-
-
-def _check_grid(grid) -> str:
-    if grid not in GRIDS:
-        raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
-    return grid
-
-
 def _want_sparse(n_states: int, n_actions: int, sparse) -> bool:
     if sparse is None:
         return 8.0 * n_states * n_states * n_actions > DENSE_MAX_BYTES
     if not isinstance(sparse, (bool, np.bool_)):
-        raise TypeError(f"sparse must be None, True or False, got {sparse!r}")
+        raise ValidationTypeError(f"sparse must be None, True or False, got {sparse!r}")
     return bool(sparse)
 
 
@@ -137,7 +122,7 @@ def _rewards_for(reward, n_states: int, n_actions: int, grid: str, rng, reward_k
     if isinstance(reward, str):
         return reward_shape(reward, n_states, n_actions, grid=grid, rng=rng, **reward_kwargs)
     if reward_kwargs:
-        raise TypeError(
+        raise ValidationTypeError(
             f"reward keyword arguments {sorted(reward_kwargs)} only apply when reward names "
             f"one of {REWARD_KINDS}, got an array"
         )
@@ -209,14 +194,14 @@ def reward_shape(kind: str, n_states: int, n_actions: int, *, grid: str = "perio
     True
     """
     if kind not in REWARD_KINDS:
-        raise ValueError(f"kind must be one of {REWARD_KINDS}, got {kind!r}")
+        raise ValidationError(f"kind must be one of {REWARD_KINDS}, got {kind!r}")
     S = check_int(n_states, "n_states", minimum=1)
     A = check_int(n_actions, "n_actions", minimum=1)
-    grid = _check_grid(grid)
-    noise = _check_real(noise, "noise", low=0.0)
+    grid = check_grid(grid)
+    noise = check_real(noise, "noise", low=0.0)
     bandwidth = check_int(bandwidth, "bandwidth", minimum=0)
     n_peaks = check_int(n_peaks, "n_peaks", minimum=1)
-    peak_width = _check_real(peak_width, "peak_width", low=0.0, low_open=True)
+    peak_width = check_real(peak_width, "peak_width", low=0.0, low_open=True)
     rng = as_rng(rng)
 
     if kind == "rough":
@@ -233,14 +218,14 @@ def reward_shape(kind: str, n_states: int, n_actions: int, *, grid: str = "perio
 def _multipeak(S: int, A: int, grid: str, n_peaks: int, width: float, rng) -> np.ndarray:
     m = A // n_peaks
     if m < 3:
-        raise ValueError(
+        raise ValidationError(
             f"n_peaks must be <= n_actions // 3 = {A // 3} so that valleys separate the peaks "
             f"on the grid, got {n_peaks}"
         )
     gap = m - m // 2  # guaranteed index distance between consecutive centres
     limit = gap * (2.0 / A) / 4.0
     if width > limit:
-        raise ValueError(
+        raise ValidationError(
             f"peak_width must be <= {limit:.6g} (a quarter of the guaranteed peak separation "
             f"on {A} actions with n_peaks={n_peaks}) so the peaks stay distinct maxima, "
             f"got {width}"
@@ -325,9 +310,9 @@ def garnet(n_states: int, n_actions: int, n_successors: int = 5, *, bandwidth: i
     k = check_int(n_successors, "n_successors", minimum=1, maximum=S)
     if bandwidth is not None:
         bandwidth = check_int(bandwidth, "bandwidth", minimum=0)
-    grid = _check_grid(grid)
+    grid = check_grid(grid)
     if not isinstance(irreducible, (bool, np.bool_)):
-        raise TypeError(f"irreducible must be True or False, got {irreducible!r}")
+        raise ValidationTypeError(f"irreducible must be True or False, got {irreducible!r}")
     use_sparse = _want_sparse(S, A, sparse)
     rng = as_rng(rng)
 
@@ -427,10 +412,10 @@ def chain_world(n_states: int, n_actions: int, *, ring: bool = False, max_step: 
     S = check_int(n_states, "n_states", minimum=1)
     A = check_int(n_actions, "n_actions", minimum=1)
     if not isinstance(ring, (bool, np.bool_)):
-        raise TypeError(f"ring must be True or False, got {ring!r}")
+        raise ValidationTypeError(f"ring must be True or False, got {ring!r}")
     max_step = check_int(max_step, "max_step", minimum=0)
-    slip = _check_real(slip, "slip", low=0.0, high=1.0)
-    grid = _check_grid(grid)
+    slip = check_real(slip, "slip", low=0.0, high=1.0)
+    grid = check_grid(grid)
     if goal is None:
         goal = S // 2 if ring else S - 1
     goal = check_int(goal, "goal", minimum=0, maximum=S - 1)
@@ -451,7 +436,7 @@ def chain_world(n_states: int, n_actions: int, *, ring: bool = False, max_step: 
 
     if isinstance(reward, str) and reward == "goal":
         if reward_kwargs:
-            raise TypeError(
+            raise ValidationTypeError(
                 f"reward keyword arguments {sorted(reward_kwargs)} only apply when reward "
                 f"names one of {REWARD_KINDS}, got 'goal'"
             )
@@ -459,7 +444,7 @@ def chain_world(n_states: int, n_actions: int, *, ring: bool = False, max_step: 
         r[goal] = 1.0
     else:
         if isinstance(reward, str) and reward not in REWARD_KINDS:
-            raise ValueError(f"reward must be 'goal' or one of {REWARD_KINDS}, got {reward!r}")
+            raise ValidationError(f"reward must be 'goal' or one of {REWARD_KINDS}, got {reward!r}")
         r = _rewards_for(reward, S, A, grid, rng, reward_kwargs)
     return TabularMDP(P, r, discount, grid=grid)
 
@@ -538,18 +523,18 @@ def inverted_pendulum(n_angles: int = 15, n_velocities: int = 15, n_actions: int
     na = check_int(n_angles, "n_angles", minimum=2)
     nv = check_int(n_velocities, "n_velocities", minimum=2)
     A = check_int(n_actions, "n_actions", minimum=1)
-    dt = _check_real(dt, "dt", low=0.0, low_open=True)
-    z1 = _check_real(z1, "z1")
-    z2 = _check_real(z2, "z2")
-    noise_std = _check_real(noise_std, "noise_std", low=0.0)
+    dt = check_real(dt, "dt", low=0.0, low_open=True)
+    z1 = check_real(z1, "z1")
+    z2 = check_real(z2, "z2")
+    noise_std = check_real(noise_std, "noise_std", low=0.0)
     noise_nodes = check_int(noise_nodes, "noise_nodes", minimum=1)
-    max_angle = _check_real(max_angle, "max_angle", low=0.0, low_open=True)
-    max_velocity = _check_real(max_velocity, "max_velocity", low=0.0, low_open=True)
-    max_control = _check_real(max_control, "max_control", low=0.0, low_open=True)
-    angle_cost = _check_real(angle_cost, "angle_cost", low=0.0)
-    velocity_cost = _check_real(velocity_cost, "velocity_cost", low=0.0)
-    control_cost = _check_real(control_cost, "control_cost", low=0.0)
-    grid = _check_grid(grid)
+    max_angle = check_real(max_angle, "max_angle", low=0.0, low_open=True)
+    max_velocity = check_real(max_velocity, "max_velocity", low=0.0, low_open=True)
+    max_control = check_real(max_control, "max_control", low=0.0, low_open=True)
+    angle_cost = check_real(angle_cost, "angle_cost", low=0.0)
+    velocity_cost = check_real(velocity_cost, "velocity_cost", low=0.0)
+    control_cost = check_real(control_cost, "control_cost", low=0.0)
+    grid = check_grid(grid)
     S = na * nv
     use_sparse = _want_sparse(S, A, sparse)
 

@@ -145,7 +145,7 @@ class TabularMDP:
             if (P.data < 0).any():
                 k = int(np.flatnonzero(P.data < 0)[0])
                 row = int(np.searchsorted(P.indptr, k, side="right") - 1)
-                raise ValueError(
+                raise ValidationError(
                     f"transitions[{row // A}, {row % A}, {P.indices[k]}] is {P.data[k]:.6g}, "
                     "expected >= 0"
                 )
@@ -290,7 +290,7 @@ class TabularMDP:
             return self
         need = 8.0 * self.n_states**2 * self.n_actions
         if need > max_bytes:
-            raise ValueError(
+            raise ValidationError(
                 f"dense transitions would need {need / 1e9:.1f} GB, above max_bytes="
                 f"{max_bytes / 1e9:.1f} GB; keep the sparse form"
             )
@@ -315,7 +315,7 @@ class TabularMDP:
             Pa = as_float_array(transitions, "transitions", ndim=3)
             A, S, S2 = Pa.shape
             if S != S2:
-                raise ValueError(f"transitions must have shape (A, S, S), got {Pa.shape}")
+                raise ValidationError(f"transitions must have shape (A, S, S), got {Pa.shape}")
             P = np.transpose(Pa, (1, 0, 2))
             sparse = False
         else:
@@ -324,7 +324,8 @@ class TabularMDP:
             S = mats[0].shape[0]
             for a, m in enumerate(mats):
                 if m.shape != (S, S):
-                    raise ValueError(f"transitions[{a}] must have shape ({S}, {S}), got {m.shape}")
+                    raise ValidationError(
+                        f"transitions[{a}] must have shape ({S}, {S}), got {m.shape}")
             # Interleave rows so that row s*A + a is p(.|s, a).
             stacked = sp.vstack(mats).tocsr()
             order = (np.arange(A)[None, :] * S + np.arange(S)[:, None]).ravel()
@@ -340,7 +341,8 @@ class TabularMDP:
             else:
                 R = np.einsum("ast,sat->sa", R, P)
         elif R.shape != (S, A):
-            raise ValueError(f"rewards must have shape (S, A), (S,) or (A, S, S), got {R.shape}")
+            raise ValidationError(
+                f"rewards must have shape (S, A), (S,) or (A, S, S), got {R.shape}")
         return cls(P, R, discount, **kwargs)
 
     def to_mdptoolbox(self):

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import entr, logsumexp
 
-from ._validation import as_float_array, check_policy, check_temperature
-from .mdp import GRIDS, action_grid
+from ._validation import as_float_array, check_grid, check_policy, check_temperature
+from .errors import ValidationError
+from .mdp import action_grid
 
 __all__ = [
     "uniform_policy",
@@ -92,14 +93,13 @@ def gaussian_policy(mean, std, n_actions: int, grid: str = "periodic") -> np.nda
     >>> p
     array([[0., 0., 1., 0., 0.]])
     """
-    if grid not in GRIDS:
-        raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
+    check_grid(grid)
     mean = np.atleast_1d(as_float_array(mean, "mean"))
     std = np.atleast_1d(as_float_array(std, "std"))
     mean, std = np.broadcast_arrays(mean, std)
     if (std < 0).any():
         i = int(np.flatnonzero(std < 0)[0])
-        raise ValueError(f"std[{i}] is {std[i]:.6g}, expected >= 0")
+        raise ValidationError(f"std[{i}] is {std[i]:.6g}, expected >= 0")
     x = action_grid(n_actions, grid)
     d = x[None, :] - mean[:, None]
     if grid == "periodic":
@@ -128,7 +128,7 @@ def mix_policy(policy: np.ndarray, floor: float) -> np.ndarray:
     check_policy(pi, *pi.shape)
     floor = float(floor)
     if not 0.0 <= floor <= 1.0:
-        raise ValueError(f"floor must lie in [0, 1], got {floor}")
+        raise ValidationError(f"floor must lie in [0, 1], got {floor}")
     return (1.0 - floor) * pi + floor / pi.shape[1]
 
 

@@ -17,6 +17,7 @@ import numpy as np
 from ._repr import one_line, shape
 from ._validation import as_float_array
 from .basis import FourierBasis
+from .errors import ValidationError, ValidationTypeError
 from .filters import gaussian_kernel_filter, sinc_filter
 from .policies import policy_std
 
@@ -67,17 +68,18 @@ class Target:
 
     def __post_init__(self):
         if self.kind not in TARGET_NAMES:
-            raise ValueError(f"target must be one of {TARGET_NAMES} or a filter array, "
+            raise ValidationError(f"target must be one of {TARGET_NAMES} or a filter array, "
                              f"got {self.kind!r}")
         if self.kind == "filtered":
             if self.filter is None:
-                raise ValueError("a filtered target needs a filter array H")
+                raise ValidationError("a filtered target needs a filter array H")
             H = as_float_array(self.filter, "target filter", ndim=(2, 3))
             if H.shape[-1] != H.shape[-2]:
-                raise ValueError(f"target filter must be (A, A) or (S, A, A), got shape {H.shape}")
+                raise ValidationError(
+                    f"target filter must be (A, A) or (S, A, A), got shape {H.shape}")
             object.__setattr__(self, "filter", H)
         elif self.filter is not None:
-            raise ValueError(f"a {self.kind} target takes no filter")
+            raise ValidationError(f"a {self.kind} target takes no filter")
 
     def __repr__(self) -> str:
         parts = [repr(self.kind)]
@@ -97,7 +99,7 @@ class Target:
             t = spec
         elif isinstance(spec, str):
             if spec not in ("classic", "bandlimited"):
-                raise ValueError(
+                raise ValidationError(
                     f"target must be 'classic', 'bandlimited', an (A, A) or (S, A, A) filter "
                     f"array or a Target, got {spec!r}"
                 )
@@ -107,10 +109,10 @@ class Target:
         if t.kind == "filtered":
             H = t.filter
             if n_actions is not None and H.shape[-1] != n_actions:
-                raise ValueError(f"target filter must act on {n_actions} actions, got shape "
+                raise ValidationError(f"target filter must act on {n_actions} actions, got shape "
                                  f"{H.shape}")
             if H.ndim == 3 and n_states is not None and H.shape[0] != n_states:
-                raise ValueError(f"a per-state target filter must have {n_states} states, got "
+                raise ValidationError(f"a per-state target filter must have {n_states} states, got "
                                  f"shape {H.shape}")
         return t
 
@@ -128,7 +130,7 @@ class Target:
             specs = [specs]
         out = [cls.parse(t, n_states, n_actions) for t in specs]
         if not out:
-            raise ValueError("targets must name at least one target, got an empty sequence")
+            raise ValidationError("targets must name at least one target, got an empty sequence")
         return out
 
     @staticmethod
@@ -241,7 +243,8 @@ class Target:
         ValueError: targets: sinc:K needs an integer K >= 1, got 'sinc:0'
         """
         if not isinstance(text, str):
-            raise TypeError(f"targets must be a string such as 'classic,bandlimited', got "
+            raise ValidationTypeError(
+                f"targets must be a string such as 'classic,bandlimited', got "
                             f"{type(text).__name__}")
         out = []
         for name in (s.strip() for s in text.split(",")):
@@ -251,20 +254,20 @@ class Target:
                 out.append(cls(name))
                 continue
             if name != "gaussian" and not name.startswith("sinc:"):
-                raise ValueError(f"targets: unknown target {name!r}; known: "
+                raise ValidationError(f"targets: unknown target {name!r}; known: "
                                  f"{', '.join(TARGET_SPECS)}")
             if policy is None:
-                raise ValueError(f"targets: {name!r} adapts to the policy, so it needs one; "
+                raise ValidationError(f"targets: {name!r} adapts to the policy, so it needs one; "
                                  "got policy=None")
             if name == "gaussian":
                 out.append(cls.gaussian(policy, grid, label=name))
                 continue
             taps = name.split(":", 1)[1]
             if not (taps.isdigit() and int(taps) >= 1):
-                raise ValueError(f"targets: sinc:K needs an integer K >= 1, got {name!r}")
+                raise ValidationError(f"targets: sinc:K needs an integer K >= 1, got {name!r}")
             out.append(cls.sinc(policy, grid, int(taps), label=name))
         if not out:
-            raise ValueError(f"targets: give at least one target, got {text!r}")
+            raise ValidationError(f"targets: give at least one target, got {text!r}")
         return out
 
     @property

@@ -1,8 +1,10 @@
 """The fourier-sac command line: each subcommand end to end, errors as one line."""
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -10,20 +12,50 @@ import pytest
 
 import fourier_sac as fs
 from fourier_sac.cli import main
+from fourier_sac.provenance import read_csv, read_provenance
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_generate_solve_round_trip(tmp_path, capsys):
+def run(argv):
+    """Run the CLI in-process: (exit status, stdout, stderr). Exceptions other than
+    SystemExit propagate, so a traceback fails the test that expected one line."""
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:
+            code = exc.code
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_generate_solve_round_trip(tmp_path):
     m = tmp_path / "m.npz"
-    assert main(["generate", "--states", "12", "--actions", "16", "--seed", "3",
-                 "--out", str(m)]) == 0
+    code, out, _ = run(["generate", "--states", "12", "--actions", "16", "--seed", "3",
+                        "--out", str(m)])
+    assert code == 0
     mdp = fs.TabularMDP.load(m)
     ref = fs.garnet(12, 16, 5, bandwidth=2, reward="smooth", discount=0.9, rng=3)
     assert np.array_equal(mdp.transitions, ref.transitions)
+    printed = json.loads(out)
+    # nnz counts the nonzero transitions (5 successors), not the dense size
+    assert printed["nnz"] == ref.nonzero_transitions == np.count_nonzero(ref.transitions)
+    assert printed["nnz"] < printed["stored_entries"] == 12 * 16 * 12
+    record = read_provenance(m)
+    assert record["fourier_sac"] == fs.__version__
+    assert record["settings"]["generator"] == "garnet" and record["settings"]["seed"] == 3
     out = tmp_path / "r.npz"
-    assert main(["solve", str(m), "--max-frequency", "5", "--temperature", "0.3",
-                 "--targets", "classic,bandlimited,sinc:3", "--out", str(out)]) == 0
+    assert run(["solve", str(m), "--max-frequency", "5", "--temperature", "0.3",
+                "--targets", "classic,bandlimited,sinc:3", "--out", str(out)])[0] == 0
     summary = json.loads(out.with_suffix(".json").read_text())
-    assert set(summary) == {"classic", "bandlimited", "sinc:3"}
+    assert set(summary) == {"classic", "bandlimited", "sinc:3", "provenance"}
+    settings = summary["provenance"]["settings"]
+    assert settings["mdp_file"] == str(m) and settings["max_frequency"] == 5
+    assert settings["temperature"] == 0.3 and settings["targets"] == "classic,bandlimited,sinc:3"
+    assert read_provenance(out) == summary["provenance"]
     with np.load(out, allow_pickle=False) as f:
         pi = f["policy"]
         fp = fs.solve_fixed_point(mdp, pi, fs.FourierBasis(16, 2, 5), 0.3, "bandlimited")
@@ -31,44 +63,229 @@ def test_generate_solve_round_trip(tmp_path, capsys):
     assert summary["classic"]["residual"] < 1e-10
 
 
-def test_sweep_csv_and_parquet(tmp_path):
+def test_output_keeps_the_name_given(tmp_path):
+    out = tmp_path / "mdp.data"
+    assert run(["generate", "--states", "4", "--actions", "8", "--successors", "2",
+                "--out", str(out)])[0] == 0
+    assert out.is_file() and not (tmp_path / "mdp.data.npz").exists()
+    assert fs.TabularMDP.load(out).n_states == 4
+
+
+def test_user_npz_loads(tmp_path):
+    mdp = fs.garnet(6, 8, rng=0)
+    path = tmp_path / "mine.npz"
+    np.savez(path, transitions=mdp.transitions, rewards=mdp.rewards, discount=0.8)
+    loaded = fs.TabularMDP.load(path)
+    assert loaded.discount == 0.8 and np.array_equal(loaded.transitions, mdp.transitions)
+    code, out, err = run(["solve", str(path), "--max-frequency", "3", "--cutoff", "1"])
+    assert code == 0 and err == "" and "classic" in out
+
+
+def test_sweep_csv_and_parquet_record_their_settings(tmp_path):
     args = ["sweep", "--states", "10", "--actions", "16", "--max-frequency", "4",
             "--temperatures", "0.2", "2.0", "--quiet"]
-    assert main(args + ["--out", str(tmp_path / "s.csv")]) == 0
-    df = pd.read_csv(tmp_path / "s.csv")
+    assert run(args + ["--out", str(tmp_path / "s.csv")])[0] == 0
+    df = read_csv(tmp_path / "s.csv")
     assert len(df) == 4 and set(df.target) == {"classic", "bandlimited"}
-    assert main(args + ["--out", str(tmp_path / "s.parquet")]) == 0
+    assert (df.cutoff == 2).all() and (df.max_frequency == 4).all() and (df.basis == "dft").all()
+    assert run(args + ["--out", str(tmp_path / "s.parquet")])[0] == 0
     pq = pd.read_parquet(tmp_path / "s.parquet")
     pd.testing.assert_frame_equal(pq, df, check_exact=False, rtol=1e-12)
-    assert (tmp_path / "s.csv.partial.csv").exists()  # the resumable record
+    for name in ("s.csv", "s.parquet"):
+        settings = read_provenance(tmp_path / name)["settings"]
+        assert settings["cutoff"] == 2 and settings["temperatures"] == [0.2, 2.0]
+        assert settings["states"] == 10 and settings["density"] == ["on-policy"]
+    # the resumable record is removed once the sweep is complete
+    assert not (tmp_path / "s.csv.partial.csv").exists()
+    # rerunning the finished sweep computes nothing and changes nothing
+    before = (tmp_path / "s.csv").read_bytes()
+    code, _, err = run(args[:-1] + ["--out", str(tmp_path / "s.csv")])
+    assert code == 0 and "complete" in err and (tmp_path / "s.csv").read_bytes() == before
+
+
+def test_sweep_resumes_an_interrupted_record_only_for_its_configuration(tmp_path):
+    args = ["sweep", "--states", "8", "--actions", "8", "--max-frequency", "3", "--cutoff",
+            "1", "--temperatures", "0.5", "1.0", "--quiet", "--out", str(tmp_path / "s.csv")]
+    # an interrupted run leaves its record: simulate it with the API on the first point
+    record = tmp_path / "s.csv.partial.csv"
+    mdp, basis = fs.garnet(8, 8, 5, bandwidth=2, reward="smooth", discount=0.9, rng=0), \
+        fs.FourierBasis(8, 1, 3)
+    fs.coupling_sweep(mdp, basis, temperatures=[0.5], results=record, progress=False)
+    other = [a if a != "1" else "2" for a in args]           # another --cutoff
+    before = record.read_bytes()
+    code, _, err = run(other)
+    assert code == 2 and "cutoff: 1 there, 2 here" in err and err.count("\n") == 1
+    assert record.read_bytes() == before and not (tmp_path / "s.csv").exists()
+    assert run(args)[0] == 0
+    fresh = fs.coupling_sweep(mdp, basis, temperatures=[0.5, 1.0], progress=False)
+    df = read_csv(tmp_path / "s.csv")
+    np.testing.assert_allclose(df.coupling_norm, fresh.coupling_norm, rtol=1e-12)
+    assert not record.exists()
 
 
 def test_filter_response_matches_closed_form_on_grid(tmp_path):
     out = tmp_path / "f.csv"
     # std = 0.25 with A = 32, K = 2: shifts 2 std k / K = 0.25 k land on the grid (spacing 1/16)
-    assert main(["filter", "--taps", "2", "--std", "0.25", "--actions", "32", "--raw",
-                 "--out", str(out)]) == 0
-    df = pd.read_csv(out)
+    assert run(["filter", "--taps", "2", "--std", "0.25", "--actions", "32", "--raw",
+                "--out", str(out)])[0] == 0
+    df = read_csv(out)
     assert df.grid_gain.iloc[0] == pytest.approx(1 + 4 / np.pi)
     assert np.allclose(df.grid_gain, df.closed_form, atol=1e-12)
+    assert read_provenance(out)["settings"] == dict(command="filter", kind="sinc", taps=2,
+                                                    std=0.25, actions=32, grid="periodic",
+                                                    normalized=False)
 
 
-def test_errors_are_one_line_without_traceback():
-    proc = subprocess.run([sys.executable, "-m", "fourier_sac.cli", "solve", "--cutoff", "9",
-                           "--max-frequency", "4"], capture_output=True, text=True)
+def test_claims_write_merges_rows(tmp_path):
+    copy = tmp_path / "appendix.md"
+    original = (ROOT / "paper_appendix.md").read_text()
+    copy.write_text(original)
+    assert run(["claims", "--only", "C3", "--write", str(copy)])[0] == 0
+    new = copy.read_text()
+    old_lines, new_lines = original.splitlines(), new.splitlines()
+    assert len(old_lines) == len(new_lines)
+    changed = [i for i, (a, b) in enumerate(zip(old_lines, new_lines, strict=True)) if a != b]
+    # only C3's row may differ (its number is regenerated); every other line is untouched
+    assert all(new_lines[i].startswith("| C3 |") for i in changed)
+    rows = [ln for ln in new_lines if ln.startswith("| C")]
+    assert [r.split("|")[1].strip() for r in rows] == [c.id for c in fs.claims.CLAIMS]
+
+
+def test_version_help_and_module_entry_point():
+    proc = subprocess.run([sys.executable, "-m", "fourier_sac", "--version"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"fourier-sac {fs.__version__}"
+    for cmd in ("generate", "solve", "sweep", "figures", "filter", "claims"):
+        code, out, _ = run([cmd, "--help"])
+        assert code == 0 and f"usage: fourier-sac {cmd}" in out
+        assert "(default:" in out      # every subcommand shows its defaults
+    assert "highest frequency of the low band (default: 2)" in " ".join(
+        run(["solve", "--help"])[1].split())
+
+
+def test_programming_errors_keep_their_traceback(monkeypatch):
+    import fourier_sac.cli as cli
+
+    def broken(args):
+        raise TypeError("a bug")
+
+    monkeypatch.setattr(cli, "cmd_filter", broken)
+    with pytest.raises(TypeError, match="a bug"):
+        cli.main(["filter"])
+
+
+# ------------------------------------------------------------ bad inputs
+@pytest.fixture
+def files(tmp_path):
+    """A working folder with files a user might pass: each bad-input case gets them."""
+    good = fs.garnet(6, 8, rng=0)
+    good.save(tmp_path / "good.npz")
+    np.savez(tmp_path / "norewards.npz", transitions=good.transitions)
+    np.savez(tmp_path / "transposed.npz", transitions=good.transitions,
+             rewards=good.rewards.T, discount=0.9)
+    (tmp_path / "notes.txt").write_text("not an MDP\n")
+    (tmp_path / "existing.npz").write_bytes(b"user data")
+    (tmp_path / "existing.csv").write_text("a,b\n1,2\n")
+    (tmp_path / "plain.md").write_text("# no claims table here\n")
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "outdir").mkdir()
+    return tmp_path
+
+
+def _snapshot(folder: Path) -> dict:
+    return {p.relative_to(folder).as_posix(): (p.stat().st_mtime_ns, p.read_bytes())
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+SMALL = ["--states", "6", "--actions", "8", "--max-frequency", "3", "--cutoff", "1"]
+
+#: (argv with {d} for the working folder, a fragment the one-line message must hold)
+BAD_INPUTS = [
+    (["solve", "--cutoff", "9", "--max-frequency", "4"],
+     "cutoff must be <= max_frequency=4, got 9"),
+    (["solve", "{d}/missing.npz"], "no such file"),
+    (["solve", "{d}/notes.txt"], "not a fourier_sac MDP file (not an .npz archive)"),
+    (["solve", "{d}/norewards.npz"], "not a fourier_sac MDP file: missing key 'rewards'"),
+    (["solve", "{d}/transposed.npz"], "(transposed? pass rewards.T)"),
+    (["solve", *SMALL, "--density", "on-polcy"], "(did you mean 'on-policy'?)"),
+    (["solve", *SMALL, "--temperature", "-1"], "--temperature: must be finite and >= 0"),
+    (["solve", *SMALL, "--temperature", "abc"], "--temperature: expected a number"),
+    (["solve", *SMALL, "--temperature", "0"], "A hard-greedy policy (temperature 0)"),
+    (["solve", *SMALL, "--targets", "sinc:0"], "sinc:K needs an integer K >= 1"),
+    (["solve", *SMALL, "--targets", "clasic"], "unknown target 'clasic'"),
+    (["solve", *SMALL, "--targets", ","], "at least one target"),
+    (["solve", *SMALL, "--out", "{d}/existing.npz"], "exists; pass --force to replace it"),
+    (["solve", *SMALL, "--out", "{d}/outdir"], "is a directory"),
+    (["solve", *SMALL, "--out", "{d}/afile/r.npz"], "exists and is not a directory"),
+    (["solve", *SMALL, "--policy", "greedy"], "invalid choice: 'greedy'"),
+    (["solve", *SMALL, "--std", "-0.1", "--policy", "gaussian"], "--std: must be > 0"),
+    (["generate", "--states", "0", "--out", "{d}/m.npz"], "--states: must be > 0"),
+    (["generate", "--actions", "-3", "--out", "{d}/m.npz"], "--actions: must be > 0"),
+    (["generate", "--discount", "1.0", "--out", "{d}/m.npz"], "discount must lie in [0, 1)"),
+    (["generate", "--reward", "bumpy", "--out", "{d}/m.npz"], "bumpy"),
+    (["generate", "--out", "{d}/existing.npz"], "exists; pass --force to replace it"),
+    (["generate", "--kind", "maze", "--out", "{d}/m.npz"], "invalid choice: 'maze'"),
+    (["generate", "--states", "5"], "the following arguments are required: --out"),
+    (["sweep", "--temperatures", "1", "--out", "{d}/s.txt"],
+     "--out must end in .csv or .parquet"),
+    (["sweep", *SMALL, "--temperatures", "1", "--density", "on-polcy", "--out", "{d}/s.csv"],
+     "(did you mean 'on-policy'?)"),
+    (["sweep", *SMALL, "--temperatures", "1", "--targets", "sinc:3", "--out", "{d}/s.csv"],
+     "a temperature sweep takes classic and bandlimited"),
+    (["sweep", *SMALL, "--temperatures", "1", "--out", "{d}/existing.csv"],
+     "holds another sweep; pass --force"),
+    (["sweep", *SMALL, "--temperatures", "1", "--workers", "0", "--out", "{d}/s.csv"],
+     "--workers: must be > 0"),
+    (["figures", "--only", "heatmap", "--out", "{d}/figs"], "(did you mean 'heatmaps'?)"),
+    (["figures", "--only", "heatmaps", "--out", "{d}/afile"], "exists and is not a directory"),
+    (["claims", "--only", "C99"], "--only: unknown value 'C99'"),
+    (["claims", "--only", "C1", "--write", "{d}/missing.md"], "does not exist"),
+    (["claims", "--only", "C1", "--write", "{d}/plain.md"], "no claims table"),
+    (["filter", "--taps", "0"], "--taps: must be > 0"),
+    (["filter", "--std", "-0.2"], "--std: must be > 0"),
+    (["filter", "--out", "{d}/existing.csv"], "exists; pass --force to replace it"),
+    (["frobnicate"], "invalid choice: 'frobnicate'"),
+    (["sac", "--env", "Pendulm-v1", "--steps", "10"], "unknown environment 'Pendulm-v1' "
+                                                      "(close matches: Pendulum-v1"),
+    (["sac", "--steps", "-5"], "steps must be an integer >= 1, got -5"),
+    (["sac", "--steps", "100", "--learning-starts", "500"], "pass --allow-no-updates"),
+    (["sac", "--env", "tabular:{d}/missing.npz", "--steps", "10"], "names no MDP file"),
+    (["sac", "--steps", "20", "--learning-starts", "10", "--out", "{d}/afile"],
+     "exists and is not a directory"),
+]
+
+
+@pytest.mark.parametrize("argv, message", BAD_INPUTS,
+                         ids=[f"{i:02d}-{' '.join(a[:3])}" for i, (a, _) in
+                              enumerate(BAD_INPUTS)])
+def test_bad_input_is_one_line_and_writes_nothing(files, argv, message):
+    argv = [a.replace("{d}", str(files)) for a in argv]
+    before = _snapshot(files)
+    code, out, err = run(argv)
+    assert code == 2, (code, out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert message in lines[0], lines[0]
+    assert lines[0].startswith("fourier-sac")
+    assert "Traceback" not in err and "usage:" not in err
+    assert _snapshot(files) == before          # nothing created, altered or removed
+
+
+def test_at_least_25_bad_inputs():
+    assert len({tuple(a) for a, _ in BAD_INPUTS}) >= 25
+
+
+def test_errors_through_the_console_script_are_one_line(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "fourier_sac", "solve", "--cutoff", "9",
+                           "--max-frequency", "4"], capture_output=True, text=True,
+                          cwd=tmp_path, env=dict(os.environ))
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "cutoff must be <= max_frequency=4, got 9" in lines[0]
     assert "Traceback" not in proc.stderr
-    bad = subprocess.run([sys.executable, "-m", "fourier_sac.cli", "sweep", "--temperatures",
-                          "1", "--targets", "sinc:3", "--out", "x.csv"],
-                         capture_output=True, text=True)
-    assert bad.returncode == 2 and "--targets" in bad.stderr
 
 
-def test_help_on_each_subcommand(capsys):
-    for cmd in ("generate", "solve", "sweep", "figures", "filter"):
-        with pytest.raises(SystemExit) as exc:
-            main([cmd, "--help"])
-        assert exc.value.code == 0
-        assert f"usage: fourier-sac {cmd}" in capsys.readouterr().out
+def test_hard_greedy_policy_solves_with_the_suggested_density():
+    code, out, err = run(["solve", *SMALL, "--temperature", "0", "--density", "mixed"])
+    assert code == 0 and err == ""
+    assert json.loads(out)["classic"]["residual"] < 1e-10

@@ -42,14 +42,14 @@ from scipy.special import rel_entr
 from .._linalg import RCOND_SINGULAR, SingularSystemError
 from .._repr import one_line
 from .._validation import (
-    STOCHASTIC_TOL,
-    as_float_array,
-    check_nonnegative,
-    check_shape,
+    check_basis,
+    check_distribution,
+    check_mdp,
     check_temperature,
 )
 from ..basis import FourierBasis
 from ..bellman import exact_soft_v, soft_state_value
+from ..errors import ValidationError, ValidationTypeError
 from ..fixed_point import projected_blocks
 from ..mdp import TabularMDP
 
@@ -93,14 +93,15 @@ def _check_solver(solver, solver_options) -> tuple[str, dict]:
     if solver is None:
         solver = "CLARABEL"
     if not isinstance(solver, str) or solver.upper() not in SOLVERS:
-        raise ValueError(f"solver must be one of {SOLVERS} (or None for CLARABEL), "
+        raise ValidationError(f"solver must be one of {SOLVERS} (or None for CLARABEL), "
                          f"got {solver!r}")
     solver = solver.upper()
     if solver not in cp.installed_solvers():
-        raise ValueError(f"solver {solver!r} is not installed for cvxpy "
+        raise ValidationError(f"solver {solver!r} is not installed for cvxpy "
                          f"(installed: {cp.installed_solvers()})")
     if solver_options is not None and not isinstance(solver_options, dict):
-        raise TypeError(f"solver_options must be a dict, got {type(solver_options).__name__}")
+        raise ValidationTypeError(
+            f"solver_options must be a dict, got {type(solver_options).__name__}")
     return solver, {**_DEFAULT_OPTIONS[solver], **(solver_options or {})}
 
 
@@ -121,11 +122,6 @@ def _solve(problem: cp.Problem, solver: str, options: dict, what: str) -> str:
             f"{what}: solver {solver} returned status {status!r}, expected 'optimal'"
         )
     return status
-
-
-def _check_mdp(mdp) -> None:
-    if not isinstance(mdp, TabularMDP):
-        raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
 
 
 # ============================================================================ the soft LP
@@ -237,18 +233,11 @@ def soft_optimal_lp(mdp: TabularMDP, temperature: float, *, solver: str | None =
     >>> bool(np.abs(lp.state_values - vi.v).max() < 1e-6)
     True
     """
-    _check_mdp(mdp)
+    check_mdp(mdp)
     temperature = check_temperature(temperature)
     solver, options = _check_solver(solver, solver_options)
     S, A = mdp.n_states, mdp.n_actions
-    if initial is None:
-        mu = mdp.initial
-    else:
-        mu = as_float_array(initial, "initial", ndim=1)
-        check_shape(mu, (S,), "initial")
-        check_nonnegative(mu, "initial")
-        if abs(mu.sum() - 1.0) > STOCHASTIC_TOL:
-            raise ValueError(f"initial sums to {mu.sum():.6g}, expected 1")
+    mu = mdp.initial if initial is None else check_distribution(initial, S, "initial")
     gamma = mdp.discount
     r = mdp.rewards.ravel()
 
@@ -439,14 +428,14 @@ def min_mspbe(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperat
     >>> bool(np.abs(res.omega - fp.omega).max() < 1e-6)
     True
     """
-    _check_mdp(mdp)
+    check_mdp(mdp)
     if (not isinstance(regularization, numbers.Real) or isinstance(regularization, bool)
             or not np.isfinite(regularization) or regularization < 0):
-        raise ValueError(f"regularization must be a finite number >= 0, got {regularization!r}")
+        raise ValidationError(
+            f"regularization must be a finite number >= 0, got {regularization!r}")
     regularization = float(regularization)
     solver, options = _check_solver(solver, solver_options)
-    if not isinstance(basis, FourierBasis):
-        raise TypeError(f"basis must be a FourierBasis, got {type(basis).__name__}")
+    check_basis(basis)
     blocks = projected_blocks(mdp, policy, basis, temperature, target, density)
     W, c, perm = _whitened_system(blocks)
     S, K = blocks.n_states, basis.n_columns

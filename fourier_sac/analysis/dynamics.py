@@ -28,16 +28,23 @@ targets at a *common* step size.
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
 from .._repr import one_line
-from .._validation import as_rng, check_int, check_policy, check_temperature
+from .._validation import (
+    as_rng,
+    check_int,
+    check_mdp,
+    check_policy,
+    check_real,
+    check_temperature,
+)
 from ..basis import FourierBasis
 from ..bellman import exact_soft_q
+from ..errors import ValidationError
 from ..fixed_point import FixedPoint, projected_blocks, projected_system, solve_fixed_point
 from ..mdp import TabularMDP
 from ..policies import entropy
@@ -64,17 +71,7 @@ _DENSE_SA_MAX = 4000
 
 # ------------------------------------------------------------------------ helpers
 def _check_step_size(step_size, name: str = "step_size") -> float:
-    if not isinstance(step_size, numbers.Real) or isinstance(step_size, bool):
-        raise TypeError(f"{name} must be a real number, got {type(step_size).__name__}")
-    eta = float(step_size)
-    if not (np.isfinite(eta) and eta > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {step_size}")
-    return eta
-
-
-def _check_mdp(mdp) -> None:
-    if not isinstance(mdp, TabularMDP):
-        raise TypeError(f"mdp must be a TabularMDP, got {type(mdp).__name__}")
+    return check_real(step_size, name, low=0.0, low_open=True)
 
 
 def _dense_ok(mdp: TabularMDP, basis: FourierBasis) -> bool:
@@ -138,9 +135,9 @@ def td_step_size(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, densi
     >>> bool(0 < eta <= td_step_size(mdp, uniform_policy(6, 8), basis, method="eigen"))
     True
     """
-    _check_mdp(mdp)
+    check_mdp(mdp)
     if method not in ("auto", "eigen", "bound"):
-        raise ValueError(f"method must be 'auto', 'eigen' or 'bound', got {method!r}")
+        raise ValidationError(f"method must be 'auto', 'eigen' or 'bound', got {method!r}")
     if method == "auto":
         method = "eigen" if _dense_ok(mdp, basis) else "bound"
     if method == "bound":
@@ -214,7 +211,7 @@ def mean_path_td(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempe
     >>> bool((df.groupby("target").error.diff().dropna() < 0).all())   # errors shrink
     True
     """
-    _check_mdp(mdp)
+    check_mdp(mdp)
     n_iter = check_int(n_iter, "n_iter", minimum=0)
     record_every = check_int(record_every, "record_every", minimum=1)
     tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
@@ -318,7 +315,7 @@ def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperatu
     >>> len(r[(r.target == "classic") & (r.block == "full")]) == 6 * basis.n_columns
     True
     """
-    _check_mdp(mdp)
+    check_mdp(mdp)
     temperature = check_temperature(temperature)
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
@@ -468,17 +465,14 @@ def sampled_td(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
     >>> bool(res.error < 0.5 * np.linalg.norm(res.fixed_point.omega))
     True
     """
-    _check_mdp(mdp)
+    check_mdp(mdp)
     n_steps = check_int(n_steps, "n_steps", minimum=1)
     batch = check_int(batch, "batch", minimum=1)
     decay = _check_step_size(decay, "decay")
-    if not isinstance(power, numbers.Real) or not 0.5 < float(power) <= 1.0:
-        raise ValueError(f"power must lie in (0.5, 1], got {power}")
-    power = float(power)
-    if not isinstance(average_from, numbers.Real) or not 0.0 <= float(average_from) < 1.0:
-        raise ValueError(f"average_from must lie in [0, 1), got {average_from}")
+    power = check_real(power, "power", low=0.5, low_open=True, high=1.0)
+    average_from = check_real(average_from, "average_from", low=0.0, high=1.0, high_open=True)
     if next_action not in ("expected", "sample"):
-        raise ValueError(f"next_action must be 'expected' or 'sample', got {next_action!r}")
+        raise ValidationError(f"next_action must be 'expected' or 'sample', got {next_action!r}")
     if record_every is None:
         record_every = max(1, n_steps // 100)
     record_every = check_int(record_every, "record_every", minimum=1)

@@ -49,7 +49,6 @@ such pass per target. The **dense route** forms ``G = M^{-1} Phi^T N`` from
 
 from __future__ import annotations
 
-import numbers
 import warnings
 from dataclasses import dataclass
 
@@ -63,16 +62,19 @@ from .._batched import cho_solve_t
 from .._linalg import SingularSystemError
 from .._repr import number, one_line
 from .._validation import (
-    as_float_array,
     as_rng,
+    check_covariance,
+    check_grid,
     check_int,
+    check_real,
     check_temperature,
 )
 from ..basis import FourierBasis
 from ..bellman import soft_value_iteration
 from ..densities import resolve_density
+from ..errors import ValidationError
 from ..fixed_point import ProjectedSystem, projected_blocks, solve_fixed_point
-from ..mdp import GRIDS, TabularMDP, action_grid
+from ..mdp import TabularMDP, action_grid
 from ..policies import normalized_entropy
 from ..targets import Target
 
@@ -101,40 +103,13 @@ _CHUNK_ELEMENTS = 2**22
 
 # ----------------------------------------------------------------------- checks
 def _check_length(length) -> float:
-    if not isinstance(length, numbers.Real) or isinstance(length, bool):
-        raise TypeError(f"length must be a real number, got {type(length).__name__}")
-    length = float(length)
-    if not length > 0:  # also rejects NaN
-        raise ValueError(f"length must be > 0 (a correlation length along the action "
-                         f"axis), got {length}")
-    return length
+    """A correlation length: > 0, ``inf`` allowed (noise constant along the actions)."""
+    return check_real(length, "length", low=0.0, low_open=True, finite=False)
 
 
 def _check_white(white) -> float:
-    if not isinstance(white, numbers.Real) or isinstance(white, bool):
-        raise TypeError(f"white must be a real number, got {type(white).__name__}")
-    white = float(white)
-    if not (np.isfinite(white) and white >= 0):
-        raise ValueError(f"white must be finite and >= 0 (a white-noise variance), got {white}")
-    return white
-
-
-def _check_covariance(cov, n_states: int, n_actions: int) -> np.ndarray:
-    """Validate an (A, A) or (S, A, A) symmetric positive semi-definite covariance."""
-    C = as_float_array(cov, "covariance", ndim=(2, 3))
-    A = n_actions
-    if C.shape not in ((A, A), (n_states, A, A)):
-        raise ValueError(f"covariance must have shape ({A}, {A}) or ({n_states}, {A}, {A}), "
-                         f"got {C.shape}")
-    asym = float(np.abs(C - np.swapaxes(C, -1, -2)).max())
-    scale = float(np.abs(C).max()) or 1.0
-    if asym > 1e-10 * scale:
-        raise ValueError(f"covariance must be symmetric, got an asymmetry of {asym:.3g}")
-    low = float(np.linalg.eigvalsh(C).min())
-    if low < -1e-10 * scale:
-        raise ValueError(f"covariance must be positive semi-definite, got an eigenvalue "
-                         f"{low:.3g}")
-    return C
+    """A white-noise variance: finite and >= 0."""
+    return check_real(white, "white", low=0.0)
 
 
 # ------------------------------------------------------------------ covariance
@@ -185,8 +160,7 @@ def ou_covariance(n_actions: int, length: float, *, grid: str = "periodic",
     A = check_int(n_actions, "n_actions", minimum=1)
     length = _check_length(length)
     white = _check_white(white)
-    if grid not in GRIDS:
-        raise ValueError(f"grid must be one of {GRIDS}, got {grid!r}")
+    check_grid(grid)
     x = action_grid(A, grid)
     d = np.abs(x[:, None] - x[None, :])
     if grid == "periodic":
@@ -198,7 +172,7 @@ def ou_covariance(n_actions: int, length: float, *, grid: str = "periodic",
 
 def _noise_covariance(mdp: TabularMDP, length, white, covariance) -> np.ndarray:
     if covariance is not None:
-        return _check_covariance(covariance, mdp.n_states, mdp.n_actions)
+        return check_covariance(covariance, mdp.n_states, mdp.n_actions)
     return ou_covariance(mdp.n_actions, length, grid=mdp.grid, white=white)
 
 
@@ -423,7 +397,7 @@ def _dense_gains(mdp, policy, basis: FourierBasis, target, density, cov) -> np.n
     """The gains from ``G = M^{-1} Phi^T N`` formed densely (paper ordering)."""
     S, A = mdp.n_states, mdp.n_actions
     if S * A > _DENSE_SA_MAX:
-        raise ValueError(f"the dense route forms SA x SA matrices; S*A = {S * A} exceeds "
+        raise ValidationError(f"the dense route forms SA x SA matrices; S*A = {S * A} exceeds "
                          f"{_DENSE_SA_MAX}, use method='structured'")
     blk = projected_blocks(mdp, policy, basis, 0.0, target, density)
     n = resolve_density(mdp, policy, density)
@@ -508,7 +482,7 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
     True
     """
     if method not in ("structured", "dense"):
-        raise ValueError(f"method must be 'structured' or 'dense', got {method!r}")
+        raise ValidationError(f"method must be 'structured' or 'dense', got {method!r}")
     if covariance is None:
         length = _check_length(length)
         white = _check_white(white)
@@ -589,7 +563,7 @@ def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
 def _check_lengths(lengths) -> list[float]:
     vals = np.atleast_1d(np.asarray(lengths, dtype=float))
     if vals.ndim != 1 or vals.size == 0:
-        raise ValueError(f"lengths must be a non-empty sequence of numbers, got {lengths!r}")
+        raise ValidationError(f"lengths must be a non-empty sequence of numbers, got {lengths!r}")
     return [_check_length(float(v)) for v in vals]
 
 
@@ -672,7 +646,7 @@ def noise_temperature_sweep(mdp: TabularMDP, basis: FourierBasis, temperatures,
     """
     temps = [check_temperature(float(t)) for t in np.atleast_1d(temperatures)]
     if not temps:
-        raise ValueError("temperatures must be a non-empty sequence")
+        raise ValidationError("temperatures must be a non-empty sequence")
     length = _check_length(length)
     white = _check_white(white)
     tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)

@@ -20,6 +20,7 @@ from .._repr import one_line
 from .._validation import check_int, check_temperature
 from ..basis import FourierBasis
 from ..bellman import exact_soft_q, exact_soft_v
+from ..errors import ValidationError
 from ..fixed_point import solve_fixed_point
 from ..mdp import TabularMDP
 from ..policies import boltzmann_policy, mix_policy, uniform_policy
@@ -128,12 +129,12 @@ def soft_policy_iteration(mdp: TabularMDP, temperature: float, evaluator="exact"
     max_iter = check_int(max_iter, "max_iter", minimum=1)
     floor = float(floor)
     if not 0.0 <= floor <= 1.0:
-        raise ValueError(f"floor must lie in [0, 1], got {floor}")
+        raise ValidationError(f"floor must lie in [0, 1], got {floor}")
     if not (isinstance(evaluator, str) and evaluator == "exact"):
         if basis is None:
-            raise ValueError(f"evaluator {evaluator!r} needs a basis")
+            raise ValidationError(f"evaluator {evaluator!r} needs a basis")
         if isinstance(evaluator, str) and evaluator not in EVALUATORS:
-            raise ValueError(f"evaluator must be one of {EVALUATORS}, a filter array or a "
+            raise ValidationError(f"evaluator must be one of {EVALUATORS}, a filter array or a "
                              f"Target, got {evaluator!r}")
         if not isinstance(evaluator, str):
             evaluator = Target.parse(evaluator, mdp.n_states, mdp.n_actions)

@@ -27,7 +27,7 @@ from .._linalg import SingularSystemError
 from .._validation import check_temperature
 from ..basis import FourierBasis
 from ..bellman import exact_soft_q, soft_value_iteration
-from ..densities import DENSITY_NAMES, check_density_name, density_by_name
+from ..densities import DENSITY_NAMES, check_density_name, density_by_name, density_norm
 from ..errors import ValidationError
 from ..fixed_point import solve_fixed_point
 from ..mdp import TabularMDP
@@ -55,10 +55,6 @@ METRIC_COLUMNS = (
 )
 
 
-def _norm_n(x: np.ndarray, n: np.ndarray) -> float:
-    return float(np.sqrt((n * x**2).sum()))
-
-
 def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
                   temperature: float, targets: Sequence, density: np.ndarray) -> list[dict]:
     """All sweep metrics of one (policy, density) for each target: one dict per target.
@@ -75,7 +71,7 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
     exact = exact_soft_q(mdp, policy, temperature)
     n = density
     d = n.sum(axis=1)
-    qn = _norm_n(exact, n) or 1.0
+    qn = density_norm(exact, n) or 1.0
     ref_value = (policy * exact).sum(axis=1)
     ref_pol = boltzmann_policy(exact, temperature)
     entropy = float(normalized_entropy(policy).mean())
@@ -97,7 +93,7 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
             proj = system.solve_gram((n * exact) @ basis.matrix) @ basis.matrix.T
             shared = dict(v_lh_norm=norms["v_lh_norm"], u_lh_norm=norms["u_lh_norm"],
                           delta_lh_norm=norms["delta_lh_norm"],
-                          best_error=_norm_n(proj - exact, n) / qn)
+                          best_error=density_norm(proj - exact, n) / qn)
             m_lh = norms["m_lh_norm"]
         else:
             m_lh = system.lh_norms()["m_lh_norm"]
@@ -108,7 +104,7 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
             m_lh_norm=m_lh,
             coupling_norm=fp.coupling_norm,
             mll_condition=system.mll_condition(),
-            error=_norm_n(fp.q - exact, n) / qn,
+            error=density_norm(fp.q - exact, n) / qn,
             value_error=float(np.sqrt((d * dv**2).sum() / max((d * ref_value**2).sum(),
                                                                1e-300))),
             policy_error=float((d * 0.5 * np.abs(pol - ref_pol).sum(axis=1)).sum() / d.sum()),
@@ -388,13 +384,13 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     grids = {k: v for k, v in dict(temperature=temperatures, std=stds, cutoff=cutoffs,
                                    filter_taps=filter_taps).items() if v is not None}
     if len(grids) != 1:
-        raise ValueError("give exactly one of temperatures, stds, cutoffs or filter_taps, "
+        raise ValidationError("give exactly one of temperatures, stds, cutoffs or filter_taps, "
                          f"got {sorted(grids) or 'none'}")
     (kind, values), = grids.items()
     if kind in ("cutoff", "filter_taps") and policy is None:
-        raise ValueError(f"a {kind} sweep needs a fixed policy")
+        raise ValidationError(f"a {kind} sweep needs a fixed policy")
     if callable(mdp) and not isinstance(mdp, TabularMDP) and seeds is None:
-        raise ValueError("an MDP factory needs seeds")
+        raise ValidationError("an MDP factory needs seeds")
     densities = [density] if isinstance(density, str) or hasattr(density, "shape") else list(
         density)
     density_arrays, density_names = {}, []
@@ -466,7 +462,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         except (pickle.PicklingError, AttributeError, TypeError):
             picklable = False
     if executor is not None and not picklable:
-        raise ValueError("mdp: an MDP factory run on an executor must be picklable (a "
+        raise ValidationError("mdp: an MDP factory run on an executor must be picklable (a "
                          "module-level function or functools.partial, not a lambda)")
     own_pool = None
     if executor is None and todo and picklable:

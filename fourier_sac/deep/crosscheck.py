@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from ..errors import ValidationError
 from .config import SACConfig, preset
 from .envs import TabularMDPEnv
 
@@ -44,7 +45,7 @@ def _unwrap_lift(trainer) -> TabularMDPEnv:
     env = trainer.env
     while not isinstance(env, TabularMDPEnv):
         if not hasattr(env, "env"):
-            raise ValueError(f"trainer.env must be a TabularMDPEnv lift, got {trainer.env}")
+            raise ValidationError(f"trainer.env must be a TabularMDPEnv lift, got {trainer.env}")
         env = env.env
     return env
 
@@ -66,7 +67,7 @@ def critic_on_grid(agent, mdp, reduce: str = "min") -> np.ndarray:
         return q.mean(axis=0)
     if reduce == "both":
         return q
-    raise ValueError(f"reduce must be 'min', 'mean' or 'both', got {reduce!r}")
+    raise ValidationError(f"reduce must be 'min', 'mean' or 'both', got {reduce!r}")
 
 
 @torch.no_grad()
@@ -179,7 +180,7 @@ def crosscheck(trainer, basis=None, *, temperature: float | None = None,
     elif density == "on-policy":
         n = "on-policy"
     else:
-        raise ValueError(f"density must be 'replay' or 'on-policy', got {density!r}")
+        raise ValidationError(f"density must be 'replay' or 'on-policy', got {density!r}")
 
     critics = {"learned": learned,
                "exact_soft_q": fs.exact_soft_q(mdp, policy, alpha),

@@ -69,18 +69,18 @@ class CorrelatedOUField:
     def __init__(self, n_points: int, n_dims: int, *, std: float, length: float,
                  theta: float, rng=None):
         if not isinstance(n_points, (int, np.integer)) or n_points < 1:
-            raise ValueError(f"n_points must be an integer >= 1, got {n_points!r}")
+            raise ValidationError(f"n_points must be an integer >= 1, got {n_points!r}")
         if not isinstance(n_dims, (int, np.integer)) or n_dims < 1:
-            raise ValueError(f"n_dims must be an integer >= 1, got {n_dims!r}")
+            raise ValidationError(f"n_dims must be an integer >= 1, got {n_dims!r}")
         if float(n_points) ** n_dims > self.max_points:
-            raise ValueError(f"n_points ** n_dims must be <= {self.max_points} grid points, "
+            raise ValidationError(f"n_points ** n_dims must be <= {self.max_points} grid points, "
                              f"got {n_points} ** {n_dims}; use a coarser noise grid")
         if not std >= 0:
-            raise ValueError(f"std must be >= 0, got {std!r}")
+            raise ValidationError(f"std must be >= 0, got {std!r}")
         if not length > 0:
-            raise ValueError(f"length must be > 0, got {length!r}")
+            raise ValidationError(f"length must be > 0, got {length!r}")
         if not theta >= 0:
-            raise ValueError(f"theta must be >= 0, got {theta!r}")
+            raise ValidationError(f"theta must be >= 0, got {theta!r}")
         self.n_points, self.n_dims = int(n_points), int(n_dims)
         self.std, self.length, self.theta = float(std), float(length), float(theta)
         self.rho = float(np.exp(-self.theta))
@@ -105,7 +105,7 @@ class CorrelatedOUField:
         """Grid index of the point nearest to each action ``(..., d)`` in ``[-1, 1]^d``."""
         a = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0)
         if a.shape[-1] != self.n_dims:
-            raise ValueError(f"actions must have last axis {self.n_dims}, got {a.shape}")
+            raise ValidationError(f"actions must have last axis {self.n_dims}, got {a.shape}")
         idx = np.rint((a + 1.0) / 2.0 * (self.n_points - 1)).astype(int)
         return tuple(idx[..., i] for i in range(self.n_dims))
 
@@ -146,7 +146,7 @@ class SelfCorrelatedRewardNoise(gym.Wrapper):
         super().__init__(env)
         space = env.action_space
         if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
-            raise ValueError(f"env.action_space must be a 1-D Box, got {space}")
+            raise ValidationError(f"env.action_space must be a 1-D Box, got {space}")
         self.field = CorrelatedOUField(n_points, space.shape[0], std=std, length=length,
                                        theta=theta, rng=rng)
         self._fresh = True
@@ -221,7 +221,7 @@ def grid_interpolation(x, n_actions: int, grid: str = "periodic"):
         p = np.clip(snap((x + 1.0) * A / 2.0 - 0.5), 0.0, A - 1.0)
         lo = np.minimum(np.floor(p), A - 2)
         return lo.astype(int), lo.astype(int) + 1, p - lo
-    raise ValueError(f"grid must be 'periodic' or 'interval', got {grid!r}")
+    raise ValidationError(f"grid must be 'periodic' or 'interval', got {grid!r}")
 
 
 class TabularMDPEnv(gym.Env):
@@ -249,7 +249,7 @@ class TabularMDPEnv(gym.Env):
 
     def __init__(self, mdp, episode_length: int = 100):
         if not isinstance(episode_length, (int, np.integer)) or episode_length < 1:
-            raise ValueError(f"episode_length must be an integer >= 1, got {episode_length!r}")
+            raise ValidationError(f"episode_length must be an integer >= 1, got {episode_length!r}")
         self.mdp = mdp
         self.episode_length = int(episode_length)
         S = mdp.n_states
@@ -373,15 +373,17 @@ def make_env(config, *, evaluation: bool = False, seed: int | None = None) -> gy
         env = gym.make(check_env_id(config.env), **kwargs)
         space = env.action_space
         if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
-            raise ValueError(f"env {config.env!r} must have a 1-D Box action space, got {space}")
+            raise ValidationError(
+                f"env {config.env!r} must have a 1-D Box action space, got {space}")
         if not np.all(np.isfinite(space.low)) or not np.all(np.isfinite(space.high)):
-            raise ValueError(f"env {config.env!r} must have a bounded action space, got {space}")
+            raise ValidationError(
+                f"env {config.env!r} must have a bounded action space, got {space}")
         # float32 bounds: float64 ones make gymnasium warn about lowered precision
         unit = np.ones(space.shape, dtype=np.float32)
         env = gym.wrappers.RescaleAction(env, -unit, unit)
     obs_space = env.observation_space
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
-        raise ValueError(f"env {config.env!r} must have a 1-D Box observation space, "
+        raise ValidationError(f"env {config.env!r} must have a 1-D Box observation space, "
                          f"got {obs_space}")
     if config.reward_noise > 0 and not evaluation:
         noise_seed = [config.seed, 7919] if seed is None else seed

@@ -29,6 +29,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ..errors import ValidationError
+
 __all__ = ["filter_taps", "filtered_value", "filtered_value_loop"]
 
 
@@ -63,9 +65,9 @@ def filter_taps(taps: int, n_dims: int) -> tuple[np.ndarray, np.ndarray]:
     ((9, 2), 1.0)
     """
     if not isinstance(taps, (int, np.integer)) or taps < 0:
-        raise ValueError(f"taps must be an integer >= 0, got {taps!r}")
+        raise ValidationError(f"taps must be an integer >= 0, got {taps!r}")
     if not isinstance(n_dims, (int, np.integer)) or n_dims < 1:
-        raise ValueError(f"n_dims must be an integer >= 1, got {n_dims!r}")
+        raise ValidationError(f"n_dims must be an integer >= 1, got {n_dims!r}")
     if taps == 0:
         return np.zeros((1, n_dims)), np.ones(1)
     K = int(taps)

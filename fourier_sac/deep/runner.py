@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from ..errors import ValidationError
 from .config import SACConfig
 from .envs import make_env
 from .sac import ReplayBuffer, SACAgent
@@ -135,7 +136,7 @@ class Trainer:
             self.out.mkdir(parents=True, exist_ok=True)
             saved = self.out / "config.json"
             if saved.exists() and not SACConfig.load(saved).same_as(config):
-                raise ValueError(f"out {self.out} holds a run of a different config; "
+                raise ValidationError(f"out {self.out} holds a run of a different config; "
                                  "use a new directory")
             config.save(saved)
             self._maybe_resume()
@@ -253,7 +254,7 @@ class Trainer:
         simulator state has to be saved, only generator states.
         """
         if self.out is None:
-            raise ValueError("out must be set to save checkpoints, got None")
+            raise ValidationError("out must be set to save checkpoints, got None")
         if self._obs is not None:
             raise RuntimeError("checkpoints are taken at episode boundaries only")
         root = self.out / "checkpoint"
@@ -393,7 +394,7 @@ def run_experiments(configs: Sequence[SACConfig] | dict[str, SACConfig], seeds: 
         variants = {}
         for c in configs:
             if c.label in variants:
-                raise ValueError(f"configs must have distinct labels, got {c.label!r} twice "
+                raise ValidationError(f"configs must have distinct labels, got {c.label!r} twice "
                                  "(set SACConfig.name)")
             variants[c.label] = c
     seeds = [int(s) for s in seeds]
@@ -446,7 +447,7 @@ def run_statistics(metrics: pd.DataFrame, column: str = "episode_return") -> pd.
         (mean of the last 10% of the values), ``n``.
     """
     if column not in metrics:
-        raise ValueError(f"column must be a column of metrics, got {column!r}")
+        raise ValidationError(f"column must be a column of metrics, got {column!r}")
     d = metrics.dropna(subset=[column])
 
     def one(g: pd.DataFrame) -> pd.Series:
@@ -477,7 +478,7 @@ def compare_variants(stats: pd.DataFrame, baseline: str,
     from scipy import stats as st
 
     if baseline not in set(stats["variant"]):
-        raise ValueError(f"baseline must be one of the variants {sorted(set(stats.variant))}, "
+        raise ValidationError(f"baseline must be one of the variants {sorted(set(stats.variant))}, "
                          f"got {baseline!r}")
     base = stats.loc[stats.variant == baseline, statistic].to_numpy()
     rows = []
@@ -513,7 +514,7 @@ def plot_learning_curves(metrics: pd.DataFrame, path: str | os.PathLike | None =
     else:
         fig = ax.figure
     if d.empty:
-        raise ValueError(f"metrics has no values in column {column!r}")
+        raise ValidationError(f"metrics has no values in column {column!r}")
     grid = np.linspace(d.step.min(), d.step.max(), 200)
     for variant, g in d.groupby("variant", sort=False):
         curves = []

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..errors import ValidationError
 from .filter import filter_taps, filtered_value
 
 __all__ = ["ReplayBuffer", "Actor", "TwinCritic", "SACAgent", "LOG_STD_MIN", "LOG_STD_MAX"]
@@ -56,7 +57,7 @@ class ReplayBuffer:
 
     def __init__(self, capacity: int, obs_dim: int, act_dim: int, rng=None):
         if capacity < 1:
-            raise ValueError(f"capacity must be >= 1, got {capacity}")
+            raise ValidationError(f"capacity must be >= 1, got {capacity}")
         self.capacity = int(capacity)
         # np.zeros pages memory in lazily, so a 1M buffer costs only what is filled.
         self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
@@ -98,7 +99,8 @@ class ReplayBuffer:
     def load_arrays(self, f) -> None:
         n = int(f["size"])
         if n > self.capacity:
-            raise ValueError(f"checkpoint holds {n} transitions, above capacity {self.capacity}")
+            raise ValidationError(
+                f"checkpoint holds {n} transitions, above capacity {self.capacity}")
         for name in ("obs", "actions", "rewards", "next_obs", "terminated"):
             getattr(self, name)[:n] = f[name]
         self.pos, self.size = int(f["pos"]), n
