@@ -79,13 +79,15 @@ def _transition_sizes(P) -> tuple[int, int] | None:
 
 
 def _check_rewards_match(P, reward_shape: tuple[int, int]) -> None:
-    """Blame a rewards/transitions size mismatch on the rewards when the transitions are
-    well formed (a transposed ``(A, S)`` reward array is named as such)."""
+    """Name a transposed ``(A, S)`` reward array as such (a generic shape mismatch would
+    blame the well-formed transitions)."""
     sizes = _transition_sizes(P)
     if sizes is None or tuple(reward_shape) == sizes:
         return
     S, A = sizes
-    hint = " (transposed? pass rewards.T)" if tuple(reward_shape) == (A, S) else ""
+    if tuple(reward_shape) != (A, S):
+        return  # the shape checks of the transitions name the mismatch
+    hint = " (transposed? pass rewards.T)"
     raise ValidationError(
         f"rewards must have shape (S, A) = ({S}, {A}) to match the transitions "
         f"({S} states, {A} actions), got {tuple(reward_shape)}{hint}"
