@@ -5,6 +5,16 @@ Every ``plot_<name>(df)`` takes only the DataFrame returned by the matching
 ``pyplot``, so nothing leaks into matplotlib's global state and no GUI backend is
 needed (``fig.savefig`` renders with Agg). Figures are sized for a README
 (6.4 x 4.0 in at 120 dpi, the heatmaps a little taller).
+
+The plots of sweeps over entropy (:func:`plot_coupling_entropy`,
+:func:`plot_attenuation`, :func:`plot_error_entropy`) also take the raw output of
+:func:`~fourier_sac.analysis.sweeps.coupling_sweep` (one row per point, seed and target)
+and aggregate it themselves with :func:`sweep_quantiles` (median and 10-90 % band over
+the seeds), so a sweep of one's own is plotted in one call::
+
+    df = fs.coupling_sweep(make_mdp, basis, temperatures=temps, seeds=range(20),
+                           density=["on-policy", "replay"])
+    plotting.plot_coupling_entropy(df).savefig("coupling.png")
 """
 
 from __future__ import annotations
@@ -16,6 +26,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullLocator
+
+from .analysis.sweeps import METRIC_COLUMNS, aggregate_quantiles
 
 __all__ = [
     "FIGSIZE",
@@ -31,6 +43,8 @@ __all__ = [
     "plot_noise_gain",
     "plot_policy_iteration",
     "plot_deep_crosscheck",
+    "sweep_quantiles",
+    "SWEEP_QUANTILES",
 ]
 
 #: Default figure size in inches (README size).
@@ -111,6 +125,53 @@ def _ordered(names) -> list:
     return head + [n for n in names if n not in head and n not in tail] + tail
 
 
+#: Quantiles drawn from a raw sweep: the band and the median line (as the figures' tables).
+SWEEP_QUANTILES = (0.1, 0.5, 0.9)
+
+
+def sweep_quantiles(df: pd.DataFrame, by, columns,
+                    quantiles=SWEEP_QUANTILES) -> pd.DataFrame:
+    """Quantiles over the rows of each group, wide: ``<column>_q10``, ``_q50``, ``_q90``.
+
+    Also ``n_mdps`` (rows in the group, e.g. seeds) and ``n_valid`` (rows where the last of
+    ``columns`` is defined, i.e. not singular; the quantiles skip NaN). The tables the
+    figures plot have this form; :func:`plot_coupling_entropy` and the other sweep plots
+    build it from a raw :func:`~fourier_sac.analysis.sweeps.coupling_sweep` table.
+
+    Examples
+    --------
+    >>> df = pd.DataFrame(dict(value=[1, 1, 1], error=[1.0, 2.0, 4.0]))
+    >>> sweep_quantiles(df, ["value"], ["error"], quantiles=[0.5])
+       value  error_q50  n_mdps  n_valid
+    0      1        2.0       3        3
+    """
+    by, columns = list(by), list(columns)
+    q = aggregate_quantiles(df, by=by, columns=columns, quantiles=list(quantiles))
+    wide = q.pivot_table(index=by, columns="quantile", values=columns, dropna=False)
+    wide.columns = [f"{c}_q{round(100 * p):02d}" for c, p in wide.columns]
+    grouped = df.groupby(by)
+    counts = grouped.size().rename("n_mdps")
+    valid = grouped[columns[-1]].count().rename("n_valid")
+    return wide.join(counts).join(valid).reset_index()
+
+
+def _is_raw_sweep(df: pd.DataFrame) -> bool:
+    """A :func:`coupling_sweep` table (one row per point and target), not yet aggregated."""
+    return "parameter" in df and not any(str(c).endswith("_q50") for c in df.columns)
+
+
+def _point_keys(df: pd.DataFrame) -> list:
+    """The columns naming a sweep point (everything but the target and the metrics)."""
+    return [c for c in df.columns if c not in METRIC_COLUMNS and c != "target"]
+
+
+def _densities(df: pd.DataFrame) -> list:
+    """On-policy and replay first (the figures' panels), then any other density."""
+    present = list(dict.fromkeys(df.density))
+    return [d for d in ("on-policy", "replay") if d in present] + [
+        d for d in present if d not in ("on-policy", "replay")]
+
+
 def _entropy_axis(ax) -> None:
     """Logit scale: spreads the near-uniform policies (entropy close to 1) apart."""
     ax.set_xscale("logit")
@@ -129,13 +190,17 @@ def plot_coupling_entropy(df: pd.DataFrame) -> Figure:
     Parameters
     ----------
     df : pandas.DataFrame
-        :func:`fourier_sac.figures.make_coupling_entropy`'s table.
+        :func:`fourier_sac.figures.make_coupling_entropy`'s table, or a raw
+        :func:`~fourier_sac.analysis.sweeps.coupling_sweep` table (aggregated here over
+        the seeds of each grid value, density and target).
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    densities = [d for d in ("on-policy", "replay") if d in set(df.density)]
+    if _is_raw_sweep(df):
+        df = sweep_quantiles(df, ["value", "density", "target"], ["entropy", "coupling_norm"])
+    densities = _densities(df)
     fig, axes = _figure(1, len(densities), sharey=True)
     for ax, dens in zip(axes[0], densities, strict=True):
         sub = _valid(df[df.density == dens])
@@ -161,12 +226,24 @@ def plot_attenuation(df: pd.DataFrame) -> Figure:
     Parameters
     ----------
     df : pandas.DataFrame
-        :func:`fourier_sac.figures.make_attenuation`'s table.
+        :func:`fourier_sac.figures.make_attenuation`'s table, or a raw
+        :func:`~fourier_sac.analysis.sweeps.coupling_sweep` table (the norms do not depend
+        on the target: the classic rows, or the first target's, are aggregated over the
+        seeds of each grid value and density).
 
     Returns
     -------
     matplotlib.figure.Figure
     """
+    if _is_raw_sweep(df):
+        first = "classic" if "classic" in set(df.target) else df.target.iloc[0]
+        raw = df[df.target == first].assign(ratio=lambda d: d.v_lh_norm / d.delta_lh_norm)
+        by = ["value", "density"]
+        df = sweep_quantiles(raw, by, ["entropy", "v_lh_norm", "delta_lh_norm", "u_lh_norm",
+                                       "ratio"])
+        ok = raw[np.isfinite(raw.ratio)]
+        holds = ok.assign(h=ok.v_lh_norm < ok.delta_lh_norm).groupby(by).h.mean()
+        df = df.merge(holds.rename("frac_holds").reset_index(), on=by, how="left")
     fig, axes = _figure(1, 2)
     ax, axr = axes[0]
     ls = {"on-policy": "-", "replay": "--"}
@@ -429,13 +506,22 @@ def plot_error_entropy(df: pd.DataFrame) -> Figure:
     Parameters
     ----------
     df : pandas.DataFrame
-        :func:`fourier_sac.figures.make_error_entropy`'s table.
+        :func:`fourier_sac.figures.make_error_entropy`'s table, or a raw
+        :func:`~fourier_sac.analysis.sweeps.coupling_sweep` table (aggregated here over
+        the seeds of each grid value, density and target; its ``best_error`` becomes the
+        ``best`` line).
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    densities = [d for d in ("on-policy", "replay") if d in set(df.density)]
+    if _is_raw_sweep(df):
+        keys = _point_keys(df)
+        best = (df.groupby(keys, dropna=False, sort=False)[["best_error", "entropy"]].first()
+                .reset_index().rename(columns={"best_error": "error"}).assign(target="best"))
+        df = sweep_quantiles(pd.concat([df, best], ignore_index=True),
+                             ["value", "density", "target"], ["entropy", "error"])
+    densities = _densities(df)
     fig, axes = _figure(1, len(densities), sharey=True)
     for ax, dens in zip(axes[0], densities, strict=True):
         sub = _valid(df[df.density == dens])
