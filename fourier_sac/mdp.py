@@ -347,6 +347,57 @@ class TabularMDP:
                 f"rewards must have shape (S, A), (S,) or (A, S, S), got {R.shape}")
         return cls(P, R, discount, **kwargs)
 
+    @classmethod
+    def from_quantecon(cls, ddp, **kwargs) -> TabularMDP:
+        """Build from a QuantEcon ``quantecon.markov.DiscreteDP``.
+
+        Both of its forms are taken: the product form (``R`` ``(S, A)``, ``Q``
+        ``(S, A, S)``) and the state-action-pair form (``R`` ``(L,)``, ``Q`` ``(L, S)``
+        dense or sparse, with ``s_indices`` / ``a_indices``), which must then list every
+        action at every state (``L = S * A``): the action grid is a product. The pair form
+        stays sparse. ``beta`` becomes ``discount``; ``kwargs`` go to the constructor
+        (``initial``, ``grid``).
+
+        Examples
+        --------
+        >>> from quantecon.markov import DiscreteDP
+        >>> R = np.array([[1.0, 0.0], [0.0, 2.0]])
+        >>> Q = np.full((2, 2, 2), 0.5)
+        >>> mdp = TabularMDP.from_quantecon(DiscreteDP(R, Q, 0.9))
+        >>> mdp.n_states, mdp.n_actions, mdp.discount
+        (2, 2, 0.9)
+        >>> v = DiscreteDP(R, Q, 0.9).evaluate_policy(np.array([0, 1]))
+        >>> from fourier_sac.bellman import exact_soft_v
+        >>> bool(np.allclose(exact_soft_v(mdp, np.eye(2), 0.0), v))   # same values
+        True
+        """
+        R = np.asarray(ddp.R, dtype=float)
+        if getattr(ddp, "_sa_pair", R.ndim == 1):
+            s_idx, a_idx = np.asarray(ddp.s_indices), np.asarray(ddp.a_indices)
+            S = int(ddp.num_states)
+            A = int(a_idx.max()) + 1 if a_idx.size else 0
+            counts = np.bincount(s_idx, minlength=S)
+            if R.shape[0] != S * A or (counts != A).any():
+                s = int(np.flatnonzero(counts != A)[0]) if (counts != A).any() else 0
+                raise ValidationError(
+                    f"ddp: every state must have all {A} actions (the action grid is a "
+                    f"product); state {s} has {int(counts[s])} of {R.shape[0]} pairs")
+            order = np.lexsort((a_idx, s_idx))
+            if not np.array_equal(s_idx[order] * A + a_idx[order], np.arange(S * A)):
+                raise ValidationError("ddp: the state-action pairs repeat an action at a state")
+            Q = ddp.Q[order]
+            P = sp.csr_matrix(Q) if sp.issparse(Q) else np.asarray(Q, dtype=float).reshape(
+                S, A, S)
+            R = R[order].reshape(S, A)
+        else:
+            P = np.asarray(ddp.Q, dtype=float)
+        if np.isneginf(R).any():
+            s, a = np.argwhere(np.isneginf(R))[0]
+            raise ValidationError(
+                f"ddp: R[{s}, {a}] is -inf (an infeasible action); every action of the grid "
+                "must be feasible here")
+        return cls(P, R, float(ddp.beta), **kwargs)
+
     def to_mdptoolbox(self):
         """Return ``(P, R)`` in pymdptoolbox's layout: P ``(A, S, S)`` (list of CSR if sparse)."""
         S, A = self.n_states, self.n_actions

@@ -126,3 +126,34 @@ def test_repr_is_one_line_with_sizes():
     big = fs.garnet(200, 64, 5, rng=0, discount=0.99).to_sparse()
     assert_one_line_repr(big, "n_states=200", "n_actions=64", "sparse",
                          f"nnz={big.nnz}", "discount=0.99")
+
+
+def test_from_quantecon_both_forms_agree_with_its_policy_evaluation():
+    from quantecon.markov import DiscreteDP
+
+    mdp = fs.garnet(9, 4, 3, rng=5)
+    P, R = mdp.to_dense().transitions, mdp.rewards
+    sigma = np.argmax(R, axis=1)
+    ref = DiscreteDP(R, P, mdp.discount).evaluate_policy(sigma)
+    greedy = np.eye(4)[sigma]
+    for ddp in (DiscreteDP(R, P, mdp.discount),
+                # pair form, sparse Q, pairs deliberately out of order
+                DiscreteDP(R.ravel()[::-1], sp.csr_matrix(P.reshape(36, 9)[::-1]),
+                           mdp.discount, np.repeat(np.arange(9), 4)[::-1],
+                           np.tile(np.arange(4), 9)[::-1])):
+        got = fs.TabularMDP.from_quantecon(ddp)
+        assert got.n_states == 9 and got.n_actions == 4 and got.discount == mdp.discount
+        np.testing.assert_allclose(got.to_dense().transitions, P, atol=0)
+        np.testing.assert_allclose(fs.exact_soft_v(got, greedy, 0.0), ref, rtol=1e-12)
+
+
+def test_from_quantecon_rejects_what_the_grid_cannot_hold():
+    from quantecon.markov import DiscreteDP
+
+    R = np.array([[1.0, -np.inf], [0.0, 2.0]])
+    with pytest.raises(fs.ValidationError, match=r"R\[0, 1\] is -inf"):
+        fs.TabularMDP.from_quantecon(DiscreteDP(R, np.full((2, 2, 2), 0.5), 0.9))
+    # state 1 has only one action: not a product grid
+    ddp = DiscreteDP(np.zeros(3), np.full((3, 2), 0.5), 0.9, [0, 0, 1], [0, 1, 0])
+    with pytest.raises(fs.ValidationError, match="every state must have all 2 actions"):
+        fs.TabularMDP.from_quantecon(ddp)
