@@ -8,6 +8,31 @@ principal block is the leading block of the factor, so one factorisation serves 
 full and the low-band (``L x L``) systems.
 """
 
+# Why not numpy's batched linalg: ``benchmarks/bench_batched.py`` (numpy 2.4.6, OpenBLAS
+# 0.3.31, OPENBLAS_NUM_THREADS=1, a shared 2-core x86-64 machine; best of 5, in ms).
+# "numpy" is np.linalg.cholesky on the (S, K, K) stack plus the two triangular systems by
+# batched np.linalg.solve (numpy has no batched triangular solve); ratio = numpy / here.
+#
+#      S   K |  here: factor+solve | numpy: cholesky+solve | ratio | factor alone
+#    200   5 |                0.08 |                  0.15 |  1.76 |  0.74
+#    200  17 |                0.40 |                  1.30 |  3.23 |  0.66
+#    200  81 |               11.8  |                 27.3  |  2.31 |  0.84
+#   1000  17 |                1.25 |                  8.87 |  7.10 |  0.93
+#   1000  81 |              118    |                271    |  2.30 |  0.83
+#   3000   5 |                0.27 |                  2.03 |  7.42 |  3.02
+#   3000  17 |                3.87 |                 32.3  |  8.34 |  2.48
+#   3000  81 |              556    |                849    |  1.53 |  0.63
+#  10000   5 |                0.91 |                 10.8  | 11.9  |  2.85
+#  10000  17 |               13.0  |                 55.1  |  4.25 |  1.23
+#  10000  33 |              133    |                251    |  1.89 |  0.90
+#  10000  81 |             1635    |               1376    |  0.84 |  0.30
+#
+# numpy is slower for the factor-and-solve the solver does at every size but the largest
+# (S = 10^4, K = 81, 0.84x), by 1.5-12x; its per-block LAPACK factor alone wins at K = 81
+# and for S = 200, where the whole factorisation takes well under a millisecond. numpy
+# also raises on the first block that is not positive definite, where the solver needs
+# the pivots of every state to name the singular ones. So this implementation stays.
+
 from __future__ import annotations
 
 import numpy as np
