@@ -112,7 +112,7 @@ def check_real(value, name: str, *, low: float | None = None, high: float | None
     >>> check_real(0.0, "dt", low=0.0, low_open=True)
     Traceback (most recent call last):
     ...
-    ValueError: dt must be > 0.0, got 0.0
+    fourier_sac.errors.ValidationError: dt must be > 0.0, got 0.0
     """
     if not isinstance(value, numbers.Real) or isinstance(value, bool):
         raise ValidationTypeError(f"{name} must be a real number, got {value!r}")

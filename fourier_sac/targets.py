@@ -236,11 +236,12 @@ class Target:
         >>> Target.parse_spec("foo")
         Traceback (most recent call last):
         ...
-        ValueError: targets: unknown target 'foo'; known: classic, bandlimited, sinc:K, gaussian
+        fourier_sac.errors.ValidationError: targets: unknown target 'foo'; known: classic, \
+bandlimited, sinc:K, gaussian
         >>> Target.parse_spec("sinc:0", pi)
         Traceback (most recent call last):
         ...
-        ValueError: targets: sinc:K needs an integer K >= 1, got 'sinc:0'
+        fourier_sac.errors.ValidationError: targets: sinc:K needs an integer K >= 1, got 'sinc:0'
         """
         if not isinstance(text, str):
             raise ValidationTypeError(

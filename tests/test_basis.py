@@ -11,7 +11,8 @@ import fourier_sac as fs
 @settings(max_examples=60, deadline=None)
 @given(st.integers(1, 64), st.sampled_from(["dft", "dct"]), st.data())
 def test_orthonormal_and_ordered(A, kind, data):
-    top = A // 2 if kind == "dft" else A - 1
+    top = fs.FourierBasis.top_frequency(A, kind)
+    assert top == (A // 2 if kind == "dft" else A - 1)   # the bound, written out once
     kmax = data.draw(st.integers(0, top))
     cut = data.draw(st.integers(0, kmax))
     b = fs.FourierBasis(A, cut, kmax, kind)
@@ -27,9 +28,9 @@ def test_orthonormal_and_ordered(A, kind, data):
 
 def test_complete_bases_span_the_grid():
     for kind, A in (("dft", 8), ("dft", 9), ("dct", 7)):
-        top = A // 2 if kind == "dft" else A - 1
-        b = fs.FourierBasis(A, 1, top, kind)
-        assert b.is_complete and b.n_columns == A
+        b = fs.FourierBasis.complete(A, 1, kind)
+        assert b.is_complete and b.n_columns == A and b.cutoff == 1
+        assert b.kind == fs.FourierBasis.kind_for(b.grid)
         q = np.random.default_rng(0).standard_normal((3, A))
         assert np.allclose(b.reconstruct(b.coefficients(q)), q)
 

@@ -33,6 +33,17 @@ def test_weights_are_normalised_sinc(K, n_dims):
         assert wt == pytest.approx(np.sinc(k / K) / raw.sum() / n_dims)
 
 
+@pytest.mark.parametrize("K", [2, 3, 5])
+def test_weights_are_the_tabular_filters_weights(K):
+    """One definition of the paper's weights: the deep filter's are fourier_sac.sinc_weights."""
+    from fourier_sac.filters import sinc_weights
+
+    w_tab = sinc_weights(K)
+    unit, w = filter_taps(K, 1)
+    k = np.rint(unit[:, 0] * K / 2).astype(int)
+    np.testing.assert_array_equal(w, w_tab[K + k])
+
+
 def test_weights_match_the_core_filters_module():
     filters = pytest.importorskip("fourier_sac.filters")
     for K in (2, 3, 4):

@@ -270,7 +270,7 @@ def test_gaussian_response_at_paper_cutoff():
 @pytest.mark.parametrize("kind", ["dft", "dct"])
 def test_ideal_lowpass_is_the_low_band_projector(kind):
     A = 24
-    b = FourierBasis(A, cutoff=3, max_frequency=A // 2 if kind == "dft" else A - 1, kind=kind)
+    b = FourierBasis.complete(A, cutoff=3, kind=kind)
     P = ideal_lowpass(b)
     np.testing.assert_allclose(P @ P, P, atol=EPS)
     np.testing.assert_allclose(P, P.T, atol=EPS)

@@ -18,7 +18,7 @@ kinds = st.sampled_from(["dft", "dct"])
 
 
 def _basis(A, kind, cutoff, extra):
-    top = A // 2 if kind == "dft" else A - 1
+    top = fs.FourierBasis.top_frequency(A, kind)
     kmax = min(cutoff + extra, top)
     return fs.FourierBasis(A, min(cutoff, kmax), kmax, kind)
 

@@ -102,8 +102,8 @@ def test_smooth_reward_has_no_energy_above_bandwidth(S, A, band, grid, seed):
     e = spectrum(r, grid)
     assert e[:, band + 1:].sum() <= 1e-20 * e.sum() + 1e-24
     # Agrees with the package's own basis: the high band of FourierBasis is empty.
-    kind = "dft" if grid == "periodic" else "dct"
-    top = A // 2 if kind == "dft" else A - 1
+    kind = FourierBasis.kind_for(grid)
+    top = FourierBasis.top_frequency(A, kind)
     if band < top:
         basis = FourierBasis(A, cutoff=band, max_frequency=top, kind=kind)
         low, high = basis.band_energy(r)

@@ -168,9 +168,9 @@ def crosscheck(trainer, basis=None, *, temperature: float | None = None,
     mdp = lift.mdp
     agent = trainer.agent
     if basis is None:
-        kind = "dft" if mdp.grid == "periodic" else "dct"
-        top = mdp.n_actions // 2 if kind == "dft" else mdp.n_actions - 1
-        basis = fs.FourierBasis(mdp.n_actions, min(2, top), top, kind)
+        kind = fs.FourierBasis.kind_for(mdp.grid)
+        top = fs.FourierBasis.top_frequency(mdp.n_actions, kind)
+        basis = fs.FourierBasis.complete(mdp.n_actions, min(2, top), kind)
     alpha = agent.alpha if temperature is None else float(temperature)
     learned = critic_on_grid(agent, mdp, reduce)
     policy, entropy = policy_on_grid(agent, mdp, n_samples, seed)

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from ..errors import ValidationError
+from ..filters import sinc_weights
 
 __all__ = ["filter_taps", "filtered_value", "filtered_value_loop"]
 
@@ -72,9 +73,7 @@ def filter_taps(taps: int, n_dims: int) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros((1, n_dims)), np.ones(1)
     K = int(taps)
     k = np.arange(-K, K + 1)
-    w = np.sinc(k / K)
-    w[[0, -1]] = 0.0  # sin(pi) = 0 exactly; np.sinc leaves ~4e-17
-    w /= w.sum()
+    w = sinc_weights(K)  # the paper's weights w_k = sinc(k / K), normalised to sum 1
     inner = k[(k != 0) & (np.abs(k) < K)]
     w_inner = w[K + inner]
     unit = [np.zeros(n_dims)]
