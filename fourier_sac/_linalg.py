@@ -15,6 +15,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ._limits import DENSE_SOLVE_MAX
 from ._repr import one_line
 from .errors import SingularSystemError, ValidationError
 
@@ -23,12 +24,8 @@ __all__ = [
     "IllConditionedWarning",
     "SolveInfo",
     "solve_linear",
-    "DENSE_MAX",
 ]
 
-#: Sparse systems up to this size are solved densely (LU and eigenvalues in O(S^3)); larger
-#: ones by Krylov methods. Dense input is always solved densely.
-DENSE_MAX = 500
 #: Reciprocal condition below which a system is treated as singular.
 RCOND_SINGULAR = 1e-13
 #: Reciprocal condition below which a warning is issued.
@@ -106,7 +103,7 @@ def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto"
     n = A.shape[0]
     b = np.asarray(b, dtype=float)
     if method == "auto":
-        method = "dense" if n <= DENSE_MAX or not (sp.issparse(A) or isinstance(
+        method = "dense" if n <= DENSE_SOLVE_MAX or not (sp.issparse(A) or isinstance(
             A, spla.LinearOperator)) else "krylov"
     bnorm = np.linalg.norm(b) or 1.0
     if method == "dense":

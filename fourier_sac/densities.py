@@ -10,7 +10,8 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
-from ._linalg import DENSE_MAX, SingularSystemError, solve_linear
+from ._limits import DENSE_SOLVE_MAX
+from ._linalg import SingularSystemError, solve_linear
 from ._validation import (
     as_float_array,
     check_density,
@@ -115,7 +116,7 @@ def _stationary(mdp: TabularMDP, pi: np.ndarray) -> np.ndarray:
     S = mdp.n_states
     Ppi = mdp.state_matrix(pi)
     rhs = np.full(S, 1.0 / S)
-    if sp.issparse(Ppi) and S > DENSE_MAX:
+    if sp.issparse(Ppi) and S > DENSE_SOLVE_MAX:
         classes = _closed_classes(Ppi)
         if classes > 1:
             raise _several_classes(f"{classes} closed classes")

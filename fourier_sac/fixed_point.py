@@ -36,8 +36,13 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ._batched import cho_solve_t, cholesky_t, gram_blocks_t
+from ._limits import (
+    DENSE_REFERENCE_MAX_BYTES,
+    DENSE_SOLVE_MAX,
+    DENSE_SPECTRAL_MAX,
+    RADIUS_DENSE_MAX,
+)
 from ._linalg import (
-    DENSE_MAX,
     RCOND_SINGULAR,
     RCOND_WARN,
     IllConditionedWarning,
@@ -226,7 +231,7 @@ class ProjectedSystem:
     def _solve_low(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
         """Solve ``(I - discount K_L) u = rhs`` (or the transpose), reusing one factorisation."""
         A = self.system_matrix(low=True)
-        if self.n_states <= DENSE_MAX or not sp.issparse(A):
+        if self.n_states <= DENSE_SOLVE_MAX or not sp.issparse(A):
             if self._lu_low is None:
                 Ad = A.toarray() if sp.issparse(A) else A
                 self._lu_low = sla.lu_factor(Ad)
@@ -357,11 +362,12 @@ class ProjectedSystem:
                 "m_lh_norm": m_lh}
 
     def mll_condition(self) -> float:
-        """Condition number of ``M_LL``: exact in the 2-norm for ``S * L <= 600``, else a
+        """Condition number of ``M_LL``: exact in the 2-norm for ``S * L`` up to
+        :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX`, else a
         reproducible 1-norm estimate (Higham-Tisseur ``onenormest``, a lower bound)."""
         S, L = self.n_states, self.n_low
         n = S * L
-        if n <= 600:
+        if n <= DENSE_SPECTRAL_MAX:
             M = self.apply_mll(np.eye(n).reshape(S, L, n)).reshape(n, n)
             return float(np.linalg.cond(M))
 
@@ -512,7 +518,7 @@ class FixedPoint:
         """Dense ``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*(K - n_low)), state-major."""
         S, H = self.system.n_states, self.system.basis.n_high
         need = 8.0 * S * self.n_low * S * (H + self.n_low)
-        if need > 4e9:
+        if need > DENSE_REFERENCE_MAX_BYTES:
             raise MemoryError(f"the dense coupling would need {need / 1e9:.1f} GB; use "
                               "coupling_operator or coupling_norm instead")
         M_LL, M_LH = self.system.dense_low_blocks()
@@ -524,7 +530,7 @@ class FixedPoint:
         S, H = self.system.n_states, self.system.basis.n_high
         if H == 0:
             return 0.0
-        if S * H <= 600:
+        if S * H <= DENSE_SPECTRAL_MAX:
             return float(np.linalg.norm(self.coupling, 2))
         s = spla.svds(self.coupling_operator, k=1, return_singular_vectors=False,
                       tol=1e-7, random_state=0)
@@ -539,11 +545,6 @@ class FixedPoint:
     def diverges(self) -> bool:
         """Whether projected value iteration on this target diverges (``radius >= 1``)."""
         return self.radius >= 1.0
-
-
-#: Chains up to this size get dense eigenvalues for the radius (ARPACK on the highly
-#: non-normal K of a projected system can miss or invent the largest eigenvalue).
-RADIUS_DENSE_MAX = 1500
 
 
 def _growth_rate(Kmat, n_iter: int = 3000, seed: int = 0) -> float:
@@ -565,10 +566,10 @@ def _growth_rate(Kmat, n_iter: int = 3000, seed: int = 0) -> float:
 def chain_radius(Kmat, discount: float) -> float:
     """Spectral radius of ``discount * K``: projected value iteration diverges above 1.
 
-    Dense eigenvalues up to :data:`RADIUS_DENSE_MAX` states; beyond, ARPACK (six
-    eigenvalues of largest modulus from a seeded random start), accepted only when a
-    power-method growth rate agrees with it to 1e-3, else the growth rate (an estimate,
-    seen within 1e-3 of the dense value on non-normal chains) is returned.
+    Dense eigenvalues up to :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; beyond,
+    ARPACK (six eigenvalues of largest modulus from a seeded random start), accepted only
+    when a power-method growth rate agrees with it to 1e-3, else the growth rate (an
+    estimate, seen within 1e-3 of the dense value on non-normal chains) is returned.
     """
     S = Kmat.shape[0]
     if S <= RADIUS_DENSE_MAX or not sp.issparse(Kmat):
@@ -727,7 +728,7 @@ class ProjectedBlocks:
 
 def projected_blocks(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                      temperature: float, target="classic", density=None, *,
-                     max_bytes: float = 4e9) -> ProjectedBlocks:
+                     max_bytes: float = DENSE_REFERENCE_MAX_BYTES) -> ProjectedBlocks:
     """Form ``V``, ``U``, ``Delta``, ``M`` and ``r_soft`` densely (explicit ``P_pi`` and ``Phi``).
 
     An independent reference for :func:`solve_fixed_point`: it builds the

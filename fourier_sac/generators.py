@@ -15,7 +15,8 @@ on a periodic grid mode ``k`` is ``cos / sin(pi k (x + 1))`` (the real DFT's mod
 interval grid ``cos(pi k (x + 1) / 2)`` (the DCT-II's modes), so "band-limited to ``b``"
 means exactly "no energy above frequency ``b``" in :class:`~fourier_sac.basis.FourierBasis`.
 
-Transitions are dense ``(S, A, S)`` when that array fits in :data:`DENSE_MAX_BYTES` and
+Transitions are dense ``(S, A, S)`` when that array fits in :data:`DENSE_MAX_BYTES`
+(:data:`~fourier_sac._limits.GENERATOR_DENSE_MAX_BYTES`) and
 CSR ``(S*A, S)`` otherwise (``sparse=None``); a sparse build never allocates the dense array.
 """
 
@@ -26,6 +27,7 @@ import scipy.sparse as sp
 from numpy.polynomial.hermite_e import hermegauss
 from scipy.special import logsumexp
 
+from ._limits import GENERATOR_DENSE_MAX_BYTES as DENSE_MAX_BYTES
 from ._validation import (
     as_float_array,
     as_rng,
@@ -48,10 +50,6 @@ __all__ = [
 
 #: Reward shapes understood by :func:`reward_shape`.
 REWARD_KINDS = ("smooth", "rough", "smooth+noise", "multipeak")
-
-#: ``sparse=None`` switches to CSR transitions when a dense float64 ``(S, A, S)`` array
-#: would exceed this many bytes (256 MiB).
-DENSE_MAX_BYTES = 256 * 1024**2
 
 # Multipeak rewards: heights are drawn in [_PEAK_LOW, 1] and the valleys sit at
 # -_VALLEY before the final rescaling, so every peak is positive and every valley negative.

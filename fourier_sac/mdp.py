@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
+from ._limits import TO_DENSE_MAX_BYTES
 from ._validation import (
     GRIDS,
     as_float_array,
@@ -286,7 +287,7 @@ class TabularMDP:
         return TabularMDP(sp.csr_matrix(self._flat), self.rewards, self.discount,
                           self.initial, self.grid)
 
-    def to_dense(self, max_bytes: float = 2e9) -> TabularMDP:
+    def to_dense(self, max_bytes: float = TO_DENSE_MAX_BYTES) -> TabularMDP:
         """The same MDP with dense ``(S, A, S)`` transitions (refused above ``max_bytes``)."""
         if not self.is_sparse:
             return self

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from .._limits import SAMPLE_CHUNK, TD_DENSE_EIG_MAX, TD_DENSE_SA_MAX
 from .._repr import one_line
 from .._validation import (
     as_rng,
@@ -63,11 +64,6 @@ __all__ = [
 #: the initial error (or stops being finite).
 DIVERGENCE_FACTOR = 1e6
 
-# Dense eigenvalues of the S*K x S*K matrix M(G) are computed up to this size (O((SK)^3)).
-_DENSE_EIG_MAX = 2500
-# projected_blocks forms the SA x SA matrix P_pi; keep the dense route below this S*A.
-_DENSE_SA_MAX = 4000
-
 
 # ------------------------------------------------------------------------ helpers
 def _check_step_size(step_size, name: str = "step_size") -> float:
@@ -76,7 +72,7 @@ def _check_step_size(step_size, name: str = "step_size") -> float:
 
 def _dense_ok(mdp: TabularMDP, basis: FourierBasis) -> bool:
     S = mdp.n_states
-    return S * basis.n_columns <= _DENSE_EIG_MAX and S * mdp.n_actions <= _DENSE_SA_MAX
+    return S * basis.n_columns <= TD_DENSE_EIG_MAX and S * mdp.n_actions <= TD_DENSE_SA_MAX
 
 
 def _gershgorin_bound(mdp: TabularMDP, policy, basis: FourierBasis, density) -> float:
@@ -112,7 +108,9 @@ def td_step_size(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, densi
     which is stable whenever every classic eigenvalue lies within 60 degrees of the
     positive real axis (``|lambda| < 2 Re(lambda)``), as on-policy spectra typically do.
 
-    ``"auto"``: ``"eigen"`` when ``S*K <= 2500`` and ``S*A <= 4000``, else ``"bound"``.
+    ``"auto"``: ``"eigen"`` when ``S*K`` and ``S*A`` are at most
+    :data:`~fourier_sac._limits.TD_DENSE_EIG_MAX` and
+    :data:`~fourier_sac._limits.TD_DENSE_SA_MAX`, else ``"bound"``.
 
     Parameters
     ----------
@@ -504,7 +502,7 @@ def sampled_td(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
     count = 0
     rows = []
     diverged = False
-    chunk = max(1, min(n_steps, 4096 // batch + 1))  # steps whose samples are drawn at once
+    chunk = max(1, min(n_steps, SAMPLE_CHUNK // batch + 1))  # steps drawn at once
     t = 0
     while t < n_steps and not diverged:
         c = min(chunk, n_steps - t)

@@ -59,6 +59,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .._batched import cho_solve_t
+from .._limits import NOISE_CHUNK_ELEMENTS, NOISE_DENSE_LU_MAX, NOISE_DENSE_SA_MAX
 from .._linalg import SingularSystemError
 from .._repr import number, one_line
 from .._validation import (
@@ -91,14 +92,6 @@ __all__ = [
 
 #: The four gains, in the order of :class:`NoiseGain`'s fields.
 GAIN_FIELDS = ("omega_low", "omega_high", "q", "value")
-
-# The structured route factorises I - discount K densely up to this many states, then
-# switches to a sparse LU.
-_DENSE_LU_MAX = 4000
-# The dense route forms the SA x SA matrix P_pi; refuse it above this S*A.
-_DENSE_SA_MAX = 5000
-# Elements per chunk of B @ R[:, chunk] (memory ~ 8 bytes each).
-_CHUNK_ELEMENTS = 2**22
 
 
 # ----------------------------------------------------------------------- checks
@@ -288,7 +281,7 @@ class _NoiseMap:
         if self._lu is None:
             A = self.system.system_matrix()
             S = A.shape[0]
-            if not sp.issparse(A) or S <= _DENSE_LU_MAX:
+            if not sp.issparse(A) or S <= NOISE_DENSE_LU_MAX:
                 Ad = A.toarray() if sp.issparse(A) else np.asarray(A)
                 with warnings.catch_warnings():
                     warnings.simplefilter("error", sla.LinAlgWarning)
@@ -362,7 +355,7 @@ class _NoiseMap:
         B = self.mdp.state_matrix(np.transpose(ed, (1, 0, 2)))
         y = np.empty((R_out, S))
         Z = np.empty((R_out, S))
-        chunk = max(1, min(S, _CHUNK_ELEMENTS // (R_out * S)))
+        chunk = max(1, min(S, NOISE_CHUNK_ELEMENTS // (R_out * S)))
         for lo in range(0, S, chunk):
             hi = min(S, lo + chunk)
             E = np.zeros((S, hi - lo))
@@ -396,9 +389,9 @@ class _NoiseMap:
 def _dense_gains(mdp, policy, basis: FourierBasis, target, density, cov) -> np.ndarray:
     """The gains from ``G = M^{-1} Phi^T N`` formed densely (paper ordering)."""
     S, A = mdp.n_states, mdp.n_actions
-    if S * A > _DENSE_SA_MAX:
+    if S * A > NOISE_DENSE_SA_MAX:
         raise ValidationError(f"the dense route forms SA x SA matrices; S*A = {S * A} exceeds "
-                         f"{_DENSE_SA_MAX}, use method='structured'")
+                         f"{NOISE_DENSE_SA_MAX}, use method='structured'")
     blk = projected_blocks(mdp, policy, basis, 0.0, target, density)
     n = resolve_density(mdp, policy, density)
     eye = np.eye(S)
@@ -453,11 +446,12 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
         An explicit per-state noise covariance (symmetric PSD) replacing the OU one;
         ``length`` and ``white`` are then ignored.
     method : {"structured", "dense"}
-        ``"structured"``: ``S`` solves with ``I - discount K`` (one LU: dense up to 4000
-        states, sparse above, where random graphs fill in), no ``SA x SA`` matrix; cost
+        ``"structured"``: ``S`` solves with ``I - discount K`` (one LU: dense up to
+        :data:`~fourier_sac._limits.NOISE_DENSE_LU_MAX` states, sparse above, where
+        random graphs fill in), no ``SA x SA`` matrix; cost
         ``O(S^3 + S^2 K nnz_row)``, a few seconds at ``S = 2000, A = 64, K = 17``.
         ``"dense"``: ``G`` formed from :func:`~fourier_sac.fixed_point.projected_blocks`
-        (``S*A <= 5000``).
+        (``S*A`` up to :data:`~fourier_sac._limits.NOISE_DENSE_SA_MAX`).
 
     Returns
     -------

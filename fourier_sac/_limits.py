@@ -1,0 +1,80 @@
+"""Every size threshold of the toolkit, named once, with the reason for its value.
+
+Dense linear algebra on an ``n x n`` float64 matrix needs ``8 n^2`` bytes and ``O(n^3)``
+time; the structured, sparse or iterative routes cost more per unknown but scale. Each
+threshold below is where one route hands over to the other, or where memory would run
+out. Timings are single-threaded OpenBLAS on the development machine (one core of a
+shared two-core box); they set the scale, not a contract.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "DENSE_SOLVE_MAX",
+    "DENSE_SPECTRAL_MAX",
+    "RADIUS_DENSE_MAX",
+    "TD_DENSE_EIG_MAX",
+    "TD_DENSE_SA_MAX",
+    "NOISE_DENSE_LU_MAX",
+    "NOISE_DENSE_SA_MAX",
+    "NOISE_CHUNK_ELEMENTS",
+    "SAMPLE_CHUNK",
+    "GENERATOR_DENSE_MAX_BYTES",
+    "TO_DENSE_MAX_BYTES",
+    "DENSE_REFERENCE_MAX_BYTES",
+]
+
+# ------------------------------------------------------------- dense or not (counts)
+#: Sparse ``S x S`` systems (the projected system ``I - discount K``, the stationary
+#: system) up to this size are solved densely: a dense LU with a LAPACK condition
+#: estimate takes about 6 ms and 2 MB at 500 and gives a condition number, which a
+#: Krylov solve (with its true-residual checks and fallbacks) does not. Dense input is
+#: always solved densely.
+DENSE_SOLVE_MAX = 500
+
+#: Exact dense spectral quantities of the low-band blocks up to this many rows: the
+#: 2-norm condition of ``M_LL`` (``S * n_low`` rows) and the SVD norm of ``Gamma^LH``
+#: (``S * n_high`` columns), about 50 ms at 600. Above, reproducible operator estimates
+#: (``onenormest``, ``svds``) that never form the matrix.
+DENSE_SPECTRAL_MAX = 600
+
+#: Chains ``K`` up to this many states get dense eigenvalues for the spectral radius
+#: (about 1.4 s and 18 MB at 1500): ARPACK on the highly non-normal ``K`` of a projected
+#: system can miss or invent the largest eigenvalue, so it is used only above, and checked
+#: there against a power-method growth rate.
+RADIUS_DENSE_MAX = 1500
+
+#: ``td_step_size(method="auto")`` takes dense eigenvalues of the ``S*K x S*K`` matrix
+#: ``M(G)`` up to this size (about 5 s at 2500, ``O((SK)^3)``), else a Gershgorin bound.
+TD_DENSE_EIG_MAX = 2500
+#: ... and only while ``projected_blocks`` may form the ``SA x SA`` matrix ``P_pi``
+#: (128 MB at 4000; the blocks it builds from it are as large again).
+TD_DENSE_SA_MAX = 4000
+
+#: The noise analysis factorises ``I - discount K`` densely up to this many states (a dense
+#: LU takes about 1.3 s and 128 MB at 4000); above, a sparse LU, since a random transition
+#: graph fills a sparse LU in badly and the dense one stays cheaper up to here.
+NOISE_DENSE_LU_MAX = 4000
+#: The dense route of ``noise_gain`` forms several ``SA x SA`` matrices (200 MB each at
+#: 5000); above, only the structured route.
+NOISE_DENSE_SA_MAX = 5000
+#: Elements per chunk of ``B @ R[:, chunk]`` in the noise analysis: 32 MB of float64, so
+#: a chunk and its square stay far below memory while the products stay BLAS-sized.
+NOISE_CHUNK_ELEMENTS = 2**22
+#: Sampled TD draws the transitions of this many samples at once (steps * batch): 32 KB of
+#: indices, large enough to amortise the vectorised inverse-CDF draw, small enough that a
+#: short run draws nothing it does not use.
+SAMPLE_CHUNK = 4096
+
+# ------------------------------------------------------------------ memory (bytes)
+#: Generators build dense ``(S, A, S)`` transitions up to this size and CSR above
+#: (``sparse=None``): 256 MiB keeps a dense Garnet comfortably in memory next to the
+#: solver's own arrays, while the sparse route is exact and only slower per entry.
+GENERATOR_DENSE_MAX_BYTES = 256 * 1024**2
+#: ``TabularMDP.to_dense`` refuses to build dense transitions above this (2 GB): a dense
+#: array is only for references and tests, and beyond this it would exhaust a laptop.
+TO_DENSE_MAX_BYTES = 2e9
+#: The dense references (``FixedPoint.coupling``, ``projected_blocks``) refuse to allocate
+#: more than this (4 GB): they are independent checks for small problems, and the
+#: operator routes (``coupling_operator``, ``solve_fixed_point``) serve large ones.
+DENSE_REFERENCE_MAX_BYTES = 4e9
