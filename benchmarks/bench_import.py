@@ -3,8 +3,13 @@
     python benchmarks/bench_import.py [--runs 7] [--limit 1.3]
 
 Each command runs in a fresh interpreter (``python -X importtime`` is not used: the wall
-time of the whole process is what a user waits for). The runs alternate between the
-commands, so a change in the machine's load affects them alike, and the median of each is
+time of the whole process is what a user waits for), with compiled bytecode cached as
+after a normal install: every command reads and writes its ``.pyc`` files under one
+temporary ``PYTHONPYCACHEPREFIX`` (filled by a first, untimed run; nothing is written
+into the source tree), and ``PYTHONDONTWRITEBYTECODE`` is cleared, so a checkout whose
+bytecode cannot be written is not charged for compiling itself. The runs alternate
+between the commands, so a change in the machine's load affects them alike, and the
+median of each is
 compared with the baseline ``import numpy, scipy.sparse.linalg, scipy.linalg, pandas``,
 the libraries the package cannot do without. The script exits with status 1 when
 ``import fourier_sac`` or ``fourier-sac --help`` takes more than ``--limit`` times the
@@ -20,6 +25,7 @@ import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -37,10 +43,15 @@ def _help_command() -> list[str]:
     return [sys.executable, "-m", "fourier_sac.cli", "--help"]
 
 
-def _time(cmd: list[str]) -> float:
+def _time(cmd: list[str], env: dict) -> float:
     t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    return time.perf_counter() - t0
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
+                          text=True)
+    elapsed = time.perf_counter() - t0
+    if proc.returncode != 0:
+        tail = "\n".join(proc.stderr.strip().splitlines()[-5:])
+        raise SystemExit(f"{' '.join(cmd)} failed (exit {proc.returncode}):\n{tail}")
+    return elapsed
 
 
 def main(argv=None) -> int:
@@ -55,13 +66,15 @@ def main(argv=None) -> int:
         "import fourier_sac": [sys.executable, "-c", "import fourier_sac"],
         "fourier-sac --help": _help_command(),
     }
-    env_note = os.environ.get("PYTHONDONTWRITEBYTECODE")
-    for cmd in commands.values():  # warm the file cache and the bytecode caches
-        _time(cmd)
-    times: dict[str, list[float]] = {name: [] for name in commands}
-    for _ in range(args.runs):
-        for name, cmd in commands.items():
-            times[name].append(_time(cmd))
+    with tempfile.TemporaryDirectory(prefix="fourier_sac_pycache_") as cache:
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        env["PYTHONPYCACHEPREFIX"] = cache
+        for cmd in commands.values():  # warm the file cache and compile the bytecode
+            _time(cmd, env)
+        times: dict[str, list[float]] = {name: [] for name in commands}
+        for _ in range(args.runs):
+            for name, cmd in commands.items():
+                times[name].append(_time(cmd, env))
 
     base = statistics.median(times["baseline"])
     print(f"{'command':<22} {'median [s]':>10} {'min [s]':>8} {'ratio':>6}")
@@ -74,8 +87,8 @@ def main(argv=None) -> int:
             failed = True
             flag = f"  > {args.limit}x"
         print(f"{name:<22} {med:>10.3f} {min(ts):>8.3f} {ratio:>6.2f}{flag}")
-    print(f"baseline: python -c {BASELINE!r}; {args.runs} alternating runs each"
-          + (" (PYTHONDONTWRITEBYTECODE is set)" if env_note else ""))
+    print(f"baseline: python -c {BASELINE!r}; {args.runs} alternating runs each, "
+          "bytecode cached")
     return 1 if failed else 0
 
 
