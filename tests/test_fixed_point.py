@@ -333,7 +333,7 @@ def test_reprs_are_one_line_and_compute_nothing_lazy():
     assert not set(lazy) & set(vars(fp)), "repr computed a lazy quantity"
     assert "gram_low_solved" not in vars(fp.system) and "chain_low" not in vars(fp.system)
     # once computed, the radius and the coupling norm are shown
-    fp.radius, fp.coupling_norm
+    _ = fp.radius, fp.coupling_norm
     assert_one_line_repr(fp, f"radius={fp.radius:.6g}", "coupling_norm=")
 
     blk = fs.projected_blocks(random_mdp(5, 8), fs.uniform_policy(5, 8), fs.FourierBasis(8, 1, 3),
