@@ -153,7 +153,7 @@ def _faster_learning():
 def _noise_robustness():
     mdp, basis = _setup()
     pi = soft_value_iteration(mdp, 0.3).policy
-    gains = {t: noise_gain(mdp, pi, basis, 0.3, t, length=0.2).omega_low
+    gains = {t: noise_gain(mdp, pi, basis, t, length=0.2).omega_low
              for t in ("classic", "bandlimited")}
     ratio = gains["bandlimited"] / gains["classic"]
     verdict = "confirmed" if ratio < 0.9 else "refuted" if ratio > 1.1 else "no difference"

@@ -627,7 +627,7 @@ def make_noise_gain(small: bool = False, rng=None) -> pd.DataFrame:
     pi = soft_value_iteration(mdp, T).policy
     targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"])]
     lengths = np.geomspace(0.02, 2.0, sz["n_lengths"])
-    df = noise_sweep(mdp, pi, basis, T, targets, lengths=lengths, white=0.0)
+    df = noise_sweep(mdp, pi, basis, targets, lengths=lengths, white=0.0)
     return df.assign(temperature=T, entropy=float(normalized_entropy(pi).mean()))
 
 

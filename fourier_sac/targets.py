@@ -10,6 +10,7 @@ target), so a :class:`Target` supplies exactly that.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,6 +105,12 @@ class Target:
                     f"array or a Target, got {spec!r}"
                 )
             t = cls(spec)
+        elif isinstance(spec, numbers.Number):
+            # e.g. a temperature passed where noise_gain and td_rates now take the target
+            raise ValidationTypeError(
+                f"target must be 'classic', 'bandlimited', an (A, A) or (S, A, A) filter "
+                f"array or a Target, got the number {spec!r}"
+            )
         else:
             t = cls("filtered", np.asarray(spec))
         if t.kind == "filtered":
@@ -126,7 +133,7 @@ class Target:
         >>> [t.name for t in Target.parse_many(["classic", "bandlimited"])]
         ['classic', 'bandlimited']
         """
-        if isinstance(specs, (str, Target, np.ndarray)):
+        if isinstance(specs, (str, Target, np.ndarray, numbers.Number)):
             specs = [specs]
         out = [cls.parse(t, n_states, n_actions) for t in specs]
         if not out:

@@ -51,7 +51,7 @@ def test_structured_step_equals_dense_richardson(problem):
 
 def test_mean_path_converges_to_closed_form_when_stable(problem):
     mdp, basis, pi = problem
-    rates = _summary(td_rates(mdp, pi, basis, 0.3))
+    rates = _summary(td_rates(mdp, pi, basis))
     assert rates.loc[("classic", "full"), "stable"]
     assert rates.loc[("bandlimited", "full"), "stable"]
     df = mean_path_td(mdp, pi, basis, 0.3, n_iter=3000, record_every=500)
@@ -72,7 +72,7 @@ def test_mean_path_converges_to_closed_form_when_stable(problem):
 
 def test_observed_rate_matches_contraction_factor(problem):
     mdp, basis, pi = problem
-    rates = _summary(td_rates(mdp, pi, basis, 0.3))
+    rates = _summary(td_rates(mdp, pi, basis))
     df = mean_path_td(mdp, pi, basis, 0.3, n_iter=800)
     for t in ("classic", "bandlimited"):
         e = df[df.target == t].set_index("iteration").error
@@ -85,7 +85,7 @@ def test_observed_rate_matches_contraction_factor(problem):
 
 def test_rates_low_block_is_shared_and_factors_consistent(problem):
     mdp, basis, pi = problem
-    r = td_rates(mdp, pi, basis, 0.3, step_size=5.0)
+    r = td_rates(mdp, pi, basis, step_size=5.0)
     lam = r.real + 1j * r.imag
     low_c = lam[(r.target == "classic") & (r.block == "low")].to_numpy()
     low_b = lam[(r.target == "bandlimited") & (r.block == "low")].to_numpy()
@@ -101,7 +101,7 @@ def test_diverges_when_eigenvalues_forbid_it(problem):
     """A filter with DC gain 1.5 > 1/discount puts eigenvalues of M in Re < 0."""
     mdp, basis, pi = problem
     H = fs.Target("filtered", 1.5 * np.eye(8), label="gain1.5")
-    r = td_rates(mdp, pi, basis, 0.3, targets=["classic", H])
+    r = td_rates(mdp, pi, basis, targets=["classic", H])
     full = r[(r.target == "gain1.5") & (r.block == "full")]
     assert full.real.min() < 0  # no step size can make |1 - eta lambda| < 1
     assert not full.stable.iloc[0]
@@ -120,11 +120,11 @@ def test_diverges_when_eigenvalues_forbid_it(problem):
 
 def test_diverges_when_step_too_large(problem):
     mdp, basis, pi = problem
-    r = td_rates(mdp, pi, basis, 0.3, targets=["classic"])
+    r = td_rates(mdp, pi, basis, targets=["classic"])
     full = r[r.block == "full"]
     lam = (full.real + 1j * full.imag).to_numpy()
     eta = 1.2 * (2 * lam.real / np.abs(lam) ** 2).min()  # beyond the stability limit
-    assert not _summary(td_rates(mdp, pi, basis, 0.3, ["classic"], step_size=eta)).loc[
+    assert not _summary(td_rates(mdp, pi, basis, ["classic"], step_size=eta)).loc[
         ("classic", "full"), "stable"]
     df = mean_path_td(mdp, pi, basis, 0.3, targets=["classic"], step_size=eta, n_iter=20000,
                       record_every=1000)
@@ -139,10 +139,10 @@ def test_default_step_size_is_classic_stable(seed):
     pi = fs.boltzmann_policy(np.random.default_rng(seed).standard_normal((10, 8)), 0.7)
     for method in ("eigen", "bound"):
         eta = td_step_size(mdp, pi, basis, method=method)
-        s = _summary(td_rates(mdp, pi, basis, 0.1, ["classic"], step_size=eta))
+        s = _summary(td_rates(mdp, pi, basis, ["classic"], step_size=eta))
         assert s.loc[("classic", "full"), "stable"], method
     # the Gershgorin bound really bounds the spectrum: eta_bound <= 1 / max|lambda|
-    lam = td_rates(mdp, pi, basis, 0.1, ["classic"]).query("block == 'full'").modulus
+    lam = td_rates(mdp, pi, basis, ["classic"]).query("block == 'full'").modulus
     assert td_step_size(mdp, pi, basis, method="bound") <= 1 / lam.max() * (1 + 1e-12)
 
 

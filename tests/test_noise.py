@@ -58,11 +58,11 @@ def test_bad_length_raises(problem, length):
     with pytest.raises(ValueError, match="length"):
         ou_covariance(8, length)
     with pytest.raises(ValueError, match="length"):
-        noise_gain(mdp, pi, basis, 0.5, length=length)
+        noise_gain(mdp, pi, basis, length=length)
     with pytest.raises(ValueError, match="length"):
-        noise_sweep(mdp, pi, basis, 0.5, lengths=[0.1, length])
+        noise_sweep(mdp, pi, basis, lengths=[0.1, length])
     with pytest.raises(ValueError, match="length"):
-        noise_monte_carlo(mdp, pi, basis, 0.5, length=length, n_samples=10)
+        noise_monte_carlo(mdp, pi, basis, length=length, n_samples=10)
 
 
 @pytest.mark.parametrize("white", [-0.1, float("inf")])
@@ -71,7 +71,7 @@ def test_bad_white_raises(problem, white):
     with pytest.raises(ValueError, match="white"):
         ou_covariance(8, 0.2, white=white)
     with pytest.raises(ValueError, match="white"):
-        noise_gain(mdp, pi, basis, 0.5, white=white)
+        noise_gain(mdp, pi, basis, white=white)
     with pytest.raises(ValueError, match="white"):
         noise_temperature_sweep(mdp, basis, [1.0], white=white)
 
@@ -80,15 +80,15 @@ def test_bad_covariance_raises(problem):
     mdp, basis, pi = problem
     A = mdp.n_actions
     with pytest.raises(ValueError, match="covariance"):
-        noise_gain(mdp, pi, basis, 0.5, covariance=np.eye(A + 1))
+        noise_gain(mdp, pi, basis, covariance=np.eye(A + 1))
     asym = np.eye(A)
     asym[0, 1] = 0.5
     with pytest.raises(ValueError, match="covariance"):
-        noise_gain(mdp, pi, basis, 0.5, covariance=asym)
+        noise_gain(mdp, pi, basis, covariance=asym)
     with pytest.raises(ValueError, match="covariance"):
-        noise_gain(mdp, pi, basis, 0.5, covariance=-np.eye(A))
+        noise_gain(mdp, pi, basis, covariance=-np.eye(A))
     with pytest.raises(ValueError, match="method"):
-        noise_gain(mdp, pi, basis, 0.5, method="hutchinson")
+        noise_gain(mdp, pi, basis, method="hutchinson")
 
 
 # ---------------------------------------------------------------- the map
@@ -97,7 +97,7 @@ def test_linear_map_is_the_fixed_point_response(problem):
     mdp, basis, pi = problem
     eps = np.random.default_rng(0).standard_normal((3, mdp.n_states, mdp.n_actions))
     for target in TARGETS:
-        nm = _noise_map(mdp, pi, basis, 0.4, target, None)
+        nm = _noise_map(mdp, pi, basis, target, None)
         d = nm.apply(eps)
         base = fs.solve_fixed_point(mdp, pi, basis, 0.4, target)
         for i in range(3):
@@ -115,8 +115,8 @@ def test_structured_equals_dense(problem, target, density):
     if density == "behaviour":  # off-policy: a broader behaviour policy's density
         dens = fs.behaviour_density(mdp, fs.mix_policy(pi, 0.5))
     for kw in (dict(length=0.2), dict(length=1.5, white=0.3)):
-        g = noise_gain(mdp, pi, basis, 0.5, target, density=dens, **kw)
-        d = noise_gain(mdp, pi, basis, 0.5, target, density=dens, method="dense", **kw)
+        g = noise_gain(mdp, pi, basis, target, density=dens, **kw)
+        d = noise_gain(mdp, pi, basis, target, density=dens, method="dense", **kw)
         np.testing.assert_allclose(_vals(g), _vals(d), rtol=1e-10, atol=0)
         assert g.method == "structured" and d.method == "dense"
 
@@ -126,43 +126,67 @@ def test_structured_on_sparse_mdp_equals_dense():
     basis = fs.FourierBasis(8, 1, 3)
     pi = fs.boltzmann_policy(np.random.default_rng(5).standard_normal((30, 8)), 1.0)
     for target in ("classic", "bandlimited"):
-        g = noise_gain(mdp, pi, basis, 0.5, target, length=0.3)
-        d = noise_gain(mdp.to_dense(), pi, basis, 0.5, target, length=0.3, method="dense")
+        g = noise_gain(mdp, pi, basis, target, length=0.3)
+        d = noise_gain(mdp.to_dense(), pi, basis, target, length=0.3, method="dense")
         np.testing.assert_allclose(_vals(g), _vals(d), rtol=1e-10, atol=0)
 
 
 def test_per_state_covariance_and_linearity(problem):
     mdp, basis, pi = problem
     S, A = mdp.n_states, mdp.n_actions
-    zero = noise_gain(mdp, pi, basis, 0.5, covariance=np.zeros((A, A)))
+    zero = noise_gain(mdp, pi, basis, covariance=np.zeros((A, A)))
     assert _vals(zero).tolist() == [0.0, 0.0, 0.0, 0.0]
     C1 = ou_covariance(A, 0.1)
     C2 = ou_covariance(A, 0.8, white=0.2)
-    g1 = _vals(noise_gain(mdp, pi, basis, 0.5, covariance=C1))
-    g2 = _vals(noise_gain(mdp, pi, basis, 0.5, covariance=C2))
-    g12 = _vals(noise_gain(mdp, pi, basis, 0.5, covariance=2 * C1 + 3 * C2))
+    g1 = _vals(noise_gain(mdp, pi, basis, covariance=C1))
+    g2 = _vals(noise_gain(mdp, pi, basis, covariance=C2))
+    g12 = _vals(noise_gain(mdp, pi, basis, covariance=2 * C1 + 3 * C2))
     np.testing.assert_allclose(g12, 2 * g1 + 3 * g2, rtol=1e-12)
-    np.testing.assert_allclose(_vals(noise_gain(mdp, pi, basis, 0.5, length=0.1)), g1,
+    np.testing.assert_allclose(_vals(noise_gain(mdp, pi, basis, length=0.1)), g1,
                                rtol=1e-12)
     # per-state covariances: noise only in state 3 plus the dense route agrees
     scale = np.zeros(S)
     scale[3] = 1.0
     Cs = scale[:, None, None] * C1[None]
-    gs = noise_gain(mdp, pi, basis, 0.5, covariance=Cs)
-    ds = noise_gain(mdp, pi, basis, 0.5, covariance=Cs, method="dense")
+    gs = noise_gain(mdp, pi, basis, covariance=Cs)
+    ds = noise_gain(mdp, pi, basis, covariance=Cs, method="dense")
     np.testing.assert_allclose(_vals(gs), _vals(ds), rtol=1e-10)
     # independent states: the gains add over states
-    total = sum(_vals(noise_gain(mdp, pi, basis, 0.5,
+    total = sum(_vals(noise_gain(mdp, pi, basis,
                                  covariance=np.eye(S)[s][:, None, None] * C1[None]))
                 for s in range(S))
     np.testing.assert_allclose(total, g1, rtol=1e-10)
 
 
-def test_gains_do_not_depend_on_temperature(problem):
+@pytest.mark.parametrize("temperature", [0.0, 3.0])
+def test_gain_is_the_fixed_points_response_at_any_temperature(problem, temperature):
+    """Why noise_gain takes no temperature: one reward perturbation moves the fixed point
+    by the same amount at every temperature, and that move is the gain of the rank-one
+    covariance that carries it (one state, one direction along the actions)."""
     mdp, basis, pi = problem
-    a = noise_gain(mdp, pi, basis, 0.0, "bandlimited")
-    b = noise_gain(mdp, pi, basis, 3.0, "bandlimited")
-    np.testing.assert_allclose(_vals(a), _vals(b), rtol=1e-12)
+    S, A, L = mdp.n_states, mdp.n_actions, basis.n_low
+    e, s0 = np.random.default_rng(7).standard_normal(A), 2
+    cov = np.zeros((S, A, A))
+    cov[s0] = np.outer(e, e)
+    eps = np.zeros((S, A))
+    eps[s0] = e
+    bumped = fs.TabularMDP(mdp.transitions, mdp.rewards + eps, mdp.discount, mdp.initial,
+                           mdp.grid)
+    move = (fs.solve_fixed_point(bumped, pi, basis, temperature, "bandlimited").omega
+            - fs.solve_fixed_point(mdp, pi, basis, temperature, "bandlimited").omega)
+    g = noise_gain(mdp, pi, basis, "bandlimited", covariance=cov)
+    assert g.omega_low == pytest.approx((move[:, :L] ** 2).sum(), rel=1e-9)
+    assert g.omega_high == pytest.approx((move[:, L:] ** 2).sum(), rel=1e-9)
+    dv = (pi * (move @ basis.matrix.T)).sum(axis=1)
+    d = fs.stationary_density(mdp, pi).sum(axis=1)
+    assert g.value == pytest.approx((d * dv**2).sum(), rel=1e-9)
+
+
+def test_a_number_where_the_target_goes_is_named():
+    """The removed temperature argument, passed by position, gets a clear error."""
+    mdp, basis = fs.garnet(4, 6, 2, rng=0), fs.FourierBasis(6, 1, 2)
+    with pytest.raises(TypeError, match="target must be .* got the number 0.5"):
+        noise_gain(mdp, fs.uniform_policy(4, 6), basis, 0.5)
 
 
 # ---------------------------------------------------------- ground truth
@@ -174,7 +198,7 @@ def test_complete_basis_on_policy_equals_exact_soft_q_perturbation(problem):
     basis = fs.FourierBasis(A, 2, A // 2)
     assert basis.is_complete
     C = ou_covariance(A, 0.25, white=0.1)
-    g = noise_gain(mdp, pi, basis, 0.5, "classic", length=0.25, white=0.1)
+    g = noise_gain(mdp, pi, basis, "classic", length=0.25, white=0.1)
     P = mdp.transitions.reshape(S * A, S)
     P_pi = (P[:, :, None] * pi[None, :, :]).reshape(S * A, S * A)
     T = np.linalg.inv(np.eye(S * A) - mdp.discount * P_pi)
@@ -194,8 +218,8 @@ def test_uniform_policy_targets_share_gains():
     mdp = fs.garnet(6, 8, rng=3)
     basis = fs.FourierBasis(8, 1, 3)
     pi = fs.uniform_policy(6, 8)
-    c = noise_gain(mdp, pi, basis, 0.5, "classic", length=0.3)
-    b = noise_gain(mdp, pi, basis, 0.5, "bandlimited", length=0.3)
+    c = noise_gain(mdp, pi, basis, "classic", length=0.3)
+    b = noise_gain(mdp, pi, basis, "bandlimited", length=0.3)
     np.testing.assert_allclose(_vals(c), _vals(b), rtol=1e-9)
 
 
@@ -203,8 +227,8 @@ def test_uniform_policy_targets_share_gains():
 @pytest.mark.parametrize("target", TARGETS, ids=["classic", "bandlimited", "filtered"])
 def test_monte_carlo_agrees_within_four_standard_errors(problem, target):
     mdp, basis, pi = problem
-    g = noise_gain(mdp, pi, basis, 0.5, target, length=0.3, white=0.2)
-    mc = noise_monte_carlo(mdp, pi, basis, 0.5, target, length=0.3, white=0.2,
+    g = noise_gain(mdp, pi, basis, target, length=0.3, white=0.2)
+    mc = noise_monte_carlo(mdp, pi, basis, target, length=0.3, white=0.2,
                            n_samples=4000, rng=7)
     z = mc.zscores(g)
     assert max(abs(v) for v in z.values()) < 4, z
@@ -216,11 +240,11 @@ def test_monte_carlo_per_state_covariance_and_reproducible(problem):
     mdp, basis, pi = problem
     S, A = mdp.n_states, mdp.n_actions
     Cs = np.linspace(0.5, 2.0, S)[:, None, None] * ou_covariance(A, 0.5)[None]
-    g = noise_gain(mdp, pi, basis, 0.5, "bandlimited", covariance=Cs)
-    mc = noise_monte_carlo(mdp, pi, basis, 0.5, "bandlimited", covariance=Cs,
+    g = noise_gain(mdp, pi, basis, "bandlimited", covariance=Cs)
+    mc = noise_monte_carlo(mdp, pi, basis, "bandlimited", covariance=Cs,
                            n_samples=3000, rng=1, batch=700)
     assert max(abs(v) for v in mc.zscores(g).values()) < 4
-    again = noise_monte_carlo(mdp, pi, basis, 0.5, "bandlimited", covariance=Cs,
+    again = noise_monte_carlo(mdp, pi, basis, "bandlimited", covariance=Cs,
                               n_samples=3000, rng=1, batch=700)
     assert again == mc
 
@@ -229,12 +253,12 @@ def test_monte_carlo_per_state_covariance_and_reproducible(problem):
 def test_noise_sweep_matches_noise_gain(problem):
     mdp, basis, pi = problem
     lengths = [0.05, 0.3, 2.0]
-    df = noise_sweep(mdp, pi, basis, 0.5, targets=TARGETS[:2], lengths=lengths, white=0.1)
+    df = noise_sweep(mdp, pi, basis, targets=TARGETS[:2], lengths=lengths, white=0.1)
     assert list(df.columns) == ["length", "target", "white", "gain_low", "gain_high",
                                 "gain_q", "gain_value"]
     assert len(df) == 6
     for row in df.itertuples():
-        g = noise_gain(mdp, pi, basis, 0.5, row.target, length=row.length, white=0.1)
+        g = noise_gain(mdp, pi, basis, row.target, length=row.length, white=0.1)
         np.testing.assert_allclose([row.gain_low, row.gain_high, row.gain_q, row.gain_value],
                                    _vals(g), rtol=1e-12)
 
@@ -249,7 +273,7 @@ def test_noise_temperature_sweep(problem):
     assert df[df.singular].gain_low.isna().all()
     for row in df[~df.singular].itertuples():
         pi = fs.soft_value_iteration(mdp, row.temperature).policy
-        g = noise_gain(mdp, pi, basis, row.temperature, row.target, length=0.3)
+        g = noise_gain(mdp, pi, basis, row.target, length=0.3)
         np.testing.assert_allclose([row.gain_low, row.gain_high, row.gain_q, row.gain_value],
                                    _vals(g), rtol=1e-12)
     assert df.entropy.is_monotonic_increasing
@@ -259,8 +283,8 @@ def test_result_reprs_are_one_line():
     from conftest import assert_one_line_repr, random_mdp
 
     mdp, basis, pi = random_mdp(5, 8), fs.FourierBasis(8, 1, 3), fs.uniform_policy(5, 8)
-    g = noise_gain(mdp, pi, basis, 0.5, "bandlimited")
+    g = noise_gain(mdp, pi, basis, "bandlimited")
     assert_one_line_repr(g, "target='bandlimited'", "omega_low=", "omega_high=", "q=",
                          "value=", "length=0.2", "method='structured'")
-    mc = noise_monte_carlo(mdp, pi, basis, 0.5, n_samples=20, rng=0)
+    mc = noise_monte_carlo(mdp, pi, basis, n_samples=20, rng=0)
     assert_one_line_repr(mc, "target='classic'", "n_samples=20", "omega_low=", "+-")

@@ -268,7 +268,7 @@ def mean_path_td(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempe
 
 
 # ------------------------------------------------------------------------- rates
-def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperature: float,
+def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
              targets=("classic", "bandlimited"), density=None, *,
              step_size=None) -> pd.DataFrame:
     """Eigenvalues of ``M(G)`` that set the mean-path TD rates, per target and band.
@@ -286,9 +286,9 @@ def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperatu
 
     Parameters
     ----------
-    mdp, policy, basis, temperature, targets, density
-        As in :func:`mean_path_td` (``temperature`` does not enter ``M``; it is validated
-        for symmetry with the other analyses).
+    mdp, policy, basis, targets, density
+        As in :func:`mean_path_td`. (There is no temperature argument: the temperature
+        enters only ``r_soft``, not ``M``.)
     step_size : float, optional
         The common ``eta``; default :func:`td_step_size`.
 
@@ -306,7 +306,7 @@ def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperatu
     --------
     >>> from fourier_sac import garnet, FourierBasis, uniform_policy
     >>> mdp, basis = garnet(6, 8, rng=0), FourierBasis(8, 1, 2)
-    >>> r = td_rates(mdp, uniform_policy(6, 8), basis, 0.5)
+    >>> r = td_rates(mdp, uniform_policy(6, 8), basis)
     >>> summary = r.groupby(["target", "block"]).first()
     >>> bool(summary.loc[("classic", "full"), "stable"])
     True
@@ -314,13 +314,12 @@ def td_rates(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperatu
     True
     """
     check_mdp(mdp)
-    temperature = check_temperature(temperature)
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
     eta = _resolve_step(step_size, mdp, pi, basis, density)
     frames = []
     for tgt in tgts:
-        blk = projected_blocks(mdp, pi, basis, temperature, tgt, density)
+        blk = projected_blocks(mdp, pi, basis, 0.0, tgt, density)  # M has no temperature
         mats = {"full": blk.M}
         if basis.n_low:
             mats["low"] = blk.block("M", "LL")

@@ -411,16 +411,18 @@ def _dense_gains(mdp, policy, basis: FourierBasis, target, density, cov) -> np.n
                      float(nbar @ np.diag(Cq)), float(d @ np.diag(Cv))])
 
 
-def _noise_map(mdp, policy, basis, temperature, target, density) -> _NoiseMap:
+def _noise_map(mdp, policy, basis, target, density) -> _NoiseMap:
     # solve_fixed_point validates everything and raises SingularSystemError when the
-    # target has no unique fixed point, in which case no gain exists either.
-    fp = solve_fixed_point(mdp, policy, basis, temperature, target, density)
+    # target has no unique fixed point, in which case no gain exists either. The map
+    # eps -> Delta omega does not involve the temperature (it only shifts the reward by
+    # the entropy term), so the system is built at temperature 0.
+    fp = solve_fixed_point(mdp, policy, basis, 0.0, target, density)
     return _NoiseMap(fp.system)
 
 
 # ----------------------------------------------------------------- public API
-def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperature: float,
-               target="classic", length: float = 0.2, density=None, *, white: float = 0.0,
+def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target="classic",
+               length: float = 0.2, density=None, *, white: float = 0.0,
                covariance=None, method: str = "structured") -> NoiseGain:
     """Exact expected squared errors of the fixed point under action-correlated reward noise.
 
@@ -433,10 +435,9 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
     mdp : TabularMDP
     policy : (S, A) ndarray
     basis : FourierBasis
-    temperature : float, >= 0
-        Validated; the gains do not depend on it (the entropy term does not involve ``r``),
-        only on the policy.
     target : "classic", "bandlimited", filter array or Target
+        (There is no temperature argument: the gains do not depend on it, since the
+        entropy term does not involve ``r``; they depend on the policy only.)
     length : float, > 0
         OU correlation length along the action axis (``mdp.grid`` geometry).
     density : None, a name of :data:`~fourier_sac.densities.DENSITY_NAMES` or (S, A) ndarray
@@ -468,8 +469,8 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
     --------
     >>> from fourier_sac import garnet, FourierBasis, uniform_policy
     >>> mdp, basis = garnet(5, 8, rng=0), FourierBasis(8, 1, 3)
-    >>> g = noise_gain(mdp, uniform_policy(5, 8), basis, 0.5, length=0.2)
-    >>> d = noise_gain(mdp, uniform_policy(5, 8), basis, 0.5, length=0.2, method="dense")
+    >>> g = noise_gain(mdp, uniform_policy(5, 8), basis, length=0.2)
+    >>> d = noise_gain(mdp, uniform_policy(5, 8), basis, length=0.2, method="dense")
     >>> bool(np.allclose(list(g.as_dict().values()), list(d.as_dict().values())))
     True
     >>> g.omega_low > 0
@@ -482,8 +483,7 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
         white = _check_white(white)
     else:
         length, white = float("nan"), 0.0
-    temperature = check_temperature(temperature)
-    nm = _noise_map(mdp, policy, basis, temperature, target, density)
+    nm = _noise_map(mdp, policy, basis, target, density)
     cov = _noise_covariance(mdp, length, white, covariance)
     if method == "structured":
         g = nm.gains(cov)
@@ -493,7 +493,7 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempera
 
 
 def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
-                      temperature: float, target="classic", length: float = 0.2,
+                      target="classic", length: float = 0.2,
                       density=None, *, white: float = 0.0, covariance=None,
                       n_samples: int = 1000, rng=None,
                       batch: int = 256) -> NoiseMonteCarlo:
@@ -506,7 +506,7 @@ def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
 
     Parameters
     ----------
-    mdp, policy, basis, temperature, target, length, density, white, covariance
+    mdp, policy, basis, target, length, density, white, covariance
         As in :func:`noise_gain`.
     n_samples : int, >= 2
     rng : int, numpy.random.Generator or None
@@ -522,8 +522,8 @@ def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     >>> from fourier_sac import garnet, FourierBasis, uniform_policy
     >>> mdp, basis = garnet(5, 8, rng=0), FourierBasis(8, 1, 3)
     >>> pi = uniform_policy(5, 8)
-    >>> mc = noise_monte_carlo(mdp, pi, basis, 0.5, n_samples=2000, rng=0)
-    >>> z = mc.zscores(noise_gain(mdp, pi, basis, 0.5))
+    >>> mc = noise_monte_carlo(mdp, pi, basis, n_samples=2000, rng=0)
+    >>> z = mc.zscores(noise_gain(mdp, pi, basis))
     >>> bool(max(abs(v) for v in z.values()) < 4)
     True
     """
@@ -532,9 +532,8 @@ def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     if covariance is None:
         length = _check_length(length)
         white = _check_white(white)
-    temperature = check_temperature(temperature)
     rng = as_rng(rng)
-    nm = _noise_map(mdp, policy, basis, temperature, target, density)
+    nm = _noise_map(mdp, policy, basis, target, density)
     cov = _noise_covariance(mdp, length, white, covariance)
     # A symmetric square root is well defined for semi-definite blocks (Cholesky is not).
     lam, U = np.linalg.eigh(cov)
@@ -561,7 +560,7 @@ def _check_lengths(lengths) -> list[float]:
     return [_check_length(float(v)) for v in vals]
 
 
-def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperature: float,
+def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                 targets=("classic", "bandlimited"), lengths=(0.05, 0.1, 0.2, 0.5, 1.0),
                 density=None, *, white: float = 0.0) -> pd.DataFrame:
     """Noise gains over OU correlation lengths, for each target.
@@ -571,7 +570,7 @@ def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temper
 
     Parameters
     ----------
-    mdp, policy, basis, temperature, density, white
+    mdp, policy, basis, density, white
         As in :func:`noise_gain`.
     targets : sequence of target specs
     lengths : sequence of float, each > 0
@@ -586,15 +585,14 @@ def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temper
     --------
     >>> from fourier_sac import garnet, FourierBasis, uniform_policy
     >>> mdp, basis = garnet(5, 8, rng=0), FourierBasis(8, 1, 3)
-    >>> df = noise_sweep(mdp, uniform_policy(5, 8), basis, 0.5, lengths=[0.1, 1.0])
+    >>> df = noise_sweep(mdp, uniform_policy(5, 8), basis, lengths=[0.1, 1.0])
     >>> df[["length", "target"]].values.tolist()
     [[0.1, 'classic'], [0.1, 'bandlimited'], [1.0, 'classic'], [1.0, 'bandlimited']]
     """
     lens = _check_lengths(lengths)
     white = _check_white(white)
-    temperature = check_temperature(temperature)
     tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
-    maps = [_noise_map(mdp, policy, basis, temperature, t, density) for t in tgts]
+    maps = [_noise_map(mdp, policy, basis, t, density) for t in tgts]
     rows = []
     for length in lens:
         cov = ou_covariance(mdp.n_actions, length, grid=mdp.grid, white=white)
@@ -651,7 +649,7 @@ def noise_temperature_sweep(mdp: TabularMDP, basis: FourierBasis, temperatures,
         ent = float(normalized_entropy(pi).mean())
         for tgt in tgts:
             try:
-                g = _noise_map(mdp, pi, basis, T, tgt, density).gains(cov)
+                g = _noise_map(mdp, pi, basis, tgt, density).gains(cov)
                 singular = False
             except SingularSystemError:
                 g, singular = np.full(4, np.nan), True
