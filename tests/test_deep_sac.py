@@ -72,6 +72,49 @@ def test_update_polyak_averages_the_target_and_tunes_temperature():
     assert fixed.alpha == 0.3
 
 
+def test_temperature_is_torch_adam_on_log_alpha(tmp_path):
+    """The temperature step is torch.optim.Adam on log_alpha (as CleanRL), the same update
+    as the scalar Adam it replaced, and its state survives a weights_only checkpoint."""
+    cfg = SACConfig(hidden=8, seed=0, alpha=0.2, alpha_lr=3e-3)
+    agent = SACAgent(3, 1, cfg)
+    assert isinstance(agent.alpha_opt, torch.optim.Adam)
+    assert agent.alpha_opt.param_groups[0]["params"] == [agent.log_alpha]
+    gen = torch.Generator().manual_seed(1)
+
+    def batch():
+        return (torch.randn(16, 3, generator=gen), torch.rand(16, 1, generator=gen) * 2 - 1,
+                torch.randn(16, generator=gen), torch.randn(16, 3, generator=gen),
+                torch.zeros(16))
+
+    # the loss -alpha * (mean log pi + target entropy) is its own gradient in log alpha
+    m = v = 0.0
+    ref = math.log(0.2)
+    for t in range(1, 6):
+        g = float(agent.update(batch())["alpha_loss"])
+        m = 0.9 * m + 0.1 * g
+        v = 0.999 * v + 0.001 * g * g
+        ref -= 3e-3 * (m / (1 - 0.9**t)) / (math.sqrt(v / (1 - 0.999**t)) + 1e-8)
+    assert agent.alpha == pytest.approx(math.exp(ref), rel=1e-12)
+    torch.save(agent.state_dict(), tmp_path / "agent.pt")
+    state = torch.load(tmp_path / "agent.pt", weights_only=True)
+    again = SACAgent(3, 1, cfg)
+    again.load_state_dict(state)
+    assert again.alpha == agent.alpha
+    b = batch()
+    agent.update(b)
+    again.update(b)
+    assert again.alpha == agent.alpha
+    # a checkpoint of the former hand-written Adam (moments m, v and step count t)
+    old = dict(state, log_alpha=torch.tensor(ref, dtype=torch.float64),
+               alpha_adam=torch.tensor([m, v, 5.0], dtype=torch.float64))
+    del old["alpha_opt"]
+    legacy = SACAgent(3, 1, cfg)
+    legacy.load_state_dict(old)
+    assert legacy.alpha == pytest.approx(math.exp(ref), rel=1e-15)
+    moments = legacy.alpha_opt.state[legacy.log_alpha]
+    assert float(moments["exp_avg"]) == m and float(moments["step"]) == 5
+
+
 def test_replay_buffer_round_trips_through_npz(tmp_path):
     buf = ReplayBuffer(10, 2, 1, rng=0)
     for t in range(13):

@@ -234,11 +234,12 @@ class SACAgent:
         self.actor_opt = _adam(self.actor.parameters(), config.policy_lr)
         self.critic_opt = _adam(self.critic.parameters(), config.q_lr)
         self.target_entropy = -float(act_dim)
-        self.log_alpha = math.log(config.alpha) if config.alpha > 0 else -math.inf
+        # the log-temperature and its optimiser, as CleanRL's sac_continuous_action.py;
+        # ``alpha`` is its value as a float, refreshed after every temperature step
+        init = math.log(config.alpha) if config.alpha > 0 else -math.inf
+        self.log_alpha = torch.full((1,), init, dtype=torch.float64, requires_grad=True)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr)
         self.alpha = float(config.alpha)
-        # Adam on the scalar log-temperature, written out in floats: torch.optim's
-        # per-call overhead would be a tenth of a small network's whole update.
-        self._alpha_adam = [0.0, 0.0, 0]  # first moment, second moment, step count
         unit, weights = filter_taps(config.filter_taps, act_dim)
         self.unit = torch.as_tensor(unit, dtype=torch.float32)
         self.taps_weights = torch.as_tensor(weights, dtype=torch.float32)
@@ -306,28 +307,20 @@ class SACAgent:
         out = {"qf_loss": qf_loss.detach() / 2, "qf_mean": q.detach().mean(),
                "actor_loss": actor_loss.detach()}
         if cfg.autotune:
-            # loss(log a) = -exp(log a) * mean(log pi + target entropy): CleanRL's
-            # temperature loss, whose gradient in log a is the loss itself.
-            grad = -self.alpha * (float(logp.detach().mean()) + self.target_entropy)
-            self._adam_alpha_step(grad)
-            out["alpha_loss"] = torch.tensor(grad)
+            # CleanRL's temperature loss -exp(log a) * mean(log pi + target entropy)
+            alpha_loss = -self.log_alpha.exp() * (logp.detach().double().mean()
+                                                  + self.target_entropy)
+            self.alpha_opt.zero_grad(set_to_none=True)
+            alpha_loss.backward()
+            self.alpha_opt.step()
+            self.alpha = float(self.log_alpha.detach().exp())
+            out["alpha_loss"] = alpha_loss.detach()[0]
         else:
             out["alpha_loss"] = torch.zeros(())
 
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._params, cfg.tau)
         return out
-
-    def _adam_alpha_step(self, grad: float, beta1: float = 0.9, beta2: float = 0.999,
-                         eps: float = 1e-8) -> None:
-        m, v, t = self._alpha_adam
-        t += 1
-        m = beta1 * m + (1 - beta1) * grad
-        v = beta2 * v + (1 - beta2) * grad * grad
-        step = self.config.alpha_lr * (m / (1 - beta1**t)) / (math.sqrt(v / (1 - beta2**t)) + eps)
-        self.log_alpha -= step
-        self.alpha = math.exp(self.log_alpha)
-        self._alpha_adam = [m, v, t]
 
     # ----------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
@@ -338,8 +331,8 @@ class SACAgent:
             "critic_target": self.critic_target.state_dict(),
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
-            "log_alpha": torch.tensor(self.log_alpha, dtype=torch.float64),
-            "alpha_adam": torch.tensor(self._alpha_adam, dtype=torch.float64),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "alpha_opt": self.alpha_opt.state_dict(),
             "generator": self.generator.get_state(),
         }
 
@@ -349,8 +342,20 @@ class SACAgent:
         self.critic_target.load_state_dict(state["critic_target"])
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
-        self.log_alpha = float(state["log_alpha"])
-        m, v, t = state["alpha_adam"].tolist()
-        self._alpha_adam = [m, v, int(t)]
-        self.alpha = math.exp(self.log_alpha) if self.config.autotune else self.config.alpha
+        with torch.no_grad():
+            self.log_alpha.copy_(torch.as_tensor(state["log_alpha"], dtype=torch.float64)
+                                 .reshape(1))
+        if "alpha_opt" in state:
+            self.alpha_opt.load_state_dict(state["alpha_opt"])
+        elif "alpha_adam" in state:
+            # a checkpoint of the former hand-written Adam: its moments are torch's
+            m, v, t = state["alpha_adam"].tolist()
+            if t > 0:
+                opt = self.alpha_opt.state_dict()
+                opt["state"] = {0: {"step": torch.tensor(float(t)),
+                                    "exp_avg": torch.tensor([m], dtype=torch.float64),
+                                    "exp_avg_sq": torch.tensor([v], dtype=torch.float64)}}
+                self.alpha_opt.load_state_dict(opt)
+        self.alpha = (float(self.log_alpha.detach().exp()) if self.config.autotune
+                      else self.config.alpha)
         self.generator.set_state(state["generator"])
