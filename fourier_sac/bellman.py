@@ -1,7 +1,8 @@
 """Exact tabular soft-Bellman quantities: the ground truth of every projected solver.
 
-Convention (theory notes): ``T q = r + discount * P_pi (q - Omega)`` with
-``Omega(s, a) = temperature * log pi(a|s) <= 0``, so that
+Convention (paper_appendix.md, section 2, "The entropy term's sign"):
+``T q = r + discount * P_pi (q - Omega)`` with ``Omega(s, a) = temperature * log pi(a|s) <= 0``,
+so that
 ``(P_pi Omega)(s, a) = -temperature * E_{s'}[H(pi(.|s'))]``. The entropy is always
 computed with ``0 log 0 = 0``, never from ``log pi``.
 """

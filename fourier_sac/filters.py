@@ -3,7 +3,7 @@
 A filter is a linear map ``H`` along the action axis, an ``(A, A)`` array (or
 ``(S, A, A)``, one per state) acting on a critic ``q`` of shape ``(A,)`` as
 ``(H q)[a] = sum_b H[a, b] q[b]``. It is applied to the *target* critic: the filtered
-target map of the notes is ``G = (I_S kron H) Phi``.
+target map of paper_appendix.md (section 3) is ``G = (I_S kron H) Phi``.
 
 The paper's filter (section "A filter that adapts to temperature values", eqs.
 finitefilter and deltas) samples the critic at ``2K + 1`` shifted actions,

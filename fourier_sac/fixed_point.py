@@ -7,7 +7,8 @@ For a target map ``G`` (see :mod:`fourier_sac.targets`) the projected fixed poin
 with ``M(G) = Phi^T N (Phi - discount P_pi G)`` and ``r_soft = Phi^T N (r - discount P_pi Omega)``.
 ``V = Phi^T N Phi`` is block diagonal (one ``K x K`` block ``V_s`` per state) and the target
 enters only through the next-state value ``v(s') = m_{s'} . omega_{s'}``, so eliminating
-``omega`` leaves the ``S x S`` system (theory notes, "Structure that makes it fast")::
+``omega`` leaves the ``S x S`` system (paper_appendix.md, section 4, "The ``S x S``
+formulation")::
 
     w_s = n_s * (phi V_s^{-1} m_s)             K[s, s'] = sum_a w_s[a] p(s'|s, a)
     (I - discount K) v = b,   b_s = w_s . rs_s,   rs = r - discount P_pi Omega

@@ -133,7 +133,8 @@ def test_periodic_filter_is_symmetric_circulant(A, K, std):
     np.testing.assert_array_equal(H, H[0][(a[None, :] - a[:, None]) % A])
     # Shifts +-delta_k split into mirrored interpolation weights, up to rounding.
     np.testing.assert_allclose(H, H.T, rtol=0, atol=EPS)
-    # Hence a per-mode taper on the real DFT basis even off the grid (notes, item 6).
+    # Hence a per-mode taper on the real DFT basis even off the grid (paper_appendix.md,
+    # section 8, "The filter").
     b = complete_dft(A)
     R = response_matrix(H, b)
     np.testing.assert_allclose(R, np.diag(np.diag(R)), rtol=0, atol=EPS)

@@ -214,7 +214,7 @@ def test_complete_basis_on_policy_equals_exact_soft_q_perturbation(problem):
 
 def test_uniform_policy_targets_share_gains():
     """At the uniform policy, on-policy, classic and band-limited fixed points coincide for
-    every reward (theory notes, result 2), hence so do their noise gains."""
+    every reward (paper_appendix.md, section 5), hence so do their noise gains."""
     mdp = fs.garnet(6, 8, rng=3)
     basis = fs.FourierBasis(8, 1, 3)
     pi = fs.uniform_policy(6, 8)

@@ -193,7 +193,8 @@ def crosscheck(trainer, basis=None, *, temperature: float | None = None,
             critics[name] = fp.q
         except fs.SingularSystemError as exc:
             # A sharp on-policy density leaves too few grid points for the basis: the
-            # projected problem has no unique solution (theory notes, item 7).
+            # projected problem has no unique solution: V_s = phi^T diag(n_s) phi
+            # (paper_appendix.md, section 4) needs K grid actions with positive density.
             critics[name] = np.full_like(learned, np.nan)
             notes[name] = str(exc)
     exact = critics["exact_soft_q-continuous"]
