@@ -10,6 +10,7 @@ import html
 import importlib.util
 import inspect
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -54,16 +55,24 @@ def test_docs_build(tmp_path):
                    "torch", "gymnasium"):
         if importlib.util.find_spec(module) is None:
             pytest.skip(f"building the docs needs {module} (the docs extra)")
-    def listing():  # the notebooks and the docs sources (docs/api/ is generated)
-        return {d: sorted(p.name for p in d.iterdir() if p.name != "api")
-                for d in (ROOT / "notebooks", DOCS)}
+    def listing():  # every file under the docs sources and the notebooks, with its mtime
+        return {p: p.stat().st_mtime_ns for d in (ROOT / "notebooks", DOCS)
+                for p in d.rglob("*")}
 
     before = listing()
+    # the build generates API stubs beside its sources, so it runs on a copy of them (with
+    # the notebooks, figures and appendix they include) under tmp_path
+    src = tmp_path / "src"
+    skip = shutil.ignore_patterns("_build", "api", "jupyter_execute", ".ipynb_checkpoints")
+    shutil.copytree(DOCS, src / "docs", symlinks=True, ignore=skip)
+    for folder in ("notebooks", "figures"):
+        shutil.copytree(ROOT / folder, src / folder, ignore=skip)
+    shutil.copy(ROOT / "paper_appendix.md", src / "paper_appendix.md")
     out = tmp_path / "html"
     proc = subprocess.run(
         [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html",
-         "-d", str(tmp_path / "doctrees"), str(DOCS), str(out)],
-        capture_output=True, text=True, timeout=600)
+         "-d", str(tmp_path / "doctrees"), str(src / "docs"), str(out)],
+        capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout[-5000:] + proc.stderr[-5000:]
 
     # the API page of solve_fixed_point, with the function's signature
