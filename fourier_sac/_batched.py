@@ -46,11 +46,11 @@ def gram_blocks_t(n: np.ndarray, phi: np.ndarray) -> np.ndarray:
     One BLAS product ``(phi_a phi_a^T)_{a} ^T n^T`` over the ``K(K+1)/2`` distinct
     entries, so the ``(S, A, K)`` intermediate is never formed.
     """
-    K = phi.shape[1]
-    iu, ju = np.triu_indices(K)
+    n_features = phi.shape[1]
+    iu, ju = np.triu_indices(n_features)
     Z = phi[:, iu] * phi[:, ju]  # (A, K(K+1)/2)
     upper = Z.T @ n.T  # (K(K+1)/2, S)
-    V = np.empty((K, K, n.shape[0]))
+    V = np.empty((n_features, n_features, n.shape[0]))
     V[iu, ju] = upper
     V[ju, iu] = upper
     return V
@@ -67,16 +67,16 @@ def cholesky_t(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         The squared diagonal ``L_jj^2``; a non-positive pivot means the block is not
         numerically positive definite.
     """
-    K, _, S = V.shape
+    n_features, _, S = V.shape
     L = np.zeros_like(V)
-    piv = np.empty((K, S))
-    for j in range(K):
+    piv = np.empty((n_features, S))
+    for j in range(n_features):
         Lj = L[j, :j]  # (j, S)
         d = V[j, j] - np.einsum("ks,ks->s", Lj, Lj)
         piv[j] = d
         root = np.sqrt(np.where(d > 0, d, np.nan))
         L[j, j] = root
-        if j + 1 < K:
+        if j + 1 < n_features:
             L[j + 1 :, j] = (V[j + 1 :, j] - np.einsum("iks,ks->is", L[j + 1 :, :j], Lj)) / root
     return L, piv
 

@@ -25,7 +25,7 @@ __all__ = [
 ]
 
 # ------------------------------------------------------------- dense or not (counts)
-#: Sparse ``S x S`` systems (the projected system ``I - discount K``, the stationary
+#: Sparse ``S x S`` systems (the projected system ``I - discount P_G``, the stationary
 #: system) up to this size are solved densely: a dense LU with a LAPACK condition
 #: estimate takes about 6 ms and 2 MB at 500 and gives a condition number, which a
 #: Krylov solve (with its true-residual checks and fallbacks) does not. Dense input is
@@ -38,8 +38,8 @@ DENSE_SOLVE_MAX = 500
 #: (``onenormest``, ``svds``) that never form the matrix.
 DENSE_SPECTRAL_MAX = 600
 
-#: Chains ``K`` up to this many states get dense eigenvalues for the spectral radius
-#: (about 1.4 s and 18 MB at 1500): ARPACK on the highly non-normal ``K`` of a projected
+#: Next-state maps ``P_G`` up to this many states get dense eigenvalues for the spectral
+#: radius (about 1.4 s and 18 MB at 1500): ARPACK on the highly non-normal ``P_G`` of a projected
 #: system can miss or invent the largest eigenvalue, so it is used only above, and checked
 #: there against a power-method growth rate.
 RADIUS_DENSE_MAX = 1500
@@ -51,7 +51,7 @@ TD_DENSE_EIG_MAX = 2500
 #: (128 MB at 4000; the blocks it builds from it are as large again).
 TD_DENSE_SA_MAX = 4000
 
-#: The noise analysis factorises ``I - discount K`` densely up to this many states (a dense
+#: The noise analysis factorises ``I - discount P_G`` densely up to this many states (a dense
 #: LU takes about 1.3 s and 128 MB at 4000); above, a sparse LU, since a random transition
 #: graph fills a sparse LU in badly and the dense one stays cheaper up to here.
 NOISE_DENSE_LU_MAX = 4000

@@ -82,7 +82,7 @@ def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto"
     A : (n, n) ndarray, sparse matrix or LinearOperator
     b : (n,) or (n, m) ndarray
     name : str
-        Used in error messages, e.g. ``"I - discount * K"``.
+        Used in error messages, e.g. ``"I - discount * P_G"``.
     method : {"auto", "dense", "krylov", "gmres", "splu"}
         ``"krylov"``: BiCGSTAB, then GMRES, then a sparse LU, each checked by its true
         residual.

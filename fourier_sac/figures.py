@@ -387,7 +387,7 @@ def make_orthogonality(small: bool = False, rng=None) -> pd.DataFrame:
 
 # ------------------------------------------------------------ 5. filter response
 def make_filter_response(small: bool = False, rng=None) -> pd.DataFrame:
-    """Gains of the sinc filter (K = 2, 3, 4; raw and normalised) on the DFT modes.
+    """Gains of the sinc filter (``taps`` = 2, 3, 4; raw and normalised) on the DFT modes.
 
     Closed-form curves (:func:`~fourier_sac.filters.sinc_response`,
     :func:`~fourier_sac.filters.gaussian_response`, the ideal low-pass step) on a fine
@@ -427,10 +427,10 @@ def make_filter_response(small: bool = False, rng=None) -> pd.DataFrame:
                                       gain=np.asarray(gain, float))))
 
     for normalized in (False, True):
-        for K in sz["taps"]:
-            name = f"sinc K={K}"
-            add(name, normalized, "closed form", om, sinc_response(om, K, std, normalized))
-            H = sinc_filter(A, std, K, normalize=normalized)
+        for taps in sz["taps"]:
+            name = f"sinc K={taps}"
+            add(name, normalized, "closed form", om, sinc_response(om, taps, std, normalized))
+            H = sinc_filter(A, std, taps, normalize=normalized)
             add(name, normalized, "grid", om_grid, frequency_response(H, basis)[keep])
         add("gaussian kernel", normalized, "closed form", om, gaussian_response(om, std))
         add("gaussian kernel", normalized, "grid", om_grid,
@@ -491,7 +491,7 @@ def make_appendix_b(small: bool = False, rng=None) -> pd.DataFrame:
 def make_error_entropy(small: bool = False, rng=None) -> pd.DataFrame:
     """Relative ``N``-norm error of each target's fixed point against the exact soft Q.
 
-    Targets: classic, band-limited, the paper's normalised sinc filter (``K`` from
+    Targets: classic, band-limited, the paper's normalised sinc filter (``taps`` from
     :data:`SIZES`, width the policy's own std per state, clipped as in
     :meth:`~fourier_sac.targets.Target.sinc`) and the low-resolution
     solution (the classic target on the low band alone); ``best`` is the
@@ -636,7 +636,7 @@ def make_policy_iteration(small: bool = False, rng=None) -> pd.DataFrame:
     """True soft return of soft policy iteration's final policy, per evaluator and temperature.
 
     Evaluators: ``"exact"`` (reaches the soft optimum), ``"classic"``,
-    ``"bandlimited"``, ``"lowres"`` and the normalised sinc filter (``K`` from
+    ``"bandlimited"``, ``"lowres"`` and the normalised sinc filter (``taps`` from
     :data:`SIZES`) at the width ``sigma = 1 / (2 cutoff)`` whose cutoff
     ``pi / (2 sigma)`` is the basis's band limit. Each run starts from the uniform
     policy; every improved policy is mixed with an exploration ``floor`` (one run per
@@ -687,7 +687,7 @@ def make_policy_iteration(small: bool = False, rng=None) -> pd.DataFrame:
 def make_deep_crosscheck(small: bool = False, rng=None) -> pd.DataFrame:
     """Band spectra of deep SAC critics trained with and without the sinc filter.
 
-    Plain SAC and band-limited SAC (the paper's filter, ``K`` from :data:`SIZES`) are
+    Plain SAC and band-limited SAC (the paper's filter, ``taps`` from :data:`SIZES`) are
     trained on the continuous-action lift of one Garnet MDP
     (:class:`~fourier_sac.deep.envs.TabularMDPEnv`, the ``fast`` preset). For each, the
     learned critic on the grid (minimum of the twin critics) is compared with the exact
@@ -724,8 +724,8 @@ def make_deep_crosscheck(small: bool = False, rng=None) -> pd.DataFrame:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "mdp.npz"
         mdp.save(path)
-        for K in (0, sz["taps"]):
-            cfg = preset("fast", env=f"tabular:{path}", filter_taps=K, steps=sz["steps"],
+        for n_taps in (0, sz["taps"]):
+            cfg = preset("fast", env=f"tabular:{path}", filter_taps=n_taps, steps=sz["steps"],
                          seed=seed % 10_000, discount=mdp.discount,
                          max_episode_steps=sz["episode"],
                          learning_starts=sz["learning_starts"])

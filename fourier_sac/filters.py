@@ -6,17 +6,18 @@ A filter is a linear map ``H`` along the action axis, an ``(A, A)`` array (or
 target map of paper_appendix.md (section 3) is ``G = (I_S kron H) Phi``.
 
 The paper's filter (section "A filter that adapts to temperature values", eqs.
-finitefilter and deltas) samples the critic at ``2K + 1`` shifted actions,
+finitefilter and deltas) samples the critic at ``2 taps + 1`` shifted actions,
 
-    (h * Q)(a) = sum_{k=-K..K} w_k Q(a + delta_k),
-    w_k = sinc(x_k) = sin(pi x_k) / (pi x_k),   delta_k = x_k pi / w_cutoff,   x_k = k / K,
+    (h * Q)(a) = sum_{k=-taps..taps} w_k Q(a + delta_k),
+    w_k = sinc(x_k) = sin(pi x_k) / (pi x_k),   delta_k = x_k pi / w_cutoff,   x_k = k / taps,
 
 with ``w_cutoff = pi / (2 sigma)`` (eq. main_cutoff), so ``delta_k = 2 sigma x_k`` and the
-taps span ``|delta| <= 2 sigma``. The raw weights sum to ``1 + 4/pi = 2.27`` at ``K = 2``
-(about ``1.18 K`` for large ``K``): applied to the target they multiply the bootstrapped
-value, i.e. inflate the effective discount from ``gamma`` to ``gamma * sum_k w_k``, which
-exceeds 1 already at ``K = 2`` for ``gamma > 0.44``. The filters here therefore normalise
-to unit DC gain by default.
+taps span ``|delta| <= 2 sigma``. The half-length, the paper's ``K``, is called ``taps`` here
+(``K`` is kept for the number of basis columns). The raw weights sum to
+``1 + 4/pi = 2.27`` at ``taps = 2`` (about ``1.18 taps`` for many taps): applied to the
+target they multiply the bootstrapped value, i.e. inflate the effective discount from
+``gamma`` to ``gamma * sum_k w_k``, which exceeds 1 already at ``taps = 2`` for
+``gamma > 0.44``. The filters here therefore normalise to unit DC gain by default.
 
 For comparison the module also builds the Gaussian policy kernel of Appendix B (the
 expectation over a Gaussian policy is a convolution with the policy density) and the
@@ -48,15 +49,15 @@ __all__ = [
 
 # ------------------------------------------------------------------- sinc filter
 def sinc_weights(taps: int, normalize: bool = True) -> np.ndarray:
-    """The paper's filter weights ``w_k = sinc(k / K)``, ``k = -K..K`` (eq. finitefilter).
+    """The paper's weights ``w_k = sinc(k / taps)``, ``k = -taps..taps`` (eq. finitefilter).
 
     Parameters
     ----------
     taps : int
-        ``K >= 1``; the filter has ``2K + 1`` taps.
+        The half-length, ``>= 1``; the filter has ``2 taps + 1`` taps.
     normalize : bool
         Divide by the sum so that the weights sum to 1 (unit DC gain). The raw weights
-        sum to ``1 + 4/pi = 2.2732`` at ``K = 2`` and to about ``1.18 K`` for large ``K``.
+        sum to ``1 + 4/pi = 2.2732`` at ``taps = 2`` and to about ``1.18 taps`` for many taps.
 
     Returns
     -------
@@ -73,8 +74,8 @@ def sinc_weights(taps: int, normalize: bool = True) -> np.ndarray:
     >>> float(sinc_weights(3).sum())
     1.0
     """
-    K = check_int(taps, "taps", minimum=1)
-    w = np.sinc(np.arange(-K, K + 1) / K)
+    taps = check_int(taps, "taps", minimum=1)
+    w = np.sinc(np.arange(-taps, taps + 1) / taps)
     # sin(pi) is exactly 0; np.sinc leaves ~4e-17, which would only add noise (and a
     # spurious sign) to the end taps.
     w[[0, -1]] = 0.0
@@ -82,19 +83,19 @@ def sinc_weights(taps: int, normalize: bool = True) -> np.ndarray:
 
 
 def sinc_shifts(taps: int, std) -> np.ndarray:
-    """The action shifts ``delta_k = (k / K) pi / w_cutoff = 2 std k / K`` (eq. deltas).
+    """The action shifts ``delta_k = (k / taps) pi / w_cutoff = 2 std k / taps`` (eq. deltas).
 
     Parameters
     ----------
     taps : int
-        ``K >= 1``.
+        The half-length, ``>= 1``.
     std : float or (S,) array_like
         Policy standard deviation(s), finite and > 0.
 
     Returns
     -------
     delta : (2K + 1,) ndarray, or (S, 2K + 1) when ``std`` is an array
-        Spanning ``[-2 std, 2 std]`` in steps of ``2 std / K``.
+        Spanning ``[-2 std, 2 std]`` in steps of ``2 std / taps``.
 
     Examples
     --------
@@ -104,9 +105,9 @@ def sinc_shifts(taps: int, std) -> np.ndarray:
     array([[-0.2,  0. ,  0.2],
            [-0.4,  0. ,  0.4]])
     """
-    K = check_int(taps, "taps", minimum=1)
+    taps = check_int(taps, "taps", minimum=1)
     std = check_std(std)
-    x = np.arange(-K, K + 1) / K
+    x = np.arange(-taps, taps + 1) / taps
     # pi / w_cutoff with w_cutoff = pi / (2 std) is 2 std; writing it out keeps shifts that
     # should land on grid points exactly there.
     return 2.0 * std[..., None] * x
@@ -128,7 +129,7 @@ def sinc_filter(
     std : float or (S,) array_like
         Policy standard deviation(s), finite and > 0; sets ``w_cutoff = pi / (2 std)``.
     taps : int
-        ``K >= 1``.
+        The half-length, ``>= 1``.
     grid : {"periodic", "interval"}
         ``"periodic"``: shifts wrap around the circle ``[-1, 1)``, and each filter is a
         symmetric circulant matrix (diagonal in the real DFT basis). ``"interval"``: as
@@ -145,14 +146,14 @@ def sinc_filter(
 
     Examples
     --------
-    ``K = 1`` is the identity: its only nonzero weight is the centre tap.
+    ``taps = 1`` is the identity: its only nonzero weight is the centre tap.
 
     >>> sinc_filter(3, 0.25, 1)
     array([[1., 0., 0.],
            [0., 1., 0.],
            [0., 0., 1.]])
 
-    With ``2 std / K = 2 / A`` every shift is a whole number of grid steps:
+    With ``2 std / taps = 2 / A`` every shift is a whole number of grid steps:
 
     >>> H = sinc_filter(8, 0.25, 2)
     >>> H[0].round(4)
@@ -364,7 +365,7 @@ def sinc_response(omega, taps: int, std, normalize: bool = True) -> np.ndarray:
 
     The filter is symmetric (``w_{-k} = w_k``, ``delta_{-k} = -delta_k``), so its response
     to ``exp(i omega a)`` is real. Its cutoff sits near ``w_cutoff = pi / (2 std)``: for
-    large ``K`` the normalised response at ``w_cutoff`` tends to
+    many taps the normalised response at ``w_cutoff`` tends to
     ``Si(2 pi) / (2 Si(pi)) = 0.383``.
 
     Parameters
@@ -372,7 +373,7 @@ def sinc_response(omega, taps: int, std, normalize: bool = True) -> np.ndarray:
     omega : array_like
         Angular frequencies, rad per action unit.
     taps : int
-        ``K >= 1``.
+        The half-length, ``>= 1``.
     std : float or (S,) array_like
         Finite and > 0.
     normalize : bool
@@ -393,9 +394,9 @@ def sinc_response(omega, taps: int, std, normalize: bool = True) -> np.ndarray:
     array([1., 1.])
     """
     omega, std = _freq_and_std(omega, std)
-    K = check_int(taps, "taps", minimum=1)
-    w = sinc_weights(K, normalize=normalize)
-    x = np.arange(-K, K + 1) / K
+    taps = check_int(taps, "taps", minimum=1)
+    w = sinc_weights(taps, normalize=normalize)
+    x = np.arange(-taps, taps + 1) / taps
     delta = 2.0 * std[..., None] * x  # as in sinc_shifts, broadcast against omega
     return np.cos(omega[..., None] * delta) @ w
 

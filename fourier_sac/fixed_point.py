@@ -10,11 +10,13 @@ enters only through the next-state value ``v(s') = m_{s'} . omega_{s'}``, so eli
 ``omega`` leaves the ``S x S`` system (paper_appendix.md, section 4, "The ``S x S``
 formulation")::
 
-    w_s = n_s * (phi V_s^{-1} m_s)             K[s, s'] = sum_a w_s[a] p(s'|s, a)
-    (I - discount K) v = b,   b_s = w_s . rs_s,   rs = r - discount P_pi Omega
+    w_s = n_s * (phi V_s^{-1} m_s)             P_G[s, s'] = sum_a w_s[a] p(s'|s, a)
+    (I - discount P_G) v = b,   b_s = w_s . rs_s,   rs = r - discount P_pi Omega
     omega_s = V_s^{-1} phi^T (n_s * (rs_s + discount E[v](s, .)))
 
-Cost: ``O(S A K^2)`` for the blocks, two passes over the transitions (building ``K``,
+``P_G`` is the next-state map of projected value iteration (``K`` is kept for the number of
+basis columns). Cost: ``O(S A K^2)`` for the blocks, two passes over the transitions
+(building ``P_G``,
 then ``E[v]``) and one ``S x S`` solve. No ``SA x SA`` or ``SA x SK`` matrix is formed.
 The low-resolution solution (basis restricted to the low band, the same target) costs
 the same again and is computed when first asked for.
@@ -137,7 +139,8 @@ class ProjectedSystem:
     Arrays: ``n`` (S, A) density, ``entropy`` (S,) the policy's entropy, ``gram_t``
     (K, K, S) the blocks ``V_s`` stored state-last and ``chol_t`` their Cholesky factors,
     ``mean_features`` (S, K) the vectors ``m_s``, ``gram_solved`` (S, K)
-    ``V_s^{-1} m_s``; ``chain`` the ``S x S`` matrix ``K``. The low-resolution twins
+    ``V_s^{-1} m_s``; ``chain`` the ``S x S`` next-state map ``P_G`` of projected value
+    iteration. The low-resolution twins
     ``gram_low_solved`` and ``chain_low`` are built on first use (one more pass over
     the transitions).
     """
@@ -182,7 +185,7 @@ class ProjectedSystem:
 
     @cached_property
     def chain_low(self):
-        """The ``S x S`` matrix ``K_L`` of the low-resolution problem."""
+        """The ``S x S`` map ``P_G^low`` of the low-resolution problem."""
         wL = self.n * (self.gram_low_solved @ self.basis.low.T)
         return self.mdp.state_matrix(wL)
 
@@ -208,11 +211,11 @@ class ProjectedSystem:
         return soft_reward(self.mdp, self.policy, self.temperature)
 
     def system_matrix(self, low: bool = False):
-        """``I - discount * K`` (or its low-resolution twin), dense or sparse."""
-        Kmat = self.chain_low if low else self.chain
+        """``I - discount * P_G`` (or its low-resolution twin), dense or sparse."""
+        chain = self.chain_low if low else self.chain
         S = self.n_states
-        Id = sp.identity(S, format="csr") if sp.issparse(Kmat) else np.eye(S)
-        return Id - self.discount * Kmat
+        Id = sp.identity(S, format="csr") if sp.issparse(chain) else np.eye(S)
+        return Id - self.discount * chain
 
     def lowres_solution(self, method: str = "auto") -> np.ndarray:
         """``omega^lowres = M_LL^{-1} r_soft^L``, (S, L), through the low ``S x S`` system."""
@@ -224,13 +227,13 @@ class ProjectedSystem:
         if alpha > 0:
             b = b + gamma * alpha * (self.chain_low @ self.entropy)
         vL, _ = solve_linear(self.system_matrix(low=True), b,
-                             "I - discount * K_low (the low-resolution system)", method=method)
+                             "I - discount * P_G^low (the low-resolution system)", method=method)
         rhs = c + gamma * ((n * mdp.expect_next(alpha * self.entropy + vL)) @ low)
         return self.solve_gram(rhs, low=True)
 
     # ------------------------------------------------- solves of the S x S form
     def _solve_low(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
-        """Solve ``(I - discount K_L) u = rhs`` (or the transpose), reusing one factorisation."""
+        """Solve ``(I - discount P_G^low) u = rhs`` (or the transpose), with one factorisation."""
         A = self.system_matrix(low=True)
         if self.n_states <= DENSE_SOLVE_MAX or not sp.issparse(A):
             if self._lu_low is None:
@@ -238,7 +241,7 @@ class ProjectedSystem:
                 self._lu_low = sla.lu_factor(Ad)
             return sla.lu_solve(self._lu_low, rhs, trans=1 if transpose else 0)
         At = A.T.tocsr() if transpose else A
-        x, _ = solve_linear(At, rhs, "I - discount * K_low", method="krylov")
+        x, _ = solve_linear(At, rhs, "I - discount * P_G^low", method="krylov")
         return x
 
     # ------------------------------------------------------- block operators
@@ -279,7 +282,7 @@ class ProjectedSystem:
         return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, mu)
 
     def apply_mlh(self, x: np.ndarray) -> np.ndarray:
-        """``M_LH x`` for ``x`` (S, H[, m]) -> (S, L[, m])."""
+        """``M_LH x`` for ``x`` (S, n_high[, m]) -> (S, L[, m])."""
         L = self.n_low
         VLH = self.gram[:, :L, L:]
         mH = self.mean_features[:, L:]
@@ -287,7 +290,7 @@ class ProjectedSystem:
         return np.einsum("skl,sl...->sk...", VLH, x) - self.discount * self._x_low(t)
 
     def apply_mlh_t(self, z: np.ndarray) -> np.ndarray:
-        """``M_LH^T z`` for ``z`` (S, L[, m]) -> (S, H[, m])."""
+        """``M_LH^T z`` for ``z`` (S, L[, m]) -> (S, n_high[, m])."""
         L = self.n_low
         VHL = np.swapaxes(self.gram[:, :L, L:], 1, 2)
         mH = self.mean_features[:, L:]
@@ -318,7 +321,7 @@ class ProjectedSystem:
         return self.mdp.state_matrix(w)
 
     def dense_low_blocks(self) -> tuple[np.ndarray, np.ndarray]:
-        """Dense ``M_LL`` (S*L, S*L) and ``M_LH`` (S*L, S*H), state-major (small problems)."""
+        """Dense ``M_LL`` (S*L, S*L) and ``M_LH`` (S*L, S*n_high), state-major (small problems)."""
         S, L = self.n_states, self.n_low
         X = self._x_low_matrix
         X = (X.toarray() if sp.issparse(X) else np.asarray(X)).reshape(L, S, S)
@@ -392,17 +395,18 @@ class ProjectedSystem:
     def coupling_operator(self) -> spla.LinearOperator:
         """``Gamma^LH = M_LL^{-1} M_LH`` as a LinearOperator on state-major vectors."""
         S, L = self.n_states, self.n_low
-        H = self.basis.n_high
+        n_high = self.basis.n_high
 
         def mv(x):
-            X = np.asarray(x).reshape((S, H) + np.shape(x)[1:])
+            X = np.asarray(x).reshape((S, n_high) + np.shape(x)[1:])
             return self.apply_mll_inv(self.apply_mlh(X)).reshape((S * L,) + np.shape(x)[1:])
 
         def rmv(z):
             Z = np.asarray(z).reshape((S, L) + np.shape(z)[1:])
-            return self.apply_mlh_t(self.apply_mll_inv_t(Z)).reshape((S * H,) + np.shape(z)[1:])
+            return self.apply_mlh_t(self.apply_mll_inv_t(Z)).reshape(
+                (S * n_high,) + np.shape(z)[1:])
 
-        return spla.LinearOperator((S * L, S * H), matvec=mv, rmatvec=rmv, matmat=mv,
+        return spla.LinearOperator((S * L, S * n_high), matvec=mv, rmatvec=rmv, matmat=mv,
                                    rmatmat=rmv, dtype=float)
 
 
@@ -453,7 +457,7 @@ class FixedPoint:
     condition_blocks : float
         Largest condition number of the Gram blocks ``V_s``.
     condition_system : float or None
-        1-norm condition estimate of ``I - discount K`` (dense solves only).
+        1-norm condition estimate of ``I - discount P_G`` (dense solves only).
     solve_info : SolveInfo
     system : ProjectedSystem
         The pieces, for operators and analyses.
@@ -517,8 +521,8 @@ class FixedPoint:
     @cached_property
     def coupling(self) -> np.ndarray:
         """Dense ``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*(K - n_low)), state-major."""
-        S, H = self.system.n_states, self.system.basis.n_high
-        need = 8.0 * S * self.n_low * S * (H + self.n_low)
+        S, n_high = self.system.n_states, self.system.basis.n_high
+        need = 8.0 * S * self.n_low * S * (n_high + self.n_low)
         if need > DENSE_REFERENCE_MAX_BYTES:
             raise MemoryError(f"the dense coupling would need {need / 1e9:.1f} GB; use "
                               "coupling_operator or coupling_norm instead")
@@ -528,10 +532,10 @@ class FixedPoint:
     @cached_property
     def coupling_norm(self) -> float:
         """Spectral norm of ``Gamma^LH`` (dense SVD when small, else ``svds`` on the operator)."""
-        S, H = self.system.n_states, self.system.basis.n_high
-        if H == 0:
+        S, n_high = self.system.n_states, self.system.basis.n_high
+        if n_high == 0:
             return 0.0
-        if S * H <= DENSE_SPECTRAL_MAX:
+        if S * n_high <= DENSE_SPECTRAL_MAX:
             return float(np.linalg.norm(self.coupling, 2))
         s = spla.svds(self.coupling_operator, k=1, return_singular_vectors=False,
                       tol=1e-7, random_state=0)
@@ -539,7 +543,7 @@ class FixedPoint:
 
     @cached_property
     def radius(self) -> float:
-        """Spectral radius of projected value iteration, ``rho(discount * K)``."""
+        """Spectral radius of projected value iteration, ``rho(discount * P_G)``."""
         return chain_radius(self.system.chain, self.system.discount)
 
     @property
@@ -548,39 +552,41 @@ class FixedPoint:
         return self.radius >= 1.0
 
 
-def _growth_rate(Kmat, n_iter: int = 3000, seed: int = 0) -> float:
-    """``lim ||K^m v||^(1/m)`` from a random start: the spectral radius (power method)."""
-    v = np.random.default_rng(seed).standard_normal(Kmat.shape[0])
+def _growth_rate(chain, n_iter: int = 3000, seed: int = 0) -> float:
+    """``lim ||P_G^m v||^(1/m)`` from a random start: the spectral radius (power method)."""
+    v = np.random.default_rng(seed).standard_normal(chain.shape[0])
     v /= np.linalg.norm(v)
     logs = np.empty(n_iter)
     for i in range(n_iter):
-        v = Kmat @ v
+        v = chain @ v
         nv = np.linalg.norm(v)
         if nv == 0.0:
             return 0.0
         logs[i] = np.log(nv)
         v /= nv
-    # the mean log growth over the second half, past the transient of a non-normal K
+    # the mean log growth over the second half, past the transient of a non-normal P_G
     return float(np.exp(logs[n_iter // 2:].mean()))
 
 
-def chain_radius(Kmat, discount: float) -> float:
-    """Spectral radius of ``discount * K``: projected value iteration diverges above 1.
+def chain_radius(chain, discount: float) -> float:
+    """Spectral radius of ``discount * P_G``: projected value iteration diverges above 1.
+
+    ``chain`` is the next-state map ``P_G`` (``ProjectedSystem.chain``), dense or sparse.
 
     Dense eigenvalues up to :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; beyond,
     ARPACK (six eigenvalues of largest modulus from a seeded random start), accepted only
     when a power-method growth rate agrees with it to 1e-3, else the growth rate (an
     estimate, seen within 1e-3 of the dense value on non-normal chains) is returned.
     """
-    S = Kmat.shape[0]
-    if S <= RADIUS_DENSE_MAX or not sp.issparse(Kmat):
-        Kd = Kmat.toarray() if sp.issparse(Kmat) else Kmat
-        return float(discount * np.abs(np.linalg.eigvals(Kd)).max())
-    Kc = sp.csr_matrix(Kmat)
-    growth = _growth_rate(Kc)
+    S = chain.shape[0]
+    if S <= RADIUS_DENSE_MAX or not sp.issparse(chain):
+        dense = chain.toarray() if sp.issparse(chain) else chain
+        return float(discount * np.abs(np.linalg.eigvals(dense)).max())
+    csr = sp.csr_matrix(chain)
+    growth = _growth_rate(csr)
     v0 = np.random.default_rng(0).standard_normal(S)
     try:
-        vals = spla.eigs(Kc, k=6, which="LM", tol=1e-10, ncv=40, maxiter=300,
+        vals = spla.eigs(csr, k=6, which="LM", tol=1e-10, ncv=40, maxiter=300,
                          return_eigenvectors=False, v0=v0)
         arpack = float(np.abs(vals).max())
     except spla.ArpackNoConvergence as exc:
@@ -623,7 +629,7 @@ def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     ValueError
         On invalid input (shapes, stochasticity, temperature, density, target).
     SingularSystemError
-        If a Gram block ``V_s`` or ``I - discount K`` is singular to working precision
+        If a Gram block ``V_s`` or ``I - discount P_G`` is singular to working precision
         (the target has no unique fixed point); an ``IllConditionedWarning`` is issued
         when they are merely ill-conditioned.
 
@@ -655,13 +661,13 @@ def _solve(system: ProjectedSystem, method: str = "auto") -> FixedPoint:
     phi, L = basis.matrix, basis.n_low
     m = system.mean_features
     r = mdp.rewards
-    # The entropy term enters through the chain: w_s . E[H](s) = (K H)(s), so the soft
-    # reward r - discount P_pi Omega = r + discount alpha E[H] never needs its own pass.
+    # The entropy term enters through the chain: w_s . E[entropy](s) = (P_G entropy)(s), so
+    # the soft reward r - discount P_pi Omega = r + discount alpha E[entropy] needs no pass.
     c = (n * r) @ phi
     b = np.einsum("sk,sk->s", system.gram_solved, c)
     if alpha > 0:
         b = b + gamma * alpha * (system.chain @ system.entropy)
-    v, info = solve_linear(system.system_matrix(), b, "I - discount * K (the projected system)",
+    v, info = solve_linear(system.system_matrix(), b, "I - discount * P_G (the projected system)",
                            method=method)
     aH = alpha * system.entropy
     rhs = c + gamma * ((n * mdp.expect_next(aH + v)) @ phi)
@@ -785,7 +791,7 @@ def dense_fixed_point(blocks: ProjectedBlocks) -> np.ndarray:
 
 
 def block_closed_form(blocks: ProjectedBlocks) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's block closed forms; returns ``(omega_low (S, L), omega_high (S, H))``.
+    """The paper's block closed forms; returns ``(omega_low (S, L), omega_high (S, n_high))``.
 
     Classic (eqs. WH_2_classic, WL_1_classic)::
 

@@ -327,8 +327,8 @@ def garnet(n_states: int, n_actions: int, n_successors: int = 5, *, bandwidth: i
         p = g / g.sum(axis=2, keepdims=True)
     else:
         modes = _action_modes(A, grid, bandwidth)
-        K = modes.shape[1]
-        coef = rng.standard_normal((S, k, K)) / np.sqrt(K)
+        n_modes = modes.shape[1]
+        coef = rng.standard_normal((S, k, n_modes)) / np.sqrt(n_modes)
         logits = np.einsum("sjm,am->saj", coef, modes)
         p = np.exp(logits - logsumexp(logits, axis=2, keepdims=True))
     if chained:
@@ -546,9 +546,9 @@ def inverted_pendulum(n_angles: int = 15, n_velocities: int = 15, n_actions: int
         e, we = noise_std * z, w / w.sum()
     else:
         e, we = np.zeros(1), np.ones(1)
-    e = e[None, None, :]  # (1, 1, G)
+    e = e[None, None, :]  # (1, 1, n_nodes)
 
-    omega_next = omega + dt * (z1 * theta + z2 * u + e)  # (S, A, G)
+    omega_next = omega + dt * (z1 * theta + z2 * u + e)  # (S, A, n_nodes)
     theta_next = theta + dt * omega_next
     i, ti = _cell(theta_next, -max_angle, max_angle, na)
     j, tj = _cell(omega_next, -max_velocity, max_velocity, nv)

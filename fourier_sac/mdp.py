@@ -231,7 +231,7 @@ class TabularMDP:
         return np.asarray(out).reshape((self.n_states, self.n_actions) + values.shape[1:])
 
     def state_matrix(self, weights: np.ndarray):
-        """``K[s, s'] = sum_a weights[s, a] p(s' | s, a)``.
+        """``W[s, s'] = sum_a weights[s, a] p(s' | s, a)``.
 
         With ``weights = policy`` this is the state chain ``P_pi``. Stacked weights of
         shape ``(m, S, A)`` give ``m`` such matrices from one pass over the transitions,

@@ -26,7 +26,8 @@ __all__ = ["Target", "TARGET_NAMES", "TARGET_SPECS", "FILTER_STD_MIN", "FILTER_S
 
 TARGET_NAMES = ("classic", "bandlimited", "filtered")
 
-#: The target specs :meth:`Target.parse_spec` reads (``K`` the sinc half-length ``taps``).
+#: The target specs :meth:`Target.parse_spec` reads (in ``sinc:K``, ``K`` is the sinc
+#: half-length ``taps``; the spec keeps the paper's letter).
 TARGET_SPECS = ("classic", "bandlimited", "sinc:K", "gaussian")
 
 #: Smallest policy std a policy-adaptive filter uses: a (near-)deterministic policy has
@@ -180,7 +181,7 @@ class Target:
         grid : {"periodic", "interval"}
             The action grid's geometry (``mdp.grid``).
         taps : int
-            The half-length ``K >= 1`` of the filter.
+            The half-length of the filter, ``>= 1`` (the paper's ``K``).
         normalize : bool
             Unit DC gain (the default; the raw weights inflate the discount).
         label : str, optional

@@ -203,7 +203,7 @@ def test_projected_value_iteration_matches_radius():
     for target in ("classic", "bandlimited"):
         fp = fs.solve_fixed_point(mdp, pi, basis, 0.2, target)
         blk = fs.projected_blocks(mdp, pi, basis, 0.2, target)
-        # PVI: omega <- V^{-1} (r_soft + (V - M) omega); its spectral radius is rho(discount K)
+        # PVI: omega <- V^{-1} (r_soft + (V - M) omega); its spectral radius is rho(discount P_G)
         it = np.linalg.solve(blk.V, blk.V - blk.M)
         rho = np.abs(np.linalg.eigvals(it)).max()
         assert abs(rho - fp.radius) < 1e-9
@@ -259,14 +259,14 @@ def test_density_with_too_little_support_is_singular(small_mdp):
 
 
 def test_singular_system_is_reported():
-    """A target that makes I - discount K singular must raise, not return garbage."""
+    """A target that makes I - discount P_G singular must raise, not return garbage."""
     S, A = 2, 4
     mdp = fs.TabularMDP(np.full((S, A, S), 0.5), np.ones((S, A)), 0.5)
     basis = fs.FourierBasis(A, 0, 1)
     pi = fs.uniform_policy(S, A)
     fp = fs.solve_fixed_point(mdp, pi, basis, 0.0)  # classic: K = P_pi, regular
     assert np.isfinite(fp.q).all()
-    # A filter with DC gain 2 doubles K: discount * rho(K) = 1, a singular system.
+    # A filter with DC gain 2 doubles P_G: discount * rho(P_G) = 1, a singular system.
     with pytest.raises(fs.SingularSystemError, match=r"singular.*condition"):
         fs.solve_fixed_point(mdp, pi, basis, 0.0, target=2.0 * np.eye(A))
 

@@ -338,13 +338,14 @@ def _whitened_system(blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ``K x K`` inverse square root per state. Returns ``(W, c, perm)`` with ``perm`` the
     band-major index of each state-major coefficient.
     """
-    S, L, H = blocks.n_states, blocks.n_low, blocks.n_high
-    K = L + H
+    S, L, n_high = blocks.n_states, blocks.n_low, blocks.n_high
+    n_features = L + n_high
     s = np.arange(S)[:, None]
-    k = np.arange(K)[None, :]
-    perm = np.where(k < L, s * L + k, S * L + s * H + (k - L)).ravel()
+    k = np.arange(n_features)[None, :]
+    perm = np.where(k < L, s * L + k, S * L + s * n_high + (k - L)).ravel()
     V = blocks.V[np.ix_(perm, perm)]
-    Vs = np.stack([V[i * K:(i + 1) * K, i * K:(i + 1) * K] for i in range(S)])
+    Vs = np.stack([V[i * n_features:(i + 1) * n_features, i * n_features:(i + 1) * n_features]
+                   for i in range(S)])
     lam, Q = np.linalg.eigh(Vs)
     top = lam[:, -1]
     bad = np.flatnonzero(~(lam[:, 0] > RCOND_SINGULAR * np.maximum(top, 1e-300)))
@@ -353,12 +354,12 @@ def _whitened_system(blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise SingularSystemError(
             f"the Gram block V_s = phi^T diag(n_s) phi is singular at {bad.size} state(s) "
             f"[{shown}] (the density has too little support on the action grid for the "
-            f"{K} basis columns)"
+            f"{n_features} basis columns)"
         )
     inv_sqrt = np.einsum("sij,sj,skj->sik", Q, 1.0 / np.sqrt(lam), Q)
-    M = blocks.M[np.ix_(perm, perm)].reshape(S, K, S * K)
-    W = np.einsum("sij,sjc->sic", inv_sqrt, M).reshape(S * K, S * K)
-    c = np.einsum("sij,sj->si", inv_sqrt, blocks.r_soft[perm].reshape(S, K)).ravel()
+    M = blocks.M[np.ix_(perm, perm)].reshape(S, n_features, S * n_features)
+    W = np.einsum("sij,sjc->sic", inv_sqrt, M).reshape(S * n_features, S * n_features)
+    c = np.einsum("sij,sj->si", inv_sqrt, blocks.r_soft[perm].reshape(S, n_features)).ravel()
     return W, c, perm
 
 
@@ -438,11 +439,11 @@ def min_mspbe(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperat
     check_basis(basis)
     blocks = projected_blocks(mdp, policy, basis, temperature, target, density)
     W, c, perm = _whitened_system(blocks)
-    S, K = blocks.n_states, basis.n_columns
+    S, n_features = blocks.n_states, basis.n_columns
 
     import cvxpy as cp
 
-    omega = cp.Variable(S * K, name="omega")
+    omega = cp.Variable(S * n_features, name="omega")
     residual = W @ omega - c
     if regularization > 0.0:
         residual = cp.hstack([residual, np.sqrt(regularization) * omega])
@@ -462,5 +463,5 @@ def min_mspbe(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperat
             f"and the normal-equation residual {gnorm:.3g} exceeds {_GAP_ACCEPT:.0e} * "
             f"{scale:.3g}; raise the iteration limit in solver_options or try the other solver"
         )
-    om = w.reshape(S, K)
+    om = w.reshape(S, n_features)
     return MSPBEResult(om, om @ basis.matrix.T, mspbe, gnorm, status, solver, regularization)

@@ -4,10 +4,10 @@ The projected fixed point is affine in the reward: ``M(G) omega = Phi^T N (r - d
 Omega)`` and the entropy term does not depend on ``r``, so a reward perturbation ``eps``
 (``(S, A)``) moves the fixed point by
 
-    Delta omega = G eps,    G = M(G)^{-1} Phi^T N,
+    Delta omega = J eps,    J = M(G)^{-1} Phi^T N,
 
 whatever the temperature. For zero-mean noise with covariance ``Sigma`` the expected squared
-error of any linear readout ``E`` of the coefficients is ``tr(E G Sigma G^T E^T)``: exact,
+error of any linear readout ``E`` of the coefficients is ``tr(E J Sigma J^T E^T)``: exact,
 no sampling needed.
 
 **Noise model.** ``eps`` is Gaussian, independent across states, and correlated along the
@@ -30,7 +30,8 @@ band-limited target keeps such self-correlated noise out of the low-frequency co
 
 **Structured route** (no ``SA x SA`` matrix). Eliminating ``omega`` as in
 :mod:`fourier_sac.fixed_point` gives, with ``D_s = V_s^{-1} phi^T diag(n_s)``,
-``w_s = n_s * (phi V_s^{-1} m_s)`` and ``R = (I - discount K)^{-1}``::
+``w_s = n_s * (phi V_s^{-1} m_s)`` and ``R = (I - discount P_G)^{-1}`` (``P_G`` the
+next-state map of projected value iteration, ``ProjectedSystem.chain``)::
 
     Delta omega_s = D_s eps_s + discount D_s P_s v,   v = R z,   z_t = w_t . eps_t,
 
@@ -41,9 +42,9 @@ the transitions, ``sigma_t = w_t^T Sigma_t w_t``)::
                               + discount^2 sum_t sigma_t (ed P_s R e_t)^2.
 
 The quantities ``ed P_s R e_s`` and ``Z[row, t] = sum_s (ed P_s R e_t)^2`` do not depend on
-``Sigma``: they cost ``S`` solves with ``I - discount K`` (one LU, columns of ``R`` in
+``Sigma``: they cost ``S`` solves with ``I - discount P_G`` (one LU, columns of ``R`` in
 chunks) and are reused across covariances, so a sweep over correlation lengths costs one
-such pass per target. The **dense route** forms ``G = M^{-1} Phi^T N`` from
+such pass per target. The **dense route** forms ``J = M^{-1} Phi^T N`` from
 :func:`~fourier_sac.fixed_point.projected_blocks` (small problems), an independent check.
 """
 
@@ -263,8 +264,8 @@ class _NoiseMap:
         self.system = sys = system
         mdp, basis = sys.mdp, sys.basis
         self.mdp = mdp
-        S, A, K = mdp.n_states, mdp.n_actions, basis.n_columns
-        self.shape = (S, A, K)
+        S, A, n_features = mdp.n_states, mdp.n_actions, basis.n_columns
+        self.shape = (S, A, n_features)
         phi, n = basis.matrix, sys.n
         self.phi, self.n, self.gamma = phi, n, mdp.discount
         total = float(n.sum())
@@ -277,7 +278,7 @@ class _NoiseMap:
 
     # ---------------------------------------------------------------- solves
     def _factor(self):
-        """Factorise ``I - discount K`` once (dense LU when small, sparse LU otherwise)."""
+        """Factorise ``I - discount P_G`` once (dense LU when small, sparse LU otherwise)."""
         if self._lu is None:
             A = self.system.system_matrix()
             S = A.shape[0]
@@ -289,13 +290,13 @@ class _NoiseMap:
                         lu = sla.lu_factor(Ad)
                     except (sla.LinAlgWarning, ValueError) as exc:
                         raise SingularSystemError(
-                            f"I - discount * K is singular: {exc}") from exc
+                            f"I - discount * P_G is singular: {exc}") from exc
                 self._lu = ("dense", lu)
             else:
                 try:
                     self._lu = ("sparse", spla.splu(sp.csc_matrix(A)))
                 except RuntimeError as exc:
-                    raise SingularSystemError(f"I - discount * K is singular: {exc}") from exc
+                    raise SingularSystemError(f"I - discount * P_G is singular: {exc}") from exc
         return self._lu
 
     def _solve(self, rhs: np.ndarray) -> np.ndarray:
@@ -328,15 +329,15 @@ class _NoiseMap:
     def _readouts(self) -> np.ndarray:
         """``ed = E_s D_s`` for all readout rows, (S, R_out, A)."""
         sys, phi, n = self.system, self.phi, self.n
-        S, A, K = self.shape
+        S, A, n_features = self.shape
         chol = sys.chol_t  # (K, K, S), V_s = L_s L_s^T
         rhs = phi.T[:, None, :] * n[None, :, :]  # (K, S, A): phi^T diag(n_s)
         # forward substitution: Y = L_s^{-1} phi^T diag(n_s); then D_s = L_s^{-T} Y
         Y = np.empty_like(rhs)
-        for i in range(K):
+        for i in range(n_features):
             Y[i] = (rhs[i] - np.einsum("js,jsa->sa", chol[i, :i], Y[:i])) / chol[i, i][:, None]
         D = np.empty_like(rhs)
-        for i in range(K - 1, -1, -1):
+        for i in range(n_features - 1, -1, -1):
             D[i] = (Y[i] - np.einsum("js,jsa->sa", chol[i + 1:, i], D[i + 1:])) \
                 / chol[i, i][:, None]
         D = np.transpose(D, (1, 0, 2))  # (S, K, A)
@@ -348,7 +349,7 @@ class _NoiseMap:
         """Compute the covariance-independent pieces ``ed``, ``y`` and ``Z`` (S solves)."""
         if hasattr(self, "ed"):
             return
-        S, A, K = self.shape
+        S = self.shape[0]
         ed = self._readouts()
         R_out = ed.shape[1]
         # B[(r, s), t] = sum_a ed[s, r, a] p(t | s, a), stacked r-major: (R_out * S, S)
@@ -360,7 +361,7 @@ class _NoiseMap:
             hi = min(S, lo + chunk)
             E = np.zeros((S, hi - lo))
             E[np.arange(lo, hi), np.arange(hi - lo)] = 1.0
-            Rc = self._solve(E)  # columns lo..hi of (I - discount K)^{-1}
+            Rc = self._solve(E)  # columns lo..hi of (I - discount P_G)^{-1}
             BR = np.asarray(B @ Rc).reshape(R_out, S, hi - lo)
             Z[:, lo:hi] = (BR**2).sum(axis=1)
             y[:, lo:hi] = BR[:, np.arange(lo, hi), np.arange(hi - lo)]
@@ -370,7 +371,7 @@ class _NoiseMap:
         """The four exact gains for an (A, A) or (S, A, A) covariance, GAIN_FIELDS order."""
         self.prepare()
         ed, w, gamma = self.ed, self.w, self.gamma
-        K = self.shape[2]
+        n_features = self.shape[2]
         L = self.system.basis.n_low
         if cov.ndim == 2:
             edS = ed @ cov  # (S, R, A)
@@ -383,11 +384,12 @@ class _NoiseMap:
         sigma = (w * Sw).sum(axis=1)  # (S,): Var z_s
         rows = local.sum(axis=0) + 2 * gamma * (X * self.y.T).sum(axis=0) \
             + gamma**2 * (self.Z @ sigma)
-        return np.array([rows[:L].sum(), rows[L:K].sum(), rows[K:2 * K].sum(), rows[2 * K]])
+        return np.array([rows[:L].sum(), rows[L:n_features].sum(),
+                         rows[n_features:2 * n_features].sum(), rows[2 * n_features]])
 
 
 def _dense_gains(mdp, policy, basis: FourierBasis, target, density, cov) -> np.ndarray:
-    """The gains from ``G = M^{-1} Phi^T N`` formed densely (paper ordering)."""
+    """The gains from ``J = M^{-1} Phi^T N`` formed densely (paper ordering)."""
     S, A = mdp.n_states, mdp.n_actions
     if S * A > NOISE_DENSE_SA_MAX:
         raise ValidationError(f"the dense route forms SA x SA matrices; S*A = {S * A} exceeds "
@@ -396,10 +398,10 @@ def _dense_gains(mdp, policy, basis: FourierBasis, target, density, cov) -> np.n
     n = resolve_density(mdp, policy, density)
     eye = np.eye(S)
     Phi = np.hstack([np.kron(eye, basis.low), np.kron(eye, basis.high)])  # band-major cols
-    G = np.linalg.solve(blk.M, Phi.T * n.ravel()[None, :])  # (SK, SA)
-    G3 = G.reshape(-1, S, A)
-    GS = (G3 @ cov if cov.ndim == 2 else np.einsum("isa,sab->isb", G3, cov)).reshape(G.shape)
-    C = GS @ G.T  # Cov(Delta omega), band-major
+    J = np.linalg.solve(blk.M, Phi.T * n.ravel()[None, :])  # (SK, SA)
+    J3 = J.reshape(-1, S, A)
+    JS = (J3 @ cov if cov.ndim == 2 else np.einsum("isa,sab->isb", J3, cov)).reshape(J.shape)
+    C = JS @ J.T  # Cov(Delta omega), band-major
     cut = S * basis.n_low
     nbar = (n / n.sum()).ravel()
     Cq = Phi @ C @ Phi.T  # Cov(Delta q), state-major
@@ -426,9 +428,10 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target=
                covariance=None, method: str = "structured") -> NoiseGain:
     """Exact expected squared errors of the fixed point under action-correlated reward noise.
 
-    ``E |R Delta omega|^2 = tr(R G Sigma G^T R^T)`` with ``G = M(G)^{-1} Phi^T N`` for the
-    readouts ``R`` of the four gains (see :class:`NoiseGain` and the module notes). The noise
-    is independent across states with the :func:`ou_covariance` block along the actions.
+    The expected squared error of a readout ``E`` is ``tr(E J Sigma J^T E^T)`` with
+    ``J = M(G)^{-1} Phi^T N``, for the readouts of the four gains (see :class:`NoiseGain` and
+    the module notes). The noise is independent across states with the
+    :func:`ou_covariance` block along the actions.
 
     Parameters
     ----------
@@ -447,11 +450,11 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target=
         An explicit per-state noise covariance (symmetric PSD) replacing the OU one;
         ``length`` and ``white`` are then ignored.
     method : {"structured", "dense"}
-        ``"structured"``: ``S`` solves with ``I - discount K`` (one LU: dense up to
+        ``"structured"``: ``S`` solves with ``I - discount P_G`` (one LU: dense up to
         :data:`~fourier_sac._limits.NOISE_DENSE_LU_MAX` states, sparse above, where
         random graphs fill in), no ``SA x SA`` matrix; cost
         ``O(S^3 + S^2 K nnz_row)``, a few seconds at ``S = 2000, A = 64, K = 17``.
-        ``"dense"``: ``G`` formed from :func:`~fourier_sac.fixed_point.projected_blocks`
+        ``"dense"``: ``J`` formed from :func:`~fourier_sac.fixed_point.projected_blocks`
         (``S*A`` up to :data:`~fourier_sac._limits.NOISE_DENSE_SA_MAX`).
 
     Returns
@@ -500,8 +503,8 @@ def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     """Monte-Carlo estimate of :func:`noise_gain`: sample ``eps``, apply the linear map.
 
     Draws ``eps ~ N(0, Sigma)`` independently per state (the same covariance as
-    :func:`noise_gain`), maps each draw to ``Delta omega = G eps`` through the ``S x S``
-    elimination (one LU of ``I - discount K`` shared by all draws, ``batch`` draws at a
+    :func:`noise_gain`), maps each draw to ``Delta omega = J eps`` through the ``S x S``
+    elimination (one LU of ``I - discount P_G`` shared by all draws, ``batch`` draws at a
     time), and averages the squared errors.
 
     Parameters

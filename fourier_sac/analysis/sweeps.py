@@ -322,8 +322,9 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     - ``stds``: discretised Gaussian policies with those standard deviations (means
       ``means``, default the reward's argmax per state), evaluated at ``temperature``;
     - ``cutoffs``: the fixed ``policy`` with the basis re-split at each cutoff;
-    - ``filter_taps``: the fixed ``policy`` with the paper's sinc filter of ``2K + 1`` taps
-      (std from the policy, per state) added as a target ``"sinc K=..."``.
+    - ``filter_taps``: the fixed ``policy`` with the paper's sinc filter of ``2 taps + 1``
+      taps (:meth:`~fourier_sac.targets.Target.sinc`: std from the policy, per state) added
+      as a target ``"sinc K=<taps>"``.
 
     Parameters
     ----------

@@ -11,7 +11,7 @@ Three presets fill in consistent values:
     The paper's Appendix A: discount 0.99, tau 0.005, learning rate 0.003 for every
     optimiser, batch 256, training starts at 5 000 steps, replay 1M, the actor loss on
     the mean of the twin critics, and the filter length per task (Hopper 7,
-    HalfCheetah 9, the rest 5, i.e. ``K = 3, 4, 2``).
+    HalfCheetah 9, the rest 5, i.e. ``filter_taps = 3, 4, 2``).
 ``fast``
     A small network for CPU tests and quick studies (two hidden layers of 64 units,
     training from step 1 000, learning rate 0.002, batch 128). It is plain SAC with
@@ -52,7 +52,8 @@ class SACConfig:
     >>> SACConfig(filter_taps=7)
     Traceback (most recent call last):
     ...
-    ValueError: filter_taps must be 0 (plain SAC) or in 2..6 (the paper uses 2, 3, 4), got 7
+    fourier_sac.errors.ValidationError: filter_taps must be 0 (plain SAC) or in 2..6 (the paper \
+uses 2, 3, 4), got 7
     """
 
     # ----------------------------------------------------------------- experiment
@@ -85,8 +86,8 @@ class SACConfig:
                         "(standard SAC) or 'mean' (the paper)", choices=("min", "mean"))
 
     # ------------------------------------------------------------------ targets
-    filter_taps: int = _opt(0, "K of the band-limiting sinc filter on the target critics "
-                            "(filter length 2K+1; 0 = plain SAC target)")
+    filter_taps: int = _opt(0, "half-length of the band-limiting sinc filter on the target "
+                            "critics (filter length 2 * taps + 1; 0 = plain SAC target)")
     smoothing_noise: float = _opt(0.0, "TD3 target policy smoothing: std of the clipped "
                                   "Gaussian noise added to the next action (0 = off)")
     smoothing_clip: float = _opt(0.5, "TD3 target policy smoothing: noise clip")
@@ -124,7 +125,7 @@ class SACConfig:
                 bad(name, f"an integer >= {lo}", v)
         if (not isinstance(self.filter_taps, int) or not 0 <= self.filter_taps <= 6
                 or self.filter_taps == 1):
-            # K = 1 leaves only the centre tap (sinc(+-1) = 0): plain SAC under another name
+            # filter_taps = 1 leaves only the centre tap (sinc(+-1) = 0): plain SAC, renamed
             bad("filter_taps", "0 (plain SAC) or in 2..6 (the paper uses 2, 3, 4)",
                 self.filter_taps)
         if not 0.0 <= self.discount < 1.0:
@@ -214,7 +215,7 @@ class SACConfig:
 
 
 def paper_filter_taps(env: str) -> int:
-    """The paper's filter half-length ``K`` for a task (Appendix A: filter length 7 for
+    """The paper's filter half-length (its ``K``) for a task (Appendix A: filter length 7 for
     Hopper, 9 for HalfCheetah, 5 for the rest).
 
     Examples

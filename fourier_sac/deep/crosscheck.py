@@ -194,7 +194,8 @@ def crosscheck(trainer, basis=None, *, temperature: float | None = None,
         except fs.SingularSystemError as exc:
             # A sharp on-policy density leaves too few grid points for the basis: the
             # projected problem has no unique solution: V_s = phi^T diag(n_s) phi
-            # (paper_appendix.md, section 4) needs K grid actions with positive density.
+            # (paper_appendix.md, section 4) needs as many grid actions with positive
+            # density as there are basis columns.
             critics[name] = np.full_like(learned, np.nan)
             notes[name] = str(exc)
     exact = critics["exact_soft_q-continuous"]
@@ -238,7 +239,7 @@ def filter_comparison(mdp=None, *, taps: int = 3, steps: int = 5000, seed: int =
     mdp : TabularMDP, optional
         Default: ``garnet(8, 16, rng=seed)``.
     taps : int
-        ``K`` of the band-limited variant.
+        The sinc half-length of the band-limited variant.
     steps, seed : int
     out : path, optional
         Where the MDP file and the runs go (default: a temporary folder).
@@ -263,12 +264,12 @@ def filter_comparison(mdp=None, *, taps: int = 3, steps: int = 5000, seed: int =
         values = dict(dict(steps=steps, seed=seed, discount=mdp.discount,
                            max_episode_steps=50, learning_starts=500), **fields)
         frames = []
-        for K in (0, taps):
-            cfg: SACConfig = preset("fast", env=f"tabular:{path}", filter_taps=K, **values)
+        for n_taps in (0, taps):
+            cfg: SACConfig = preset("fast", env=f"tabular:{path}", filter_taps=n_taps, **values)
             trainer = Trainer(cfg, root / cfg.label if out is not None else None)
             trainer.run()
             df = crosscheck(trainer, basis)
-            df.insert(0, "filter_taps", K)
+            df.insert(0, "filter_taps", n_taps)
             df.insert(0, "variant", cfg.label)
             frames.append(df)
     return pd.concat(frames, ignore_index=True)

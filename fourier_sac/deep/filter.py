@@ -3,24 +3,26 @@ to temperature values").
 
 The next-state value of a target critic ``Q'`` is replaced by the separable sinc filter
 
-    (h * Q')(s', a') = sum_{i=1..N_A} sum_{k=-K..K} w_{ik} Q'(s', tanh(u' + delta_{ik} e_i))
+    (h * Q')(s', a') = sum_{i=1..N_A} sum_{k=-taps..taps} w_{ik} Q'(s', tanh(u' + delta_{ik} e_i))
 
 with ``u'`` the actor's pre-squash sample at ``s'`` (``a' = tanh(u')``), the paper's shift
-``delta_{ik} = (k/K) pi / w_cutoff_i`` and ``w_cutoff_i = pi / (2 sigma_i(s'))``, i.e.
-``delta_{ik} = 2 sigma_i(s') k / K``, where ``sigma_i(s')`` is the actor's pre-squash
-standard deviation. Shifting ``u'`` rather than ``a'`` keeps every shifted action inside
-``(-1, 1)`` (the paper shifts "the inverse logistic transform of the action").
+``delta_{ik} = (k/taps) pi / w_cutoff_i`` and ``w_cutoff_i = pi / (2 sigma_i(s'))``, i.e.
+``delta_{ik} = 2 sigma_i(s') k / taps``, where ``sigma_i(s')`` is the actor's pre-squash
+standard deviation, and ``taps`` the half-length (the paper's ``K``). Shifting ``u'``
+rather than ``a'`` keeps every shifted action inside ``(-1, 1)`` (the paper shifts "the
+inverse logistic transform of the action").
 
 Normalisation (a deliberate departure from the paper's raw weights): the paper's
-``sinc(k/K)`` weights sum to ``1 + 4/pi = 2.27`` at ``K = 2`` per dimension, and the sum
-over ``N_A`` dimensions multiplies that again, which would inflate the effective
+``sinc(k/taps)`` weights sum to ``1 + 4/pi = 2.27`` at ``taps = 2`` per dimension, and
+the sum over ``N_A`` dimensions multiplies that again, which would inflate the effective
 discount ``gamma`` by the same factor and make the target diverge. Here
-``w_{ik} = sinc(k/K) / (N_A * sum_j sinc(j/K))``, so the weights over all dimensions and
-taps sum to 1 (unit DC gain): a critic that does not depend on the action passes
+``w_{ik} = sinc(k/taps) / (N_A * sum_j sinc(j/taps))`` (:func:`fourier_sac.filters.sinc_weights`
+divided by ``N_A``), so the weights over all dimensions and taps sum to 1 (unit DC gain):
+a critic that does not depend on the action passes
 unchanged. The ``N_A`` centre taps (``k = 0``) all evaluate the same action ``a'`` and
-are merged into one evaluation of weight ``w_0 N_A``; the end taps ``|k| = K`` have
-``sinc(1) = 0`` and are skipped. A filter of half-length ``K`` thus costs
-``1 + 2 N_A (K - 1)`` critic evaluations per next state, done in a single batched
+are merged into one evaluation of weight ``w_0 N_A``; the end taps ``|k| = taps`` have
+``sinc(1) = 0`` and are skipped. A filter of half-length ``taps`` thus costs
+``1 + 2 N_A (taps - 1)`` critic evaluations per next state, done in a single batched
 forward pass.
 """
 
@@ -41,16 +43,16 @@ def filter_taps(taps: int, n_dims: int) -> tuple[np.ndarray, np.ndarray]:
     Parameters
     ----------
     taps : int
-        ``K >= 0``; ``K = 0`` is the identity (plain SAC).
+        The half-length, ``>= 0``; ``0`` is the identity (plain SAC).
     n_dims : int
         Action dimension ``N_A``.
 
     Returns
     -------
     unit : (T, N_A) ndarray
-        Row ``t`` is the shift of tap ``t`` in units of the policy std: ``2 k / K`` on
+        Row ``t`` is the shift of tap ``t`` in units of the policy std: ``2 k / taps`` on
         the axis ``i`` of the tap, 0 elsewhere. Row 0 is the merged centre tap.
-        ``T = 1 + 2 N_A (K - 1)`` for ``K >= 1``.
+        ``T = 1 + 2 N_A (taps - 1)`` for ``taps >= 1``.
     weights : (T,) ndarray
         Nonnegative, summing to 1.
 
@@ -71,17 +73,17 @@ def filter_taps(taps: int, n_dims: int) -> tuple[np.ndarray, np.ndarray]:
         raise ValidationError(f"n_dims must be an integer >= 1, got {n_dims!r}")
     if taps == 0:
         return np.zeros((1, n_dims)), np.ones(1)
-    K = int(taps)
-    k = np.arange(-K, K + 1)
-    w = sinc_weights(K)  # the paper's weights w_k = sinc(k / K), normalised to sum 1
-    inner = k[(k != 0) & (np.abs(k) < K)]
-    w_inner = w[K + inner]
+    taps = int(taps)
+    k = np.arange(-taps, taps + 1)
+    w = sinc_weights(taps)  # the paper's weights w_k = sinc(k / taps), normalised to sum 1
+    inner = k[(k != 0) & (np.abs(k) < taps)]
+    w_inner = w[taps + inner]
     unit = [np.zeros(n_dims)]
-    weights = [w[K]]  # N_A centre taps of weight w_0 / N_A each, merged
+    weights = [w[taps]]  # N_A centre taps of weight w_0 / N_A each, merged
     for i in range(n_dims):
         for kk, wk in zip(inner, w_inner, strict=True):
             row = np.zeros(n_dims)
-            row[i] = 2.0 * kk / K
+            row[i] = 2.0 * kk / taps
             unit.append(row)
             weights.append(wk / n_dims)
     return np.array(unit), np.array(weights)
