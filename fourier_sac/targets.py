@@ -222,13 +222,14 @@ class Target:
 
     @classmethod
     def parse_spec(cls, text: str, policy: np.ndarray | None = None,
-                   grid: str = "periodic") -> list[Target]:
+                   grid: str = "periodic", *, arg: str = "targets") -> list[Target]:
         """Targets from a comma-separated spec such as ``"classic,bandlimited,sinc:3"``.
 
         Each item is one of :data:`TARGET_SPECS`: ``classic``, ``bandlimited``,
         ``sinc:K`` (:meth:`sinc` with ``taps = K``) or ``gaussian`` (:meth:`gaussian`);
         the filtered targets are labelled by their spec (``"sinc:3"``) and need the
-        evaluated ``policy`` and the grid.
+        evaluated ``policy`` and the grid. ``arg`` names the argument in error messages
+        (e.g. ``"--targets"`` on a command line).
 
         Raises
         ------
@@ -252,9 +253,8 @@ bandlimited, sinc:K, gaussian
         fourier_sac.errors.ValidationError: targets: sinc:K needs an integer K >= 1, got 'sinc:0'
         """
         if not isinstance(text, str):
-            raise ValidationTypeError(
-                f"targets must be a string such as 'classic,bandlimited', got "
-                            f"{type(text).__name__}")
+            raise ValidationTypeError(f"{arg} must be a string such as 'classic,bandlimited', "
+                                      f"got {type(text).__name__}")
         out = []
         for name in (s.strip() for s in text.split(",")):
             if not name:
@@ -263,20 +263,20 @@ bandlimited, sinc:K, gaussian
                 out.append(cls(name))
                 continue
             if name != "gaussian" and not name.startswith("sinc:"):
-                raise ValidationError(f"targets: unknown target {name!r}; known: "
-                                 f"{', '.join(TARGET_SPECS)}")
+                raise ValidationError(f"{arg}: unknown target {name!r}; known: "
+                                      f"{', '.join(TARGET_SPECS)}")
             if policy is None:
-                raise ValidationError(f"targets: {name!r} adapts to the policy, so it needs one; "
-                                 "got policy=None")
+                raise ValidationError(f"{arg}: {name!r} adapts to the policy, so it needs one; "
+                                      "got policy=None")
             if name == "gaussian":
                 out.append(cls.gaussian(policy, grid, label=name))
                 continue
             taps = name.split(":", 1)[1]
             if not (taps.isdigit() and int(taps) >= 1):
-                raise ValidationError(f"targets: sinc:K needs an integer K >= 1, got {name!r}")
+                raise ValidationError(f"{arg}: sinc:K needs an integer K >= 1, got {name!r}")
             out.append(cls.sinc(policy, grid, int(taps), label=name))
         if not out:
-            raise ValidationError(f"targets: give at least one target, got {text!r}")
+            raise ValidationError(f"{arg}: give at least one target, got {text!r}")
         return out
 
     @property

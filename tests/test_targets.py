@@ -64,6 +64,12 @@ def test_parse_spec_errors_name_argument_rule_and_value(policies, text, message)
         Target.parse_spec(text, pi)
 
 
+def test_parse_spec_names_the_argument_it_is_given(policies):
+    _, pi, _ = policies
+    with pytest.raises(ValueError, match="--targets: unknown target 'x'"):
+        Target.parse_spec("x", pi, arg="--targets")
+
+
 def test_parse_spec_needs_a_policy_only_for_filters():
     assert [t.name for t in Target.parse_spec("bandlimited")] == ["bandlimited"]
     with pytest.raises(ValueError, match="targets: 'gaussian' adapts to the policy"):
