@@ -177,8 +177,8 @@ def _add_basis_options(p: argparse.ArgumentParser, densities) -> None:
     g.add_argument("--basis", choices=("dft", "dct"), default=None,
                    help="basis kind (default: dft on a periodic grid, dct on an interval)")
     g.add_argument("--targets", default="classic,bandlimited",
-                   help="comma-separated targets: classic, bandlimited, sinc:K (the paper's "
-                        "sinc filter with 2K+1 taps), gaussian (the policy kernel)")
+                   help="comma-separated targets: classic, bandlimited, sinc:TAPS (the "
+                        "paper's sinc filter with 2*TAPS+1 taps), gaussian (the policy kernel)")
     g.add_argument("--density", default="on-policy",
                    help=f"state-action density: {', '.join(densities)}")
 
@@ -186,7 +186,7 @@ def _add_basis_options(p: argparse.ArgumentParser, densities) -> None:
 def _basis(args, mdp):
     from .basis import FourierBasis
 
-    kind = args.basis or ("dft" if mdp.grid == "periodic" else "dct")
+    kind = args.basis or FourierBasis.kind_for(mdp.grid)
     return FourierBasis(mdp.n_actions, args.cutoff, args.max_frequency, kind)
 
 
@@ -240,7 +240,8 @@ def cmd_solve(args) -> int:
     mdp = _make_mdp(args)
     basis = _basis(args, mdp)
     # the names are checked before the policy is computed (filters are built for it below)
-    Target.parse_spec(args.targets, np.full((1, mdp.n_actions), 1 / mdp.n_actions), mdp.grid)
+    Target.parse_spec(args.targets, np.full((1, mdp.n_actions), 1 / mdp.n_actions), mdp.grid,
+                      arg="--targets")
     pi = _policy(args, mdp)
     settings = {"command": "solve", **_mdp_settings(args), **_basis_settings(args),
                 "n_states": mdp.n_states, "n_actions": mdp.n_actions,
@@ -250,7 +251,7 @@ def cmd_solve(args) -> int:
                 "targets": args.targets, "density": density}
     summary = {}
     arrays = {"policy": pi}
-    for target in Target.parse_spec(args.targets, pi, mdp.grid):
+    for target in Target.parse_spec(args.targets, pi, mdp.grid, arg="--targets"):
         fp = solve_fixed_point(mdp, pi, basis, args.temperature, target, density)
         name = fp.target.name
         arrays[f"{name}/omega"] = fp.omega
@@ -340,8 +341,7 @@ def cmd_filter(args) -> int:
 
     out = _output_file(args.out, args.force) if args.out else None
     A = args.actions
-    kind = "dft" if args.grid == "periodic" else "dct"
-    basis = FourierBasis(A, 0, A // 2 if kind == "dft" else A - 1, kind)
+    basis = FourierBasis.complete(A, 0, FourierBasis.kind_for(args.grid))
     w = mode_angular_frequency(basis)
     if args.kind == "sinc":
         H = sinc_filter(A, args.std, args.taps, grid=args.grid, normalize=not args.raw)
@@ -461,7 +461,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("filter", "frequency response of an action-axis filter")
     p.add_argument("--kind", choices=("sinc", "gaussian"), default="sinc", help="the filter")
-    p.add_argument("--taps", type=_positive(int), default=3, help="sinc filter K (2K+1 taps)")
+    p.add_argument("--taps", type=_positive(int), default=3,
+                   help="the sinc filter's half-length (2*TAPS+1 taps)")
     p.add_argument("--std", type=_positive(float), default=0.2, help="policy std sigma")
     p.add_argument("--actions", type=_positive(int), default=64, help="action grid size")
     p.add_argument("--grid", choices=("periodic", "interval"), default="periodic",

@@ -19,11 +19,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import os
 import sys
 import typing
 
-from ..cli import OneLineParser
+from ..cli import OneLineParser, _output_dir
 from ..errors import USER_ERRORS, ValidationError
 from .config import PRESETS, SACConfig, preset
 
@@ -76,18 +75,6 @@ def config_from_args(ns: argparse.Namespace) -> SACConfig:
     return preset(name, **values)
 
 
-def _check_run_dir(out) -> None:
-    """The run directory must be creatable and writable before training starts."""
-    from pathlib import Path
-
-    p = Path(out)
-    if p.exists() and not p.is_dir():
-        raise ValidationError(f"--out: {p} exists and is not a directory")
-    p.mkdir(parents=True, exist_ok=True)
-    if not os.access(p, os.W_OK | os.X_OK):
-        raise ValidationError(f"--out: the directory {p} is not writable")
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``fourier-sac sac``; returns the exit status.
 
@@ -112,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{config.learning_starts}: the run would make no gradient update; raise "
                 "--steps, lower --learning-starts, or pass --allow-no-updates")
         if out is not None:
-            _check_run_dir(out)
+            _output_dir(out)       # creatable and writable before training starts
         from .runner import train
 
         df = train(config, out)
