@@ -1,11 +1,21 @@
 """Shared fixtures: small random MDPs built without the generators module."""
 
+import tempfile
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from hypothesis import settings
+from hypothesis.configuration import set_hypothesis_home_dir
 from threadpoolctl import threadpool_limits
 
 import fourier_sac as fs
+
+# No example database: hypothesis would keep one in .hypothesis/ in the working tree (its
+# home directory moves to a temporary one too, where it writes anything else).
+set_hypothesis_home_dir(tempfile.mkdtemp(prefix="fourier-sac-hypothesis-"))
+settings.register_profile("fourier_sac", database=None)
+settings.load_profile("fourier_sac")
 
 # Thousands of tiny dense solves: threaded BLAS on 2 shared cores was seen ~100x slower
 # than one thread, so the whole test session runs single-threaded BLAS.

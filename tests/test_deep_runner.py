@@ -7,6 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import fourier_sac as fs
+
 pytest.importorskip("torch")
 pytest.importorskip("gymnasium")
 
@@ -116,6 +118,12 @@ def test_cli_writes_metrics_csv(tmp_path, capsys):
     assert df.step.max() == 300
     cfg = json.loads((tmp_path / "config.json").read_text())
     assert (cfg["filter_taps"], cfg["hidden"], cfg["learning_starts"]) == (3, 16, 100)
+    # the run directory records what produced it
+    import torch
+
+    record = cfg["provenance"]
+    assert record["fourier_sac"] == fs.__version__ and record["torch"] == torch.__version__
+    assert record["settings"]["filter_taps"] == 3 and record["settings"]["env"] == "Pendulum-v1"
     assert "metrics in" in capsys.readouterr().out
 
 
