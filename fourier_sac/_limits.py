@@ -15,7 +15,8 @@ __all__ = [
     "RADIUS_DENSE_MAX",
     "TD_DENSE_EIG_MAX",
     "TD_DENSE_SA_MAX",
-    "NOISE_DENSE_LU_MAX",
+    "DENSE_FACTOR_MAX",
+    "MANY_RHS",
     "NOISE_DENSE_SA_MAX",
     "NOISE_CHUNK_ELEMENTS",
     "SAMPLE_CHUNK",
@@ -51,10 +52,15 @@ TD_DENSE_EIG_MAX = 2500
 #: (128 MB at 4000; the blocks it builds from it are as large again).
 TD_DENSE_SA_MAX = 4000
 
-#: The noise analysis factorises ``I - discount P_G`` densely up to this many states (a dense
-#: LU takes about 1.3 s and 128 MB at 4000); above, a sparse LU, since a random transition
-#: graph fills a sparse LU in badly and the dense one stays cheaper up to here.
-NOISE_DENSE_LU_MAX = 4000
+#: When a sparse ``S x S`` system must be factorised (many right-hand sides, or Krylov
+#: failed), a dense LU is used up to this many unknowns (about 1.3 s and 128 MB at 4000);
+#: above, a sparse LU, since a random transition graph fills a sparse LU in badly and the
+#: dense one stays cheaper up to here.
+DENSE_FACTOR_MAX = 4000
+#: A solve with more right-hand sides than this factorises a large sparse system once
+#: instead of running one Krylov solve per column: a factorisation costs about as much as
+#: a few dozen Krylov solves at the sizes where Krylov is chosen, and is then reused.
+MANY_RHS = 8
 #: The dense route of ``noise_gain`` forms several ``SA x SA`` matrices (200 MB each at
 #: 5000); above, only the structured route.
 NOISE_DENSE_SA_MAX = 5000

@@ -1,8 +1,11 @@
-"""Linear solves on ``S x S`` systems with conditioning checks.
+"""Linear solves on ``S x S`` systems with conditioning checks: one factorisation policy.
 
-Small systems are factorised densely (LAPACK LU with a ``gecon`` condition estimate);
-large sparse ones use GMRES, since a sparse LU of a random transition graph fills in
-badly, with a true-residual check and a sparse-LU fallback.
+:class:`LinearSystem` holds one system and solves it, and its transpose, for any number
+of right-hand sides: small or dense systems are factorised densely once (LAPACK LU with
+a ``gecon`` condition estimate); large sparse ones are solved by Krylov methods (a sparse
+LU of a random transition graph fills in badly), each judged by its true residual, and
+factorised once when a call brings many right-hand sides or Krylov fails. Every ``S x S``
+system of the toolkit goes through it.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._limits import DENSE_SOLVE_MAX
+from ._limits import DENSE_FACTOR_MAX, DENSE_SOLVE_MAX, MANY_RHS
 from ._repr import one_line
 from .errors import SingularSystemError, ValidationError
 
@@ -23,8 +26,13 @@ __all__ = [
     "SingularSystemError",
     "IllConditionedWarning",
     "SolveInfo",
+    "LinearSystem",
     "solve_linear",
+    "SOLVE_METHODS",
 ]
+
+#: The ways :class:`LinearSystem` can solve (``"auto"``: its size-and-sparsity policy).
+SOLVE_METHODS = ("auto", "dense", "krylov", "gmres", "splu")
 
 #: Reciprocal condition below which a system is treated as singular.
 RCOND_SINGULAR = 1e-13
@@ -50,106 +58,205 @@ class SolveInfo:
                         iterations=self.iterations)
 
 
-def _dense_solve(A: np.ndarray, b: np.ndarray, name: str):
-    anorm = np.linalg.norm(A, 1)
-    lu, piv, info = sla.lapack.dgetrf(A)
-    if info > 0:
-        raise SingularSystemError(
-            f"{name} is singular: zero pivot in row {info}, condition estimate inf"
-        )
-    rcond, _ = sla.lapack.dgecon(lu, anorm, norm="1")
-    if not rcond > RCOND_SINGULAR:
-        raise SingularSystemError(
-            f"{name} is singular to working precision: condition estimate "
-            f"{1 / max(rcond, 1e-300):.3g}"
-        )
-    if rcond < RCOND_WARN:
-        warnings.warn(
-            f"{name} is ill-conditioned: condition estimate {1 / rcond:.3g}",
-            IllConditionedWarning,
-            stacklevel=3,
-        )
-    x, info = sla.lapack.dgetrs(lu, piv, b)
-    return x, rcond
+class LinearSystem:
+    """An ``n x n`` system ``A x = b`` and its transpose, solved under one policy.
 
+    This is the toolkit's single factorisation policy for its ``S x S`` systems (the
+    projected system ``I - discount P_G`` and its low-band twin, policy evaluation
+    ``I - discount P_pi``, the stationary systems). Chosen once, from the size and form
+    of ``A``:
 
-def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto",
-                 tol: float = 1e-12):
-    """Solve ``A x = b`` for an ``(n, n)`` dense or sparse ``A``.
+    - dense input, or at most :data:`~fourier_sac._limits.DENSE_SOLVE_MAX` unknowns: one
+      LAPACK LU with a ``gecon`` condition estimate, factorised on the first solve and
+      reused for every later one, either side;
+    - larger sparse input: Krylov (BiCGSTAB, then restarted GMRES, each judged by its
+      true residual), since a sparse LU of a random transition graph fills in badly; a
+      call with more than :data:`~fourier_sac._limits.MANY_RHS` right-hand sides, or a
+      Krylov failure, factorises instead (dense LU up to
+      :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` unknowns, sparse LU above), once.
 
     Parameters
     ----------
     A : (n, n) ndarray, sparse matrix or LinearOperator
-    b : (n,) or (n, m) ndarray
     name : str
-        Used in error messages, e.g. ``"I - discount * P_G"``.
+        Named in error messages, e.g. ``"I - discount * P_G"``.
     method : {"auto", "dense", "krylov", "gmres", "splu"}
-        ``"krylov"``: BiCGSTAB, then GMRES, then a sparse LU, each checked by its true
-        residual.
+        Override the policy (``"krylov"``: BiCGSTAB then GMRES then a sparse LU;
+        ``"gmres"``: without BiCGSTAB).
     tol : float
-        Relative residual target for GMRES.
+        Relative residual target of the Krylov solvers.
 
-    Returns
-    -------
-    x : ndarray, like ``b``
-    info : SolveInfo
+    Attributes
+    ----------
+    info : SolveInfo or None
+        How the last solve went (method, true relative residual, condition estimate).
 
-    Raises
-    ------
-    SingularSystemError
-        If the system is singular, or GMRES and the sparse LU both fail to reach a
-        relative residual of ``1e-8``.
+    Examples
+    --------
+    >>> import scipy.sparse as sp
+    >>> A = sp.identity(600, format="csr") - 0.9 * sp.eye(600, k=1, format="csr")
+    >>> system = LinearSystem(A, "I - 0.9 J")
+    >>> b = np.ones(600)
+    >>> x = system.solve(b)
+    >>> y = system.solve(b, transpose=True)
+    >>> bool(np.abs(A @ x - b).max() < 1e-10 and np.abs(A.T @ y - b).max() < 1e-10)
+    True
+    >>> system.info.method in ("bicgstab", "gmres")      # 600 > DENSE_SOLVE_MAX: Krylov
+    True
+    >>> X = system.solve(np.eye(600)[:, :20])              # many columns: factorised once
+    >>> system.info.method, bool(np.abs(A @ X - np.eye(600)[:, :20]).max() < 1e-12)
+    ('dense', True)
     """
-    n = A.shape[0]
-    b = np.asarray(b, dtype=float)
-    if method == "auto":
-        method = "dense" if n <= DENSE_SOLVE_MAX or not (sp.issparse(A) or isinstance(
-            A, spla.LinearOperator)) else "krylov"
-    bnorm = np.linalg.norm(b) or 1.0
-    if method == "dense":
-        Ad = A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float)
-        x, rcond = _dense_solve(Ad, b, name)
-        res = float(np.linalg.norm(Ad @ x - b) / bnorm)
-        return x, SolveInfo("dense", res, float(rcond))
-    if b.ndim == 2:
-        cols = [solve_linear(A, b[:, j], name, method=method, tol=tol) for j in range(b.shape[1])]
-        info = max((c[1] for c in cols), key=lambda i: i.residual)
-        return np.column_stack([c[0] for c in cols]), info
-    if method in ("krylov", "gmres"):
-        # BiCGSTAB first (short recurrences, little overhead per iteration), then
-        # restarted GMRES, which cannot break down, then a sparse LU.
+
+    def __init__(self, A, name: str = "system", *, method: str = "auto", tol: float = 1e-12):
+        if method not in SOLVE_METHODS:
+            raise ValidationError(f"method must be one of {', '.join(SOLVE_METHODS)}, got "
+                                  f"{method!r}")
+        self.A, self.name, self.tol = A, name, tol
+        self.n = A.shape[0]
+        operator = sp.issparse(A) or isinstance(A, spla.LinearOperator)
+        if method == "auto":
+            method = "dense" if self.n <= DENSE_SOLVE_MAX or not operator else "krylov"
+        self.method = method
+        self._factor = None      # ("dense", lu, piv) or ("splu", SuperLU), built once
+        self._rcond: float | None = None
+        self._At = None
+        self.info: SolveInfo | None = None
+
+    def __repr__(self) -> str:
+        return one_line(self, name=self.name, n=self.n, method=self.method,
+                        factorised=self._factor is not None)
+
+    # ------------------------------------------------------------ factorisations
+    def _dense(self) -> np.ndarray:
+        A = self.A
+        if isinstance(A, spla.LinearOperator) and not sp.issparse(A):
+            return A @ np.eye(self.n)
+        return A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float)
+
+    def factorise(self, kind: str | None = None) -> None:
+        """Factorise ``A`` now (``"dense"`` LU or ``"splu"``; default by size), once."""
+        if self._factor is not None:
+            return
+        if kind is None:
+            kind = "dense" if (self.n <= DENSE_FACTOR_MAX or not sp.issparse(self.A)) \
+                else "splu"
+        if kind == "dense":
+            Ad = self._dense()
+            lu, piv, info = sla.lapack.dgetrf(Ad)
+            if info > 0:
+                raise SingularSystemError(
+                    f"{self.name} is singular: zero pivot in row {info}, condition estimate inf")
+            rcond, _ = sla.lapack.dgecon(lu, np.linalg.norm(Ad, 1), norm="1")
+            if not rcond > RCOND_SINGULAR:
+                raise SingularSystemError(
+                    f"{self.name} is singular to working precision: condition estimate "
+                    f"{1 / max(rcond, 1e-300):.3g}")
+            if rcond < RCOND_WARN:
+                warnings.warn(f"{self.name} is ill-conditioned: condition estimate "
+                              f"{1 / rcond:.3g}", IllConditionedWarning, stacklevel=3)
+            self._factor, self._rcond = ("dense", lu, piv), float(rcond)
+        else:
+            try:
+                self._factor = ("splu", spla.splu(sp.csc_matrix(self.A)))
+            except RuntimeError as exc:  # "Factor is exactly singular"
+                raise SingularSystemError(f"{self.name} is singular: {exc}") from exc
+
+    @property
+    def rcond(self) -> float | None:
+        """1-norm reciprocal condition estimate (after a dense factorisation), else None."""
+        return self._rcond
+
+    # ------------------------------------------------------------------- solves
+    def solve(self, b: np.ndarray, *, transpose: bool = False, x0=None) -> np.ndarray:
+        """``A^{-1} b`` (or ``A^{-T} b``) for ``b`` (n,) or (n, m); ``x0`` warm-starts Krylov.
+
+        Raises
+        ------
+        SingularSystemError
+            If ``A`` is singular to working precision or no route reaches a relative
+            residual of ``1e-8``.
+        """
+        b = np.asarray(b, dtype=float)
+        many = b.ndim == 2 and b.shape[1] > MANY_RHS
+        if self._factor is None and (self.method == "dense"
+                                     or (many and self.method in ("krylov", "gmres"))):
+            self.factorise("dense" if self.method == "dense" else None)
+        if self.method == "splu":
+            self.factorise("splu")
+        if self._factor is not None:
+            return self._solve_factored(b, transpose)
+        if b.ndim == 2:
+            cols = [self._krylov(b[:, j], transpose,
+                                 None if x0 is None else np.asarray(x0)[:, j])
+                    for j in range(b.shape[1])]
+            return np.column_stack(cols) if cols else np.zeros_like(b)
+        return self._krylov(b, transpose, x0)
+
+    def _matrix(self, transpose: bool):
+        if not transpose:
+            return self.A
+        if self._At is None:
+            self._At = self.A.T.tocsr() if sp.issparse(self.A) else self.A.T
+        return self._At
+
+    def _residual(self, x, b, transpose) -> float:
+        A = self._matrix(transpose)
+        return float(np.linalg.norm(A @ x - b) / (np.linalg.norm(b) or 1.0))
+
+    def _solve_factored(self, b, transpose):
+        kind = self._factor[0]
+        if kind == "dense":
+            _, lu, piv = self._factor
+            x, _ = sla.lapack.dgetrs(lu, piv, b, trans=1 if transpose else 0)
+        else:
+            x = self._factor[1].solve(b, trans="T" if transpose else "N")
+        # the true residual costs a product with A per column: checked for a few columns
+        few = b.ndim == 1 or b.shape[1] <= MANY_RHS
+        res = self._residual(x, b, transpose) if few else float("nan")
+        if kind == "splu" and not (np.all(np.isfinite(x)) and (res < 1e-8 or not few)):
+            raise SingularSystemError(f"{self.name} is singular or badly conditioned: sparse LU "
+                                      f"residual {res:.3g}")
+        self.info = SolveInfo("dense" if kind == "dense" else "splu", res, self._rcond)
+        return x
+
+    def _krylov(self, b, transpose, x0):
+        A = self._matrix(transpose)
+        res, count = float("nan"), [0]
         for name_k, solver, kw in (("bicgstab", spla.bicgstab, dict(maxiter=2000)),
                                    ("gmres", spla.gmres, dict(restart=30, maxiter=100,
                                                                callback_type="pr_norm"))):
-            if method == "gmres" and name_k == "bicgstab":
+            if self.method == "gmres" and name_k == "bicgstab":
                 continue
             count = [0]
 
             def cb(_, count=count):
                 count[0] += 1
 
-            x, _ = solver(A, b, rtol=tol, atol=0.0, callback=cb, **kw)
+            x, _ = solver(A, b, x0=x0, rtol=self.tol, atol=0.0, callback=cb, **kw)
             # judged by the true residual, not by whether the strict rtol was met
-            res = float(np.linalg.norm(A @ x - b) / bnorm)
+            res = self._residual(x, b, transpose)
             if np.all(np.isfinite(x)) and res < 1e-8:
-                return x, SolveInfo(name_k, res, None, count[0])
-        if not sp.issparse(A):
+                self.info = SolveInfo(name_k, res, None, count[0])
+                return x
+        if not sp.issparse(self.A):
             raise SingularSystemError(
-                f"Krylov solvers on {name} did not converge: relative residual {res:.3g} "
-                f"after {count[0]} GMRES iterations"
-            )
-        method = "splu"
-    if method == "splu":
-        try:
-            x = spla.splu(sp.csc_matrix(A)).solve(b)
-        except RuntimeError as exc:  # "Factor is exactly singular"
-            raise SingularSystemError(f"{name} is singular: {exc}") from exc
-        res = float(np.linalg.norm(A @ x - b) / bnorm)
-        if not (np.all(np.isfinite(x)) and res < 1e-8):
-            raise SingularSystemError(
-                f"{name} is singular or badly conditioned: sparse LU residual {res:.3g}"
-            )
-        return x, SolveInfo("splu", res, None)
-    raise ValidationError(
-        f"method must be 'auto', 'dense', 'krylov', 'gmres' or 'splu', got {method!r}"
-    )
+                f"Krylov solvers on {self.name} did not converge: relative residual "
+                f"{res:.3g} after {count[0]} GMRES iterations")
+        # the fallback factorises once; later solves reuse it
+        self.factorise("splu")
+        return self._solve_factored(b, transpose)
+
+
+def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto",
+                 tol: float = 1e-12):
+    """Solve ``A x = b`` once under the :class:`LinearSystem` policy.
+
+    Returns
+    -------
+    x : ndarray, like ``b``
+    info : SolveInfo
+    """
+    system = LinearSystem(A, name, method=method, tol=tol)
+    x = system.solve(b)
+    return x, system.info

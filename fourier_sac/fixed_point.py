@@ -41,17 +41,17 @@ import scipy.sparse.linalg as spla
 from ._batched import cho_solve_t, cholesky_t, gram_blocks_t
 from ._limits import (
     DENSE_REFERENCE_MAX_BYTES,
-    DENSE_SOLVE_MAX,
     DENSE_SPECTRAL_MAX,
     RADIUS_DENSE_MAX,
 )
 from ._linalg import (
     RCOND_SINGULAR,
     RCOND_WARN,
+    SOLVE_METHODS,
     IllConditionedWarning,
+    LinearSystem,
     SingularSystemError,
     SolveInfo,
-    solve_linear,
 )
 from ._repr import Raw, cached, one_line
 from ._validation import check_basis, check_mdp, check_policy, check_temperature
@@ -67,6 +67,7 @@ __all__ = [
     "FixedPoint",
     "chain_radius",
     "ProjectedSystem",
+    "DenseProjectedSystem",
     "projected_system",
     "solve_fixed_point",
     "ProjectedBlocks",
@@ -158,7 +159,7 @@ class ProjectedSystem:
     gram_solved: np.ndarray
     chain: object
     condition_blocks: float
-    _lu_low: object = field(default=None, repr=False)
+    method: str = "auto"
 
     def __repr__(self) -> str:
         return one_line(self, target=self.target.name, S=self.n_states,
@@ -195,9 +196,85 @@ class ProjectedSystem:
         return np.moveaxis(self.gram_t, -1, 0)
 
     def solve_gram(self, b: np.ndarray, low: bool = False) -> np.ndarray:
-        """``V_s^{-1} b_s`` (or ``V_LL,s^{-1} b_s``) for ``b`` (S, k) -> (S, k)."""
+        """``V_s^{-1} b_s`` (or ``V_LL,s^{-1} b_s``) for ``b`` (S, k[, m]) -> (S, k[, m])."""
         k = self.n_low if low else self.basis.n_columns
-        return cho_solve_t(self.chol_t, np.ascontiguousarray(b.T), k).T
+        out = cho_solve_t(self.chol_t, np.ascontiguousarray(np.moveaxis(b, 1, 0)), k)
+        return np.moveaxis(out, 0, 1)
+
+    # ------------------------------------------------------------- S x S systems
+    @cached_property
+    def solver(self) -> LinearSystem:
+        """``I - discount P_G`` under the toolkit's one factorisation policy (built once)."""
+        return LinearSystem(self.system_matrix(), "I - discount * P_G (the projected system)",
+                            method=self.method)
+
+    @cached_property
+    def solver_low(self) -> LinearSystem:
+        """``I - discount P_G^low``, the low-resolution twin of :attr:`solver`."""
+        return LinearSystem(self.system_matrix(low=True),
+                            "I - discount * P_G^low (the low-resolution system)",
+                            method=self.method)
+
+    @cached_property
+    def reward_features(self) -> np.ndarray:
+        """``r_soft = Phi^T N (r - discount P_pi Omega)`` per state, (S, K)."""
+        return (self.n * self.soft_reward) @ self.basis.matrix
+
+    # ------------------------------------------------ the whole M and its inverse
+    def _features_at(self, omega: np.ndarray) -> np.ndarray:
+        """``(Phi omega)(s, a)`` for ``omega`` (S, K[, m]) -> (S, A[, m])."""
+        return np.einsum("ak,sk...->sa...", self.basis.matrix, omega)
+
+    def _project(self, values: np.ndarray) -> np.ndarray:
+        """``phi^T (n_s * values_s)`` for ``values`` (S, A[, m]) -> (S, K[, m])."""
+        n = self.n.reshape(self.n.shape + (1,) * (values.ndim - 2))
+        return np.einsum("ak,sa...->sk...", self.basis.matrix, n * values)
+
+    def _times_mean(self, t: np.ndarray) -> np.ndarray:
+        """``m_s t_s`` for ``t`` (S[, m]) -> (S, K[, m])."""
+        m = self.mean_features
+        return m[..., None] * t[:, None, :] if t.ndim == 2 else m * t[:, None]
+
+    def apply_m(self, omega: np.ndarray) -> np.ndarray:
+        """``M(G) omega = phi^T (n_s * (q_s - discount E[v](s, .)))`` for ``omega`` (S, K[, m]).
+
+        ``q = Phi omega`` and ``v(s') = m_{s'} . omega_{s'}``: one pass over the transitions.
+        """
+        v = np.einsum("sk,sk...->s...", self.mean_features, omega)
+        return self._project(self._features_at(omega) - self.discount * self.mdp.expect_next(v))
+
+    def apply_m_t(self, y: np.ndarray) -> np.ndarray:
+        """``M(G)^T y`` for ``y`` (S, K[, m]): ``V_s y_s - discount m_s t_s`` with
+        ``t = sum_{s,a} n_s(a) (phi y_s)(a) p(. | s, a)`` (:meth:`TabularMDP.propagate`)."""
+        t = self.mdp.propagate(self.n.reshape(self.n.shape + (1,) * (y.ndim - 2))
+                               * self._features_at(y))
+        return np.einsum("kjs,sj...->sk...", self.gram_t, y) - self.discount * self._times_mean(t)
+
+    def apply_m_inv(self, y: np.ndarray) -> np.ndarray:
+        """``M(G)^{-1} y`` for ``y`` (S, K[, m]) through the ``S x S`` system.
+
+        ``omega_s = V_s^{-1} (y_s + discount phi^T (n_s * E[v](s, .)))`` with
+        ``(I - discount P_G) v = b``, ``b_s = m_s . V_s^{-1} y_s``.
+        """
+        b = np.einsum("sk,sk...->s...", self.mean_features, self.solve_gram(y))
+        v = self.solver.solve(b)
+        return self.solve_gram(y + self.discount * self._project(self.mdp.expect_next(v)))
+
+    def apply_m_inv_t(self, z: np.ndarray) -> np.ndarray:
+        """``M(G)^{-T} z`` for ``z`` (S, K[, m]): ``x_s = V_s^{-1} (z_s + discount m_s t_s)``
+        with ``(I - discount P_G)^T t = propagate(n * Phi V^{-1} z)``."""
+        z0 = self.solve_gram(z)
+        t0 = self.mdp.propagate(self.n.reshape(self.n.shape + (1,) * (z.ndim - 2))
+                                * self._features_at(z0))
+        t = self.solver.solve(t0, transpose=True)
+        return z0 + self.discount * self.solve_gram(self._times_mean(t))
+
+    def dense(self) -> DenseProjectedSystem:
+        """The dense twin: the same operators from the paper's explicit matrices
+        (:func:`projected_blocks`, an independent construction; small problems only)."""
+        blocks = projected_blocks(self.mdp, self.policy, self.basis, self.temperature,
+                                  self.target, self.n)
+        return DenseProjectedSystem(blocks)
 
     @cached_property
     def gram_low_inv(self) -> np.ndarray:
@@ -217,7 +294,7 @@ class ProjectedSystem:
         Id = sp.identity(S, format="csr") if sp.issparse(chain) else np.eye(S)
         return Id - self.discount * chain
 
-    def lowres_solution(self, method: str = "auto") -> np.ndarray:
+    def lowres_solution(self) -> np.ndarray:
         """``omega^lowres = M_LL^{-1} r_soft^L``, (S, L), through the low ``S x S`` system."""
         mdp, n = self.mdp, self.n
         gamma, alpha = self.discount, self.temperature
@@ -226,23 +303,14 @@ class ProjectedSystem:
         b = np.einsum("sk,sk->s", self.gram_low_solved, c)
         if alpha > 0:
             b = b + gamma * alpha * (self.chain_low @ self.entropy)
-        vL, _ = solve_linear(self.system_matrix(low=True), b,
-                             "I - discount * P_G^low (the low-resolution system)", method=method)
+        vL = self.solver_low.solve(b)
         rhs = c + gamma * ((n * mdp.expect_next(alpha * self.entropy + vL)) @ low)
         return self.solve_gram(rhs, low=True)
 
     # ------------------------------------------------- solves of the S x S form
     def _solve_low(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
-        """Solve ``(I - discount P_G^low) u = rhs`` (or the transpose), with one factorisation."""
-        A = self.system_matrix(low=True)
-        if self.n_states <= DENSE_SOLVE_MAX or not sp.issparse(A):
-            if self._lu_low is None:
-                Ad = A.toarray() if sp.issparse(A) else A
-                self._lu_low = sla.lu_factor(Ad)
-            return sla.lu_solve(self._lu_low, rhs, trans=1 if transpose else 0)
-        At = A.T.tocsr() if transpose else A
-        x, _ = solve_linear(At, rhs, "I - discount * P_G^low", method="krylov")
-        return x
+        """``(I - discount P_G^low)^{-1} rhs`` (or the transpose), by :attr:`solver_low`."""
+        return self.solver_low.solve(rhs, transpose=transpose)
 
     # ------------------------------------------------------- block operators
     def _x_low(self, u: np.ndarray) -> np.ndarray:
@@ -411,11 +479,25 @@ class ProjectedSystem:
 
 
 def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
-                     temperature: float, target="classic", density=None) -> ProjectedSystem:
+                     temperature: float, target="classic", density=None, *,
+                     method: str = "auto") -> ProjectedSystem:
     """Validate the inputs and build the per-state pieces of the projected system.
 
-    Parameters are those of :func:`solve_fixed_point`.
+    Parameters are those of :func:`solve_fixed_point`; ``method`` is the solver of its
+    ``S x S`` systems (:class:`~fourier_sac._linalg.LinearSystem`).
+
+    Examples
+    --------
+    >>> from fourier_sac import garnet, FourierBasis, uniform_policy
+    >>> mdp, basis = garnet(8, 8, rng=0), FourierBasis(8, 1, 3)
+    >>> system = projected_system(mdp, uniform_policy(8, 8), basis, 0.5, "bandlimited")
+    >>> omega = system.apply_m_inv(system.reward_features)      # the fixed point
+    >>> bool(np.abs(system.apply_m(omega) - system.reward_features).max() < 1e-12)
+    True
     """
+    if method not in SOLVE_METHODS:
+        raise ValidationError(f"method must be one of {', '.join(SOLVE_METHODS)}, got "
+                              f"{method!r}")
     check_mdp(mdp)
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
@@ -435,7 +517,7 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     w = n * (Vm @ phi.T)
     chain = mdp.state_matrix(w)
     return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, entropy(pi), Vt, chol, m, Vm,
-                           chain, cond)
+                           chain, cond, method)
 
 
 @dataclass(frozen=True, eq=False)
@@ -651,11 +733,11 @@ def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     >>> bool(np.abs(bl.q - fp.q).max() < 1e-10)
     True
     """
-    system = projected_system(mdp, policy, basis, temperature, target, density)
-    return _solve(system, method)
+    system = projected_system(mdp, policy, basis, temperature, target, density, method=method)
+    return _solve(system)
 
 
-def _solve(system: ProjectedSystem, method: str = "auto") -> FixedPoint:
+def _solve(system: ProjectedSystem) -> FixedPoint:
     mdp, basis, n = system.mdp, system.basis, system.n
     gamma, alpha = mdp.discount, system.temperature
     phi, L = basis.matrix, basis.n_low
@@ -667,8 +749,8 @@ def _solve(system: ProjectedSystem, method: str = "auto") -> FixedPoint:
     b = np.einsum("sk,sk->s", system.gram_solved, c)
     if alpha > 0:
         b = b + gamma * alpha * (system.chain @ system.entropy)
-    v, info = solve_linear(system.system_matrix(), b, "I - discount * P_G (the projected system)",
-                           method=method)
+    v = system.solver.solve(b)
+    info = system.solver.info
     aH = alpha * system.entropy
     rhs = c + gamma * ((n * mdp.expect_next(aH + v)) @ phi)
     omega = system.solve_gram(rhs)
@@ -731,6 +813,114 @@ class ProjectedBlocks:
         """Band-major coefficient vector ``(S*K,)`` -> ``(S, K)`` array."""
         S, L = self.n_states, self.n_low
         return np.hstack([x[: S * L].reshape(S, L), x[S * L :].reshape(S, self.n_high)])
+
+
+class DenseProjectedSystem:
+    """The dense twin of :class:`ProjectedSystem`: the same operators, from the paper's
+    explicit matrices (:func:`projected_blocks`).
+
+    Attributes ``M`` and ``V`` are ``(S*K, S*K)`` and ``reward_features`` ``(S, K)``, all
+    state-major (row ``s * K + k``); ``M_LL`` and ``M_LH`` are the paper's blocks
+    (state-major within each band). For small problems and for tests: every ``apply_*``
+    method takes and returns the same state-major arrays as its structured counterpart
+    (``(S, K[, m])`` for ``M``, ``(S, n_low[, m])`` and ``(S, n_high[, m])`` for the
+    blocks), computed by dense products and one LU of ``M`` and of ``M_LL``.
+
+    Parameters
+    ----------
+    blocks : ProjectedBlocks
+
+    Examples
+    --------
+    >>> from fourier_sac import garnet, FourierBasis, uniform_policy
+    >>> mdp, basis = garnet(6, 8, rng=0), FourierBasis(8, 1, 3)
+    >>> system = projected_system(mdp, uniform_policy(6, 8), basis, 0.5, "bandlimited")
+    >>> twin = system.dense()
+    >>> y = np.random.default_rng(0).standard_normal((6, 7))
+    >>> bool(np.allclose(twin.apply_m_inv(y), system.apply_m_inv(y), atol=1e-12))
+    True
+    """
+
+    def __init__(self, blocks: ProjectedBlocks):
+        S, L, H = blocks.n_states, blocks.n_low, blocks.n_high
+        self.blocks, self.n_states, self.n_low, self.n_high = blocks, S, L, H
+        self.n_features = K = L + H
+        s, k = np.divmod(np.arange(S * K), K)
+        # state-major (s, k) -> the band-major index of the paper's ordering
+        self._perm = np.where(k < L, s * L + k, S * L + s * H + (k - L))
+        ix = np.ix_(self._perm, self._perm)
+        self.M, self.V = blocks.M[ix], blocks.V[ix]
+        self.reward_features = blocks.r_soft[self._perm].reshape(S, K)
+        self.M_LL, self.M_LH = blocks.block("M", "LL"), blocks.block("M", "LH")
+
+    @cached_property
+    def _lu(self):
+        return sla.lu_factor(self.M)
+
+    @cached_property
+    def _lu_low(self):
+        return sla.lu_factor(self.M_LL)
+
+    def __repr__(self) -> str:
+        return one_line(self, target=self.blocks.target.name, S=self.n_states,
+                        K=self.n_features, n_low=self.n_low)
+
+    @staticmethod
+    def _apply(matrix_or_lu, x: np.ndarray, rows: int, *, solve=False, trans=False):
+        flat = x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:])
+        if solve:
+            out = sla.lu_solve(matrix_or_lu, flat, trans=1 if trans else 0)
+        else:
+            out = (matrix_or_lu.T if trans else matrix_or_lu) @ flat
+        return out.reshape((x.shape[0], rows) + x.shape[2:])
+
+    def apply_m(self, omega):
+        """``M omega`` for ``omega`` (S, K[, m])."""
+        return self._apply(self.M, omega, self.n_features)
+
+    def apply_m_t(self, y):
+        """``M^T y`` for ``y`` (S, K[, m])."""
+        return self._apply(self.M, y, self.n_features, trans=True)
+
+    def apply_m_inv(self, y):
+        """``M^{-1} y`` for ``y`` (S, K[, m])."""
+        return self._apply(self._lu, y, self.n_features, solve=True)
+
+    def apply_m_inv_t(self, z):
+        """``M^{-T} z`` for ``z`` (S, K[, m])."""
+        return self._apply(self._lu, z, self.n_features, solve=True, trans=True)
+
+    def apply_mll(self, y):
+        """``M_LL y`` for ``y`` (S, n_low[, m])."""
+        return self._apply(self.M_LL, y, self.n_low)
+
+    def apply_mll_t(self, y):
+        """``M_LL^T y`` for ``y`` (S, n_low[, m])."""
+        return self._apply(self.M_LL, y, self.n_low, trans=True)
+
+    def apply_mll_inv(self, y):
+        """``M_LL^{-1} y`` for ``y`` (S, n_low[, m])."""
+        return self._apply(self._lu_low, y, self.n_low, solve=True)
+
+    def apply_mll_inv_t(self, y):
+        """``M_LL^{-T} y`` for ``y`` (S, n_low[, m])."""
+        return self._apply(self._lu_low, y, self.n_low, solve=True, trans=True)
+
+    def apply_mlh(self, x):
+        """``M_LH x`` for ``x`` (S, n_high[, m]) -> (S, n_low[, m])."""
+        return self._apply(self.M_LH, x, self.n_low)
+
+    def apply_mlh_t(self, z):
+        """``M_LH^T z`` for ``z`` (S, n_low[, m]) -> (S, n_high[, m])."""
+        return self._apply(self.M_LH, z, self.n_high, trans=True)
+
+    def coupling(self) -> np.ndarray:
+        """``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*n_high), state-major."""
+        return sla.lu_solve(self._lu_low, self.M_LH)
+
+    def coupling_operator(self) -> spla.LinearOperator:
+        """``Gamma^LH`` as a LinearOperator, like :meth:`ProjectedSystem.coupling_operator`."""
+        return spla.aslinearoperator(self.coupling())
 
 
 def projected_blocks(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,

@@ -3,7 +3,8 @@
 A :class:`TabularMDP` holds ``p(s' | s, a)`` either as a dense ``(S, A, S)`` array or as
 a ``scipy.sparse`` matrix of shape ``(S*A, S)`` whose row ``s*A + a`` is
 ``p(. | s, a)``. Every solver in the package touches the transitions only through
-two operations, :meth:`TabularMDP.expect_next` (``sum_s' p(s'|s,a) v(s')``) and
+:meth:`TabularMDP.expect_next` (``sum_s' p(s'|s,a) v(s')``), its adjoint
+:meth:`TabularMDP.propagate` (``sum_{s,a} w(s,a) p(s'|s,a)``) and
 :meth:`TabularMDP.state_matrix` (``sum_a w(s,a) p(s'|s,a)``), so the sparse form stays
 sparse all the way through.
 """
@@ -214,7 +215,7 @@ class TabularMDP:
                         "sparse" if self.is_sparse else "dense", nnz=self.nnz,
                         discount=self.discount, grid=self.grid)
 
-    # ---------------------------------------------------- the two operations
+    # ---------------------------------------------------- the streaming operations
     def expect_next(self, values: np.ndarray) -> np.ndarray:
         """``E[values(s') | s, a]`` for every state-action pair.
 
@@ -229,6 +230,31 @@ class TabularMDP:
         values = np.asarray(values, dtype=float)
         out = self._flat @ values
         return np.asarray(out).reshape((self.n_states, self.n_actions) + values.shape[1:])
+
+    def propagate(self, weights: np.ndarray) -> np.ndarray:
+        """``u(s') = sum_{s,a} weights[s, a] p(s' | s, a)``: the adjoint of :meth:`expect_next`.
+
+        With ``weights`` a state-action distribution this is the next-state distribution;
+        ``values . propagate(w) == sum(w * expect_next(values))`` for every ``values``.
+
+        Parameters
+        ----------
+        weights : (S, A) or (S, A, m) ndarray
+
+        Returns
+        -------
+        (S,) or (S, m) ndarray
+
+        Examples
+        --------
+        >>> P = np.zeros((2, 1, 2)); P[0, 0, 1] = P[1, 0, 0] = 1.0
+        >>> TabularMDP(P, np.zeros((2, 1)), 0.9).propagate(np.array([[0.25], [0.75]]))
+        array([0.75, 0.25])
+        """
+        w = np.asarray(weights, dtype=float)
+        S, A = self.n_states, self.n_actions
+        out = self._flat.T @ w.reshape((S * A,) + w.shape[2:])
+        return np.asarray(out).reshape((S,) + w.shape[2:])
 
     def state_matrix(self, weights: np.ndarray):
         """``W[s, s'] = sum_a weights[s, a] p(s' | s, a)``.

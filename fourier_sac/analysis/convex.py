@@ -50,7 +50,7 @@ from .._validation import (
 from ..basis import FourierBasis
 from ..bellman import exact_soft_v, soft_state_value
 from ..errors import ValidationError, ValidationTypeError
-from ..fixed_point import projected_blocks
+from ..fixed_point import DenseProjectedSystem, projected_blocks
 from ..mdp import TabularMDP
 
 if TYPE_CHECKING:
@@ -331,21 +331,15 @@ class MSPBEResult:
                         solver=self.solver)
 
 
-def _whitened_system(blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``W = V^{-1/2} M`` and ``c = V^{-1/2} r_soft`` in state-major order, and the order.
+def _whitened_system(twin: DenseProjectedSystem) -> tuple[np.ndarray, np.ndarray]:
+    """``W = V^{-1/2} M`` and ``c = V^{-1/2} r_soft`` in the twin's state-major order.
 
     ``V`` is block diagonal in state-major order, so ``V^{-1/2}`` is one symmetric
-    ``K x K`` inverse square root per state. Returns ``(W, c, perm)`` with ``perm`` the
-    band-major index of each state-major coefficient.
+    ``K x K`` inverse square root per state.
     """
-    S, L, n_high = blocks.n_states, blocks.n_low, blocks.n_high
-    n_features = L + n_high
-    s = np.arange(S)[:, None]
-    k = np.arange(n_features)[None, :]
-    perm = np.where(k < L, s * L + k, S * L + s * n_high + (k - L)).ravel()
-    V = blocks.V[np.ix_(perm, perm)]
-    Vs = np.stack([V[i * n_features:(i + 1) * n_features, i * n_features:(i + 1) * n_features]
-                   for i in range(S)])
+    S, n_features = twin.n_states, twin.n_features
+    Vs = np.stack([twin.V[i * n_features:(i + 1) * n_features,
+                          i * n_features:(i + 1) * n_features] for i in range(S)])
     lam, Q = np.linalg.eigh(Vs)
     top = lam[:, -1]
     bad = np.flatnonzero(~(lam[:, 0] > RCOND_SINGULAR * np.maximum(top, 1e-300)))
@@ -357,10 +351,10 @@ def _whitened_system(blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             f"{n_features} basis columns)"
         )
     inv_sqrt = np.einsum("sij,sj,skj->sik", Q, 1.0 / np.sqrt(lam), Q)
-    M = blocks.M[np.ix_(perm, perm)].reshape(S, n_features, S * n_features)
+    M = twin.M.reshape(S, n_features, S * n_features)
     W = np.einsum("sij,sjc->sic", inv_sqrt, M).reshape(S * n_features, S * n_features)
-    c = np.einsum("sij,sj->si", inv_sqrt, blocks.r_soft[perm].reshape(S, n_features)).ravel()
-    return W, c, perm
+    c = np.einsum("sij,sj->si", inv_sqrt, twin.reward_features).ravel()
+    return W, c
 
 
 def min_mspbe(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperature: float,
@@ -369,8 +363,9 @@ def min_mspbe(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperat
     """Minimise the mean squared projected Bellman error over ``omega`` with cvxpy.
 
     ``MSPBE(omega) = |Phi^T N (T_G Phi omega - Phi omega)|^2_{V^{-1}}
-    = (M omega - r_soft)^T V^{-1} (M omega - r_soft)`` with the dense reference blocks of
-    :func:`~fourier_sac.fixed_point.projected_blocks`. With ``W = V^{-1/2} M`` and
+    = (M omega - r_soft)^T V^{-1} (M omega - r_soft)`` with the dense twin of the projected
+    system (:class:`~fourier_sac.fixed_point.DenseProjectedSystem`, from the reference
+    blocks of :func:`~fourier_sac.fixed_point.projected_blocks`). With ``W = V^{-1/2} M`` and
     ``c = V^{-1/2} r_soft`` (``V`` block diagonal, so ``V^{-1/2}`` costs one ``K x K``
     eigendecomposition per state) the program is the second-order cone problem
     ``minimise |[W omega - c; sqrt(regularization) omega]|_2``, whose minimiser is that of
@@ -437,9 +432,10 @@ def min_mspbe(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, temperat
     regularization = float(regularization)
     solver, options = _check_solver(solver, solver_options)
     check_basis(basis)
-    blocks = projected_blocks(mdp, policy, basis, temperature, target, density)
-    W, c, perm = _whitened_system(blocks)
-    S, n_features = blocks.n_states, basis.n_columns
+    twin = DenseProjectedSystem(projected_blocks(mdp, policy, basis, temperature, target,
+                                                 density))
+    W, c = _whitened_system(twin)
+    S, n_features = twin.n_states, basis.n_columns
 
     import cvxpy as cp
 

@@ -218,12 +218,12 @@ def mean_path_td(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempe
     fps = [solve_fixed_point(mdp, pi, basis, temperature, t, density) for t in tgts]
     eta = _resolve_step(step_size, mdp, pi, basis, density)
     q_exact = exact_soft_q(mdp, pi, temperature)
-    phi, L, gamma = basis.matrix, basis.n_low, mdp.discount
+    phi, L = basis.matrix, basis.n_low
     frames = []
     for tgt, fp in zip(tgts, fps, strict=True):
         sys = fp.system
-        n, m = sys.n, sys.mean_features
-        r_soft = (n * sys.soft_reward) @ phi  # (S, K), constant along the path
+        n = sys.n
+        r_soft = sys.reward_features  # (S, K), constant along the path
         star = fp.omega
         e0 = float(np.linalg.norm(star)) or 1.0
         limit = DIVERGENCE_FACTOR * e0
@@ -241,9 +241,7 @@ def mean_path_td(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, tempe
         record(0, omega)
         diverged = False
         for t in range(1, n_iter + 1):
-            q = omega @ phi.T
-            v = np.einsum("sk,sk->s", m, omega)
-            new = omega + eta * (r_soft - (n * (q - gamma * mdp.expect_next(v))) @ phi)
+            new = omega + eta * (r_soft - sys.apply_m(omega))
             err = float(np.linalg.norm(new - star))
             if not np.isfinite(err):
                 # keep the last finite iterate so the table stays finite

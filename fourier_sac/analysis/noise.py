@@ -50,17 +50,12 @@ such pass per target. The **dense route** forms ``J = M^{-1} Phi^T N`` from
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-import scipy.linalg as sla
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
-from .._batched import cho_solve_t
-from .._limits import NOISE_CHUNK_ELEMENTS, NOISE_DENSE_LU_MAX, NOISE_DENSE_SA_MAX
+from .._limits import NOISE_CHUNK_ELEMENTS, NOISE_DENSE_SA_MAX
 from .._linalg import SingularSystemError
 from .._repr import number, one_line
 from .._validation import (
@@ -73,9 +68,8 @@ from .._validation import (
 )
 from ..basis import FourierBasis
 from ..bellman import soft_value_iteration
-from ..densities import resolve_density
 from ..errors import ValidationError
-from ..fixed_point import ProjectedSystem, projected_blocks, solve_fixed_point
+from ..fixed_point import ProjectedSystem, solve_fixed_point
 from ..mdp import TabularMDP, action_grid
 from ..policies import normalized_entropy
 from ..targets import Target
@@ -277,43 +271,17 @@ class _NoiseMap:
         self._lu = None
 
     # ---------------------------------------------------------------- solves
-    def _factor(self):
-        """Factorise ``I - discount P_G`` once (dense LU when small, sparse LU otherwise)."""
-        if self._lu is None:
-            A = self.system.system_matrix()
-            S = A.shape[0]
-            if not sp.issparse(A) or S <= NOISE_DENSE_LU_MAX:
-                Ad = A.toarray() if sp.issparse(A) else np.asarray(A)
-                with warnings.catch_warnings():
-                    warnings.simplefilter("error", sla.LinAlgWarning)
-                    try:
-                        lu = sla.lu_factor(Ad)
-                    except (sla.LinAlgWarning, ValueError) as exc:
-                        raise SingularSystemError(
-                            f"I - discount * P_G is singular: {exc}") from exc
-                self._lu = ("dense", lu)
-            else:
-                try:
-                    self._lu = ("sparse", spla.splu(sp.csc_matrix(A)))
-                except RuntimeError as exc:
-                    raise SingularSystemError(f"I - discount * P_G is singular: {exc}") from exc
-        return self._lu
-
     def _solve(self, rhs: np.ndarray) -> np.ndarray:
-        kind, lu = self._factor()
-        return sla.lu_solve(lu, rhs) if kind == "dense" else lu.solve(rhs)
+        """``(I - discount P_G)^{-1} rhs`` by the system's solver (many columns: factorised
+        once, under the toolkit's one factorisation policy)."""
+        return self.system.solver.solve(rhs)
 
     # -------------------------------------------------------------- the map
     def apply(self, eps: np.ndarray) -> np.ndarray:
-        """``Delta omega`` for reward perturbations ``eps`` (m, S, A) -> (m, S, K)."""
-        sys, phi, n, gamma = self.system, self.phi, self.n, self.gamma
-        c = np.einsum("msa,ak->msk", n[None] * eps, phi)
-        b = np.einsum("sk,msk->sm", sys.gram_solved, c)
-        v = self._solve(b)  # (S, m)
-        Ev = self.mdp.expect_next(v)  # (S, A, m)
-        rhs = c + gamma * np.einsum("sam,ak->msk", n[..., None] * Ev, phi)
-        x = cho_solve_t(sys.chol_t, np.ascontiguousarray(np.transpose(rhs, (2, 1, 0))))
-        return np.transpose(x, (2, 1, 0))
+        """``Delta omega = M^{-1} Phi^T N eps`` for reward perturbations ``eps`` (m, S, A)
+        -> (m, S, K), by the system's ``apply_m_inv``."""
+        c = self.system._project(np.moveaxis(eps, 0, -1))  # (S, K, m)
+        return np.moveaxis(self.system.apply_m_inv(c), -1, 0)
 
     def errors(self, domega: np.ndarray) -> np.ndarray:
         """Per-draw squared errors (m, 4) of ``Delta omega`` (m, S, K), GAIN_FIELDS order."""
@@ -388,29 +356,32 @@ class _NoiseMap:
                          rows[n_features:2 * n_features].sum(), rows[2 * n_features]])
 
 
-def _dense_gains(mdp, policy, basis: FourierBasis, target, density, cov) -> np.ndarray:
-    """The gains from ``J = M^{-1} Phi^T N`` formed densely (paper ordering)."""
-    S, A = mdp.n_states, mdp.n_actions
+def _dense_gains(system: ProjectedSystem, cov: np.ndarray) -> np.ndarray:
+    """The gains from ``J = M^{-1} Phi^T N`` formed densely by the system's dense twin
+    (the paper's explicit matrices, :func:`~fourier_sac.fixed_point.projected_blocks`)."""
+    S, A = system.mdp.n_states, system.mdp.n_actions
     if S * A > NOISE_DENSE_SA_MAX:
         raise ValidationError(f"the dense route forms SA x SA matrices; S*A = {S * A} exceeds "
-                         f"{NOISE_DENSE_SA_MAX}, use method='structured'")
-    blk = projected_blocks(mdp, policy, basis, 0.0, target, density)
-    n = resolve_density(mdp, policy, density)
-    eye = np.eye(S)
-    Phi = np.hstack([np.kron(eye, basis.low), np.kron(eye, basis.high)])  # band-major cols
-    J = np.linalg.solve(blk.M, Phi.T * n.ravel()[None, :])  # (SK, SA)
-    J3 = J.reshape(-1, S, A)
-    JS = (J3 @ cov if cov.ndim == 2 else np.einsum("isa,sab->isb", J3, cov)).reshape(J.shape)
-    C = JS @ J.T  # Cov(Delta omega), band-major
-    cut = S * basis.n_low
-    nbar = (n / n.sum()).ravel()
-    Cq = Phi @ C @ Phi.T  # Cov(Delta q), state-major
-    Pi = np.zeros((S, S * A))
-    Pi[np.repeat(np.arange(S), A), np.arange(S * A)] = policy.ravel()
-    d = nbar.reshape(S, A).sum(axis=1)
-    Cv = Pi @ Cq @ Pi.T
-    return np.array([np.trace(C[:cut, :cut]), np.trace(C[cut:, cut:]),
-                     float(nbar @ np.diag(Cq)), float(d @ np.diag(Cv))])
+                              f"{NOISE_DENSE_SA_MAX}, use method='structured'")
+    twin = system.dense()
+    phi, n, L = system.basis.matrix, system.n, system.basis.n_low
+    # column (t, b) of Phi^T N: the unit reward perturbation at state t, action b
+    unit = np.zeros((S, phi.shape[1], S, A))
+    unit[np.arange(S), :, np.arange(S), :] = np.transpose(n[:, :, None] * phi[None], (0, 2, 1))
+    J = twin.apply_m_inv(unit.reshape(S, phi.shape[1], S * A))   # (S, K, S*A)
+
+    def variances(rows):  # diag(rows Sigma rows^T) for rows (..., S*A), Sigma block diagonal
+        r = rows.reshape(-1, S, A)
+        rs = r @ cov if cov.ndim == 2 else np.einsum("isa,sab->isb", r, cov)
+        return (rs * r).sum(axis=(1, 2)).reshape(rows.shape[:-1])
+
+    var_omega = variances(J)                                      # (S, K)
+    Jq = np.einsum("ak,skj->saj", phi, J)                         # (S, A, S*A)
+    Jv = np.einsum("sa,saj->sj", system.policy, Jq)               # (S, S*A)
+    nbar = n / n.sum()
+    return np.array([var_omega[:, :L].sum(), var_omega[:, L:].sum(),
+                     float((nbar * variances(Jq)).sum()),
+                     float((nbar.sum(axis=1) * variances(Jv)).sum())])
 
 
 def _noise_map(mdp, policy, basis, target, density) -> _NoiseMap:
@@ -491,7 +462,7 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target=
     if method == "structured":
         g = nm.gains(cov)
     else:
-        g = _dense_gains(mdp, nm.system.policy, basis, nm.system.target, density, cov)
+        g = _dense_gains(nm.system, cov)
     return NoiseGain(*(float(v) for v in g), nm.system.target.name, length, white, method)
 
 
