@@ -340,3 +340,79 @@ def test_reprs_are_one_line_and_compute_nothing_lazy():
                               0.5, "classic")
     assert_one_line_repr(blk, "target='classic'", "S=5", "n_low=3", "n_high=4", "M=(35, 35)",
                          "r_soft=(35,)")
+
+
+# ------------------------------------------- the projected system and its dense twin
+def _filter_targets(S, A, rng):
+    """An (A, A) and an (S, A, A) row-stochastic filter."""
+    shared = rng.random((A, A)) + np.eye(A)
+    per_state = rng.random((S, A, A)) + np.eye(A)
+    return (shared / shared.sum(axis=1, keepdims=True),
+            per_state / per_state.sum(axis=2, keepdims=True))
+
+
+@settings(max_examples=30, deadline=None)
+@given(sizes, kinds, st.integers(0, 10_000), st.sampled_from(["classic", "bandlimited",
+                                                              "shared", "per-state"]),
+       st.sampled_from(["on-policy", "behaviour", "array"]), st.booleans(),
+       st.sampled_from(["auto", "krylov", "splu"]), st.sampled_from([0.5, 0.9, 0.99]))
+def test_structured_operators_equal_the_dense_twin(size, kind, seed, target, density, sparse,
+                                                   method, discount):
+    """apply_m, apply_m_t, apply_m_inv, apply_m_inv_t and the low/high blocks of the
+    structured system agree with the explicit matrices of projected_blocks, for every
+    transition form, target, density, discount and S x S solver."""
+    S, A = size
+    rng = np.random.default_rng(seed)
+    mdp = random_mdp(S, A, rng=seed, discount=discount, sparse=sparse)
+    basis = _basis(A, kind, 1, 2)
+    pi = random_policy(S, A, rng=seed + 1)
+    shared, per_state = _filter_targets(S, A, rng)
+    tgt = {"classic": "classic", "bandlimited": "bandlimited", "shared": shared,
+           "per-state": per_state}[target]
+    dens = rng.random((S, A)) + 0.1 if density == "array" else density
+    system = fs.projected_system(mdp, pi, basis, 0.4, tgt, dens, method=method)
+    twin = system.dense()
+    K, L = basis.n_columns, basis.n_low
+    scale = np.abs(twin.M).max()
+    for shape in [(S, K), (S, K, 3)]:
+        y = rng.standard_normal(shape)
+        for name in ("apply_m", "apply_m_t"):
+            np.testing.assert_allclose(getattr(system, name)(y), getattr(twin, name)(y),
+                                       atol=TOL * scale * np.abs(y).max())
+        for name in ("apply_m_inv", "apply_m_inv_t"):
+            ref = getattr(twin, name)(y)
+            np.testing.assert_allclose(getattr(system, name)(y), ref,
+                                       atol=TOL * np.abs(ref).max() * 1e2)
+    # the low/high blocks behind the coupling
+    yl, yh = rng.standard_normal((S, L)), rng.standard_normal((S, K - L))
+    for name, arg in (("apply_mll", yl), ("apply_mll_t", yl), ("apply_mlh", yh),
+                      ("apply_mlh_t", yl), ("apply_mll_inv", yl), ("apply_mll_inv_t", yl)):
+        ref = getattr(twin, name)(arg)
+        np.testing.assert_allclose(getattr(system, name)(arg), ref,
+                                   atol=TOL * 1e2 * max(np.abs(ref).max(), scale))
+    # the fixed point is M^{-1} r_soft in both
+    np.testing.assert_allclose(system.reward_features, twin.reward_features,
+                               atol=TOL * np.abs(twin.reward_features).max())
+
+
+def test_operator_identities_on_a_large_sparse_system():
+    """Past the dense size: M M^{-1} = I and <M x, y> = <x, M^T y> (no dense twin here)."""
+    mdp = fs.garnet(900, 16, 4, discount=0.95, rng=3)
+    assert mdp.n_states > fs._limits.DENSE_SOLVE_MAX
+    mdp = mdp.to_sparse()
+    basis = fs.FourierBasis(16, 2, 4)
+    pi = fs.soft_value_iteration(mdp, 0.5).policy
+    system = fs.projected_system(mdp, pi, basis, 0.5, "bandlimited")
+    rng = np.random.default_rng(0)
+    x, y = rng.standard_normal((2, 900, basis.n_columns))
+    assert np.isclose((system.apply_m(x) * y).sum(), (x * system.apply_m_t(y)).sum(),
+                      rtol=1e-12)
+    back = system.apply_m(system.apply_m_inv(y))
+    np.testing.assert_allclose(back, y, atol=1e-9 * np.abs(y).max())
+    back_t = system.apply_m_t(system.apply_m_inv_t(y))
+    np.testing.assert_allclose(back_t, y, atol=1e-9 * np.abs(y).max())
+    assert system.solver.method == "krylov"
+    # the fixed point solved through the system equals M^{-1} r_soft by the operator
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, "bandlimited")
+    np.testing.assert_allclose(system.apply_m_inv(system.reward_features), fp.omega,
+                               atol=1e-9 * np.abs(fp.omega).max())

@@ -157,3 +157,18 @@ def test_from_quantecon_rejects_what_the_grid_cannot_hold():
     ddp = DiscreteDP(np.zeros(3), np.full((3, 2), 0.5), 0.9, [0, 0, 1], [0, 1, 0])
     with pytest.raises(fs.ValidationError, match="every state must have all 2 actions"):
         fs.TabularMDP.from_quantecon(ddp)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_propagate_is_the_adjoint_of_expect_next(sparse):
+    mdp = random_mdp(7, 5, rng=2, sparse=sparse)
+    rng = np.random.default_rng(0)
+    w, v = rng.standard_normal((7, 5, 3)), rng.standard_normal((7, 3))
+    lhs = np.einsum("sam,sam->m", w, mdp.expect_next(v))
+    rhs = np.einsum("sm,sm->m", mdp.propagate(w), v)
+    np.testing.assert_allclose(lhs, rhs, rtol=1e-12)
+    # a state-action distribution goes to the next-state distribution
+    pi = np.full((7, 5), 1 / 5)
+    d = np.full(7, 1 / 7)
+    np.testing.assert_allclose(mdp.propagate(d[:, None] * pi),
+                               d @ mdp.state_matrix(pi), rtol=1e-12)

@@ -1,0 +1,94 @@
+"""The one factorisation policy: LinearSystem against numpy's dense solve."""
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import fourier_sac as fs
+from fourier_sac._limits import DENSE_FACTOR_MAX, DENSE_SOLVE_MAX, MANY_RHS
+from fourier_sac._linalg import LinearSystem, solve_linear
+
+
+def _chain_system(n, discount=0.9, seed=0, successors=4):
+    """``I - discount P`` for a random sparse row-stochastic ``P`` (well conditioned:
+    ``cond <= (1 + discount) / (1 - discount)`` in the infinity norm)."""
+    rng = np.random.default_rng(seed)
+    rows = np.repeat(np.arange(n), successors)
+    cols = rng.integers(0, n, rows.size)
+    P = sp.csr_matrix((rng.random(rows.size), (rows, cols)), shape=(n, n))
+    P = sp.diags(1 / np.asarray(P.sum(axis=1)).ravel()) @ P
+    return (sp.identity(n, format="csr") - discount * P).tocsr()
+
+
+@pytest.mark.parametrize("n, expected", [(50, "dense"), (DENSE_SOLVE_MAX + 100, "krylov")])
+def test_policy_by_size_and_both_sides(n, expected):
+    A = _chain_system(n)
+    system = LinearSystem(A, "test system")
+    assert system.method == expected
+    rng = np.random.default_rng(1)
+    b = rng.standard_normal(n)
+    Ad = A.toarray()
+    np.testing.assert_allclose(system.solve(b), np.linalg.solve(Ad, b), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(system.solve(b, transpose=True), np.linalg.solve(Ad.T, b),
+                               rtol=1e-8, atol=1e-10)
+    assert system.info.residual < 1e-8
+
+
+def test_many_right_hand_sides_factorise_once():
+    n = DENSE_SOLVE_MAX + 100
+    assert n <= DENSE_FACTOR_MAX
+    A = _chain_system(n, seed=2)
+    system = LinearSystem(A, "test system")
+    B = np.random.default_rng(3).standard_normal((n, MANY_RHS + 1))
+    X = system.solve(B)
+    assert system.info.method == "dense" and system._factor is not None
+    np.testing.assert_allclose(A @ X, B, atol=1e-10)
+    factor = system._factor
+    Y = system.solve(B[:, :2], transpose=True)    # the factorisation is reused, either side
+    assert system._factor is factor
+    np.testing.assert_allclose(A.T @ Y, B[:, :2], atol=1e-10)
+
+
+def test_dense_input_is_factorised_once_with_a_condition_estimate():
+    A = _chain_system(30).toarray()
+    system = LinearSystem(A)
+    system.solve(np.ones(30))
+    factor = system._factor
+    system.solve(np.ones(30), transpose=True)
+    assert system._factor is factor
+    cond = np.linalg.cond(A, 1)
+    # gecon estimates the 1-norm condition within a small factor
+    assert cond / 10 <= 1 / system.rcond <= cond * 1.0001
+
+
+def test_singular_and_ill_conditioned_systems_are_reported():
+    A = np.eye(4)
+    A[3, 3] = 0.0
+    with pytest.raises(fs.SingularSystemError, match="test system is singular"):
+        LinearSystem(A, "test system").solve(np.ones(4))
+    B = np.diag([1.0, 1.0, 1e-11])
+    with pytest.warns(fs.IllConditionedWarning, match="ill-conditioned"):
+        LinearSystem(B, "B").solve(np.ones(3))
+    # a singular large sparse system: Krylov fails, the sparse LU says singular
+    n = DENSE_SOLVE_MAX + 10
+    S = sp.identity(n, format="lil")
+    S[5, 5] = 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(fs.SingularSystemError, match="singular"):
+            LinearSystem(S.tocsr(), "big").solve(np.ones(n))
+
+
+def test_methods_are_validated_and_agree():
+    A = _chain_system(40, seed=4)
+    b = np.arange(40.0)
+    ref = np.linalg.solve(A.toarray(), b)
+    for method in ("dense", "krylov", "gmres", "splu"):
+        x, info = solve_linear(A, b, method=method)
+        np.testing.assert_allclose(x, ref, rtol=1e-8, atol=1e-10)
+        assert info.method in {"dense": ("dense",), "krylov": ("bicgstab", "gmres"),
+                               "gmres": ("gmres",), "splu": ("splu",)}[method]
+    with pytest.raises(fs.ValidationError, match="method must be one of"):
+        LinearSystem(A, method="cholesky")
