@@ -9,6 +9,7 @@ ground truth (:mod:`~fourier_sac.bellman`), the target critics and action-axis f
 (:mod:`~fourier_sac.fixed_point`).
 """
 
+from . import spectral  # noqa: F401  (fs.spectral: radius, conditions, norms)
 from ._linalg import IllConditionedWarning, SolveInfo
 from ._version import __version__
 from .analysis import (
@@ -111,7 +112,7 @@ __all__ = [
     "FixedPoint", "ProjectedSystem", "projected_system", "solve_fixed_point", "ProjectedBlocks",
     "projected_blocks", "dense_fixed_point", "block_closed_form", "chain_radius",
     "SingularSystemError", "IllConditionedWarning", "SolveInfo", "ValidationError",
-    "ValidationTypeError", "read_provenance", "read_csv", "__version__",
+    "ValidationTypeError", "read_provenance", "read_csv",
     "coupling_sweep", "point_metrics", "aggregate_quantiles",
     "soft_policy_iteration", "SoftPolicyIteration",
     "mean_path_td", "td_rates", "sampled_td", "SampledTD",

@@ -41,8 +41,6 @@ import scipy.sparse.linalg as spla
 from ._batched import cho_solve_t, cholesky_t, gram_blocks_t
 from ._limits import (
     DENSE_REFERENCE_MAX_BYTES,
-    DENSE_SPECTRAL_MAX,
-    RADIUS_DENSE_MAX,
 )
 from ._linalg import (
     RCOND_SINGULAR,
@@ -61,6 +59,7 @@ from .densities import resolve_density
 from .errors import ValidationError
 from .mdp import TabularMDP
 from .policies import entropy
+from .spectral import chain_radius, coupling_norm, mll_condition
 from .targets import Target
 
 __all__ = [
@@ -434,31 +433,8 @@ class ProjectedSystem:
                 "m_lh_norm": m_lh}
 
     def mll_condition(self) -> float:
-        """Condition number of ``M_LL``: exact in the 2-norm for ``S * L`` up to
-        :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX`, else a
-        reproducible 1-norm estimate (Higham-Tisseur ``onenormest``, a lower bound)."""
-        S, L = self.n_states, self.n_low
-        n = S * L
-        if n <= DENSE_SPECTRAL_MAX:
-            M = self.apply_mll(np.eye(n).reshape(S, L, n)).reshape(n, n)
-            return float(np.linalg.cond(M))
-
-        def op(fwd, adj):
-            return spla.LinearOperator(
-                (n, n), dtype=float,
-                matvec=lambda x: fwd(np.asarray(x).reshape(S, L)).ravel(),
-                rmatvec=lambda x: adj(np.asarray(x).reshape(S, L)).ravel())
-
-        # onenormest draws its start vectors from numpy's global generator: seed it and
-        # restore the caller's state, so the estimate is reproducible
-        state = np.random.get_state()  # noqa: NPY002
-        try:
-            np.random.seed(0)  # noqa: NPY002
-            a = spla.onenormest(op(self.apply_mll, self.apply_mll_t), t=4)
-            b = spla.onenormest(op(self.apply_mll_inv, self.apply_mll_inv_t), t=4)
-        finally:
-            np.random.set_state(state)  # noqa: NPY002
-        return float(a * b)
+        """Condition number of ``M_LL`` (:func:`fourier_sac.spectral.mll_condition`)."""
+        return mll_condition(self)
 
     def coupling_operator(self) -> spla.LinearOperator:
         """``Gamma^LH = M_LL^{-1} M_LH`` as a LinearOperator on state-major vectors."""
@@ -613,69 +589,19 @@ class FixedPoint:
 
     @cached_property
     def coupling_norm(self) -> float:
-        """Spectral norm of ``Gamma^LH`` (dense SVD when small, else ``svds`` on the operator)."""
-        S, n_high = self.system.n_states, self.system.basis.n_high
-        if n_high == 0:
-            return 0.0
-        if S * n_high <= DENSE_SPECTRAL_MAX:
-            return float(np.linalg.norm(self.coupling, 2))
-        s = spla.svds(self.coupling_operator, k=1, return_singular_vectors=False,
-                      tol=1e-7, random_state=0)
-        return float(s[0])
+        """Spectral norm of ``Gamma^LH`` (:func:`fourier_sac.spectral.coupling_norm`)."""
+        return coupling_norm(self.system, dense=lambda: self.coupling)
 
     @cached_property
     def radius(self) -> float:
-        """Spectral radius of projected value iteration, ``rho(discount * P_G)``."""
+        """Spectral radius of projected value iteration, ``rho(discount * P_G)``
+        (:func:`fourier_sac.spectral.chain_radius`)."""
         return chain_radius(self.system.chain, self.system.discount)
 
     @property
     def diverges(self) -> bool:
         """Whether projected value iteration on this target diverges (``radius >= 1``)."""
         return self.radius >= 1.0
-
-
-def _growth_rate(chain, n_iter: int = 3000, seed: int = 0) -> float:
-    """``lim ||P_G^m v||^(1/m)`` from a random start: the spectral radius (power method)."""
-    v = np.random.default_rng(seed).standard_normal(chain.shape[0])
-    v /= np.linalg.norm(v)
-    logs = np.empty(n_iter)
-    for i in range(n_iter):
-        v = chain @ v
-        nv = np.linalg.norm(v)
-        if nv == 0.0:
-            return 0.0
-        logs[i] = np.log(nv)
-        v /= nv
-    # the mean log growth over the second half, past the transient of a non-normal P_G
-    return float(np.exp(logs[n_iter // 2:].mean()))
-
-
-def chain_radius(chain, discount: float) -> float:
-    """Spectral radius of ``discount * P_G``: projected value iteration diverges above 1.
-
-    ``chain`` is the next-state map ``P_G`` (``ProjectedSystem.chain``), dense or sparse.
-
-    Dense eigenvalues up to :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; beyond,
-    ARPACK (six eigenvalues of largest modulus from a seeded random start), accepted only
-    when a power-method growth rate agrees with it to 1e-3, else the growth rate (an
-    estimate, seen within 1e-3 of the dense value on non-normal chains) is returned.
-    """
-    S = chain.shape[0]
-    if S <= RADIUS_DENSE_MAX or not sp.issparse(chain):
-        dense = chain.toarray() if sp.issparse(chain) else chain
-        return float(discount * np.abs(np.linalg.eigvals(dense)).max())
-    csr = sp.csr_matrix(chain)
-    growth = _growth_rate(csr)
-    v0 = np.random.default_rng(0).standard_normal(S)
-    try:
-        vals = spla.eigs(csr, k=6, which="LM", tol=1e-10, ncv=40, maxiter=300,
-                         return_eigenvectors=False, v0=v0)
-        arpack = float(np.abs(vals).max())
-    except spla.ArpackNoConvergence as exc:
-        arpack = float(np.abs(exc.eigenvalues).max()) if len(exc.eigenvalues) else np.nan
-    if np.isfinite(arpack) and abs(arpack - growth) <= 1e-3 * max(growth, 1e-12):
-        return float(discount * arpack)
-    return float(discount * growth)
 
 
 def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,

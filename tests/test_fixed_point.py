@@ -287,7 +287,7 @@ def test_sharp_policy_warns_with_the_condition_number(small_mdp):
 
 def test_sparse_radius_of_a_non_normal_chain_matches_dense(monkeypatch):
     """ARPACK alone got this wrong (the all-ones start is an eigenvector of K)."""
-    import fourier_sac.fixed_point as fpm
+    import fourier_sac._limits as limits
 
     S, A = 300, 16
     mdp = fs.chain_world(S, A, ring=True, slip=0.0, sparse=True, grid="periodic", max_step=3)
@@ -295,8 +295,8 @@ def test_sparse_radius_of_a_non_normal_chain_matches_dense(monkeypatch):
     fp = fs.solve_fixed_point(mdp, pi, fs.FourierBasis(A, 1, 8), 0.5, "bandlimited",
                               np.full((S, A), 1.0))
     dense = 0.9 * np.abs(np.linalg.eigvals(fp.system.chain.toarray())).max()
-    monkeypatch.setattr(fpm, "RADIUS_DENSE_MAX", 50)  # force the large-S route
-    assert fpm.chain_radius(fp.system.chain, 0.9) == pytest.approx(dense, rel=2e-3)
+    monkeypatch.setattr(limits, "RADIUS_DENSE_MAX", 50)  # force the large-S route
+    assert fs.spectral.chain_radius(fp.system.chain, 0.9) == pytest.approx(dense, rel=2e-3)
 
 
 def test_density_scale_does_not_matter(small_mdp):
@@ -416,3 +416,19 @@ def test_operator_identities_on_a_large_sparse_system():
     fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, "bandlimited")
     np.testing.assert_allclose(system.apply_m_inv(system.reward_features), fp.omega,
                                atol=1e-9 * np.abs(fp.omega).max())
+
+
+def test_perron_radius_of_a_nonnegative_chain_with_equal_row_sums():
+    """The classic target in a complete basis: P_G = P_pi, radius exactly the discount."""
+    mdp = random_mdp(30, 8, rng=4, discount=0.95, sparse=True)
+    pi = random_policy(30, 8)
+    complete = fs.FourierBasis.complete(8, 2)
+    system = fs.projected_system(mdp, pi, complete, 0.3, "classic")
+    chain = system.chain.toarray()
+    assert chain.min() >= -1e-15
+    dense = 0.95 * np.abs(np.linalg.eigvals(chain)).max()
+    assert fs.spectral.chain_radius(system.chain, 0.95) == pytest.approx(dense, rel=1e-12)
+    # not nonnegative: falls back to eigenvalues, and agrees with them
+    signed = np.array([[0.5, -0.7], [0.4, 0.9]])
+    assert fs.spectral.chain_radius(signed, 1.0) == pytest.approx(
+        np.abs(np.linalg.eigvals(signed)).max(), rel=1e-12)

@@ -1,0 +1,173 @@
+"""Spectral diagnostics of a projected system: radius, condition numbers, coupling norm.
+
+Each takes the structured :class:`~fourier_sac.fixed_point.ProjectedSystem` (or its
+next-state map ``P_G``) and uses its operators, so large problems never form a dense
+``S*K x S*K`` matrix:
+
+- :func:`chain_radius`, the spectral radius of projected value iteration
+  ``rho(discount * P_G)`` (divergence above 1). Exact and free when ``P_G`` is
+  nonnegative with equal row sums (Perron-Frobenius: the radius is that row sum), as for
+  the classic target with a complete basis; dense eigenvalues up to
+  :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; above, ARPACK checked against a
+  power-method growth rate.
+- :func:`mll_condition`, the condition number of ``M_LL``: exact 2-norm up to
+  :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX` rows, else a reproducible 1-norm
+  estimate from the operator and its inverse.
+- :func:`coupling_norm`, the spectral norm of ``Gamma^LH = M_LL^{-1} M_LH``: a dense SVD
+  when small, else ``svds`` on the operator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import _limits
+
+__all__ = ["chain_radius", "mll_condition", "coupling_norm", "growth_rate"]
+
+#: Row sums within this of each other count as equal in the Perron-Frobenius shortcut.
+_ROW_SUM_TOL = 1e-12
+
+
+def growth_rate(chain, n_iter: int = 3000, seed: int = 0) -> float:
+    """``lim ||P^m v||^(1/m)`` from a seeded random start: the spectral radius of ``chain``
+    by the power method (mean log growth over the second half of the iterations, past the
+    transient of a non-normal ``P``).
+
+    Examples
+    --------
+    >>> round(growth_rate(np.array([[0.5, 0.5], [0.2, 0.8]]), n_iter=200), 10)
+    1.0
+    """
+    v = np.random.default_rng(seed).standard_normal(chain.shape[0])
+    v /= np.linalg.norm(v)
+    logs = np.empty(n_iter)
+    for i in range(n_iter):
+        v = chain @ v
+        nv = np.linalg.norm(v)
+        if nv == 0.0:
+            return 0.0
+        logs[i] = np.log(nv)
+        v /= nv
+    return float(np.exp(logs[n_iter // 2:].mean()))
+
+
+def _perron_radius(chain) -> float | None:
+    """The spectral radius of a nonnegative matrix with equal row sums (that sum), else None."""
+    data = chain.data if sp.issparse(chain) else chain
+    if data.size and data.min() < 0:
+        return None
+    sums = np.asarray(chain.sum(axis=1)).ravel()
+    if sums.max() - sums.min() <= _ROW_SUM_TOL * max(1.0, abs(sums.max())):
+        return float(sums.max())
+    return None
+
+
+def chain_radius(chain, discount: float) -> float:
+    """Spectral radius of ``discount * P_G``: projected value iteration diverges above 1.
+
+    Parameters
+    ----------
+    chain : (S, S) ndarray or sparse matrix
+        The next-state map ``P_G`` (``ProjectedSystem.chain``).
+    discount : float
+
+    Returns
+    -------
+    float
+
+    Notes
+    -----
+    A nonnegative ``P_G`` with equal row sums ``c`` has radius exactly ``c``
+    (Perron-Frobenius), with no eigensolver. Otherwise dense eigenvalues up to
+    :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; beyond, ARPACK (six eigenvalues
+    of largest modulus from a seeded random start), accepted only when the power-method
+    :func:`growth_rate` agrees with it to 1e-3, else the growth rate (an estimate, seen
+    within 1e-3 of the dense value on non-normal chains).
+
+    Examples
+    --------
+    >>> P = np.array([[0.5, 0.5], [0.2, 0.8]])             # stochastic: radius 1
+    >>> chain_radius(P, 0.9)
+    0.9
+    >>> bool(np.isclose(chain_radius(np.array([[0.0, 2.0], [-1.0, 0.0]]), 0.5),
+    ...                 0.5 * np.sqrt(2)))
+    True
+    """
+    perron = _perron_radius(chain)
+    if perron is not None:
+        return float(discount * perron)
+    S = chain.shape[0]
+    if S <= _limits.RADIUS_DENSE_MAX or not sp.issparse(chain):
+        dense = chain.toarray() if sp.issparse(chain) else chain
+        return float(discount * np.abs(np.linalg.eigvals(dense)).max())
+    csr = sp.csr_matrix(chain)
+    growth = growth_rate(csr)
+    v0 = np.random.default_rng(0).standard_normal(S)
+    try:
+        vals = spla.eigs(csr, k=6, which="LM", tol=1e-10, ncv=40, maxiter=300,
+                         return_eigenvectors=False, v0=v0)
+        arpack = float(np.abs(vals).max())
+    except spla.ArpackNoConvergence as exc:
+        arpack = float(np.abs(exc.eigenvalues).max()) if len(exc.eigenvalues) else np.nan
+    if np.isfinite(arpack) and abs(arpack - growth) <= 1e-3 * max(growth, 1e-12):
+        return float(discount * arpack)
+    return float(discount * growth)
+
+
+def mll_condition(system) -> float:
+    """Condition number of ``M_LL`` of a projected system.
+
+    Exact in the 2-norm for ``S * n_low`` up to
+    :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX`, else a reproducible 1-norm estimate
+    (Higham-Tisseur ``onenormest`` of ``M_LL`` and of ``M_LL^{-1}``, a lower bound).
+    """
+    S, L = system.n_states, system.n_low
+    n = S * L
+    if n <= _limits.DENSE_SPECTRAL_MAX:
+        M = system.apply_mll(np.eye(n).reshape(S, L, n)).reshape(n, n)
+        return float(np.linalg.cond(M))
+
+    def op(fwd, adj):
+        return spla.LinearOperator(
+            (n, n), dtype=float,
+            matvec=lambda x: fwd(np.asarray(x).reshape(S, L)).ravel(),
+            rmatvec=lambda x: adj(np.asarray(x).reshape(S, L)).ravel())
+
+    # onenormest draws its start vectors from numpy's global generator: seed it and
+    # restore the caller's state, so the estimate is reproducible
+    state = np.random.get_state()  # noqa: NPY002
+    try:
+        np.random.seed(0)  # noqa: NPY002
+        a = spla.onenormest(op(system.apply_mll, system.apply_mll_t), t=4)
+        b = spla.onenormest(op(system.apply_mll_inv, system.apply_mll_inv_t), t=4)
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+    return float(a * b)
+
+
+def coupling_norm(system, dense=None) -> float:
+    """Spectral norm of ``Gamma^LH = M_LL^{-1} M_LH``.
+
+    A dense SVD when ``S * n_high`` is at most
+    :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX` (of ``dense()`` if given, else of the
+    dense coupling built from the system's low blocks), else ``svds`` (seeded) on
+    ``system.coupling_operator()``.
+    """
+    S, n_high = system.n_states, system.basis.n_high
+    if n_high == 0:
+        return 0.0
+    if S * n_high <= _limits.DENSE_SPECTRAL_MAX:
+        if dense is None:
+            import scipy.linalg as sla
+
+            M_LL, M_LH = system.dense_low_blocks()
+            gamma = sla.solve(M_LL, M_LH)
+        else:
+            gamma = dense()
+        return float(np.linalg.norm(gamma, 2))
+    s = spla.svds(system.coupling_operator(), k=1, return_singular_vectors=False,
+                  tol=1e-7, random_state=0)
+    return float(s[0])
