@@ -11,7 +11,7 @@ ground truth (:mod:`~fourier_sac.bellman`), the target critics and action-axis f
 
 from . import spectral  # noqa: F401  (fs.spectral: radius, conditions, norms)
 from ._linalg import IllConditionedWarning, SolveInfo
-from ._version import __version__
+from ._version import __version__  # noqa: F401  (fs.__version__)
 from .analysis import (
     ConvexSolverError,
     MSPBEResult,
