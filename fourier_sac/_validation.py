@@ -183,8 +183,21 @@ def check_mdp(mdp, name: str = "mdp") -> None:
         raise ValidationTypeError(f"{name} must be a TabularMDP, got {type(mdp).__name__}")
 
 
-def check_basis(basis, n_actions: int | None = None, name: str = "basis"):
-    """Raise unless ``basis`` is a FourierBasis (on ``n_actions`` actions, when given)."""
+def check_action_shape(shape, name: str = "action_shape") -> tuple[int, ...]:
+    """A non-empty tuple of axis sizes, each an integer >= 1."""
+    if isinstance(shape, numbers.Integral) and not isinstance(shape, bool):
+        shape = (shape,)
+    if not isinstance(shape, (tuple, list, np.ndarray)) or len(shape) == 0:
+        raise ValidationTypeError(f"{name} must be a non-empty tuple of axis sizes, got "
+                                  f"{shape!r}")
+    return tuple(check_int(int(a) if isinstance(a, np.integer) else a, f"{name}[{i}]",
+                           minimum=1) for i, a in enumerate(shape))
+
+
+def check_basis(basis, n_actions: int | None = None, name: str = "basis",
+                action_shape: tuple | None = None):
+    """Raise unless ``basis`` is a FourierBasis on ``n_actions`` actions (and, when given,
+    on the product grid ``action_shape``)."""
     from .basis import FourierBasis  # basis.py imports this module
 
     if not isinstance(basis, FourierBasis):
@@ -192,6 +205,9 @@ def check_basis(basis, n_actions: int | None = None, name: str = "basis"):
     if n_actions is not None and basis.n_actions != n_actions:
         raise ValidationError(f"{name} has {basis.n_actions} actions but the MDP has {n_actions}; "
                          "they must match")
+    if action_shape is not None and tuple(basis.action_shape) != tuple(action_shape):
+        raise ValidationError(f"{name} is on the action grid {tuple(basis.action_shape)} but "
+                              f"the MDP's is {tuple(action_shape)}; they must match")
     return basis
 
 

@@ -477,7 +477,7 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     check_mdp(mdp)
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
-    check_basis(basis, mdp.n_actions)
+    check_basis(basis, mdp.n_actions, action_shape=mdp.action_shape)
     tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
     n = resolve_density(mdp, pi, density)
     phi = basis.matrix
@@ -870,7 +870,7 @@ def projected_blocks(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     """
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
-    check_basis(basis, mdp.n_actions)
+    check_basis(basis, mdp.n_actions, action_shape=mdp.action_shape)
     tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
     S, A = mdp.n_states, mdp.n_actions
     need = 8.0 * (S * A) ** 2 * 2

@@ -24,6 +24,7 @@ from ._validation import (
     GRIDS,
     as_float_array,
     as_rng,
+    check_action_shape,
     check_discount,
     check_distribution,
     check_finite,
@@ -37,22 +38,23 @@ from .errors import ValidationError
 __all__ = ["TabularMDP", "action_grid", "GRIDS"]
 
 
-def action_grid(n_actions: int, grid: str = "periodic") -> np.ndarray:
-    """Coordinates of the action grid in ``[-1, 1]``.
+def action_grid(n_actions, grid: str = "periodic") -> np.ndarray:
+    """Coordinates of the action grid in ``[-1, 1]`` (per axis on a product grid).
 
     Parameters
     ----------
-    n_actions : int
-        Number of grid points ``A``.
+    n_actions : int or tuple of int
+        Number of grid points ``A``, or the axis sizes ``(A_1, ..., A_d)`` of a product
+        grid whose actions are flattened in row-major (C) order.
     grid : {"periodic", "interval"}
         ``"periodic"``: ``A`` equispaced points on the circle ``[-1, 1)``,
         ``x_a = -1 + 2a/A`` (the real DFT's natural grid). ``"interval"``: the cell
         centres ``x_a = -1 + (2a + 1)/A`` of ``A`` equal cells of ``[-1, 1]`` (the
-        DCT-II's natural grid).
+        DCT-II's natural grid). Every axis of a product grid has this geometry.
 
     Returns
     -------
-    x : (A,) ndarray
+    x : (A,) ndarray, or (A, d) for a product grid of ``d >= 2`` axes
 
     Examples
     --------
@@ -60,8 +62,20 @@ def action_grid(n_actions: int, grid: str = "periodic") -> np.ndarray:
     array([-1. , -0.5,  0. ,  0.5])
     >>> action_grid(4, "interval")
     array([-0.75, -0.25,  0.25,  0.75])
+    >>> action_grid((2, 3), "interval")[:4]
+    array([[-0.5       , -0.66666667],
+           [-0.5       ,  0.        ],
+           [-0.5       ,  0.66666667],
+           [ 0.5       , -0.66666667]])
     """
     check_grid(grid)
+    if isinstance(n_actions, (tuple, list)):
+        shape = check_action_shape(n_actions)
+        if len(shape) == 1:
+            return action_grid(shape[0], grid)
+        axes = [action_grid(n, grid) for n in shape]
+        mesh = np.meshgrid(*axes, indexing="ij")
+        return np.stack([m.ravel() for m in mesh], axis=1)
     a = np.arange(n_actions)
     if grid == "periodic":
         return -1.0 + 2.0 * a / n_actions
@@ -98,7 +112,7 @@ def _check_rewards_match(P, reward_shape: tuple[int, int]) -> None:
 
 @dataclass(frozen=True, eq=False)
 class TabularMDP:
-    """A finite discounted MDP whose actions sit on a grid along one axis.
+    """A finite discounted MDP whose actions sit on a grid (one axis, or a product of axes).
 
     Parameters
     ----------
@@ -111,7 +125,11 @@ class TabularMDP:
     initial : (S,) ndarray, optional
         Initial state distribution (uniform by default).
     grid : {"periodic", "interval"}
-        Geometry of the action axis; see :func:`action_grid`.
+        Geometry of the action axis (of every axis); see :func:`action_grid`.
+    action_shape : tuple of int, optional
+        ``(A_1, ..., A_d)`` for a product action grid, actions flattened in row-major (C)
+        order, so every ``(S, A)`` and ``(S*A, S)`` array keeps its meaning; the product
+        must equal ``A``. Default ``(A,)``: one axis.
 
     Examples
     --------
@@ -130,6 +148,7 @@ class TabularMDP:
     discount: float
     initial: np.ndarray | None = None
     grid: str = "periodic"
+    action_shape: tuple | None = None
     _flat: object = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -168,6 +187,12 @@ class TabularMDP:
         else:
             initial = check_distribution(self.initial, S, "initial")
         check_grid(self.grid)
+        shape = (A,) if self.action_shape is None else check_action_shape(self.action_shape)
+        if int(np.prod(shape)) != A:
+            raise ValidationError(
+                f"action_shape {shape} holds {int(np.prod(shape))} actions but the MDP has "
+                f"{A}; the product of the axis sizes must equal the number of actions")
+        object.__setattr__(self, "action_shape", shape)
         object.__setattr__(self, "transitions", P)
         object.__setattr__(self, "rewards", rewards)
         object.__setattr__(self, "discount", discount)
@@ -188,9 +213,14 @@ class TabularMDP:
         return sp.issparse(self.transitions)
 
     @property
+    def n_action_dims(self) -> int:
+        """Number of action axes ``d`` (``len(action_shape)``)."""
+        return len(self.action_shape)
+
+    @property
     def actions(self) -> np.ndarray:
-        """(A,) coordinates of the action grid in ``[-1, 1]``."""
-        return action_grid(self.n_actions, self.grid)
+        """Coordinates of the action grid in ``[-1, 1]``: (A,), or (A, d) on a product grid."""
+        return action_grid(self.action_shape, self.grid)
 
     @property
     def flat_transitions(self):
@@ -211,9 +241,10 @@ class TabularMDP:
     def __repr__(self) -> str:
         from ._repr import one_line
 
+        shape = {} if self.n_action_dims == 1 else {"action_shape": self.action_shape}
         return one_line(self, f"n_states={self.n_states}", f"n_actions={self.n_actions}",
                         "sparse" if self.is_sparse else "dense", nnz=self.nnz,
-                        discount=self.discount, grid=self.grid)
+                        discount=self.discount, grid=self.grid, **shape)
 
     # ---------------------------------------------------- the streaming operations
     def expect_next(self, values: np.ndarray) -> np.ndarray:
@@ -311,7 +342,7 @@ class TabularMDP:
         if self.is_sparse:
             return self
         return TabularMDP(sp.csr_matrix(self._flat), self.rewards, self.discount,
-                          self.initial, self.grid)
+                          self.initial, self.grid, self.action_shape)
 
     def to_dense(self, max_bytes: float = TO_DENSE_MAX_BYTES) -> TabularMDP:
         """The same MDP with dense ``(S, A, S)`` transitions (refused above ``max_bytes``)."""
@@ -324,7 +355,8 @@ class TabularMDP:
                 f"{max_bytes / 1e9:.1f} GB; keep the sparse form"
             )
         P = self._flat.toarray().reshape(self.n_states, self.n_actions, self.n_states)
-        return TabularMDP(P, self.rewards, self.discount, self.initial, self.grid)
+        return TabularMDP(P, self.rewards, self.discount, self.initial, self.grid,
+                          self.action_shape)
 
     @classmethod
     def from_mdptoolbox(cls, transitions, rewards, discount: float, **kwargs) -> TabularMDP:
@@ -451,10 +483,11 @@ class TabularMDP:
 
         record = provenance({**(settings or {}), "n_states": self.n_states,
                              "n_actions": self.n_actions, "discount": self.discount,
-                             "grid": self.grid,
+                             "grid": self.grid, "action_shape": list(self.action_shape),
                              "nonzero_transitions": self.nonzero_transitions})
         arrays = dict(rewards=self.rewards, discount=np.float64(self.discount),
                       initial=self.initial, grid=np.array(self.grid),
+                      action_shape=np.array(self.action_shape, dtype=np.int64),
                       provenance=np.array(json.dumps(record, sort_keys=True)))
         if self.is_sparse:
             P = self._flat
@@ -514,4 +547,6 @@ class TabularMDP:
                                       f"shape {np.shape(discount)}")
             initial = f["initial"] if "initial" in keys else None
             grid = str(f["grid"]) if "grid" in keys else "periodic"
-            return cls(P, rewards, float(discount), initial, grid)
+            shape = (tuple(int(a) for a in np.atleast_1d(f["action_shape"]))
+                     if "action_shape" in keys else None)
+            return cls(P, rewards, float(discount), initial, grid, shape)

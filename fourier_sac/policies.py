@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import entr, logsumexp
 
-from ._validation import as_float_array, check_grid, check_policy, check_temperature
+from ._validation import (
+    as_float_array,
+    check_action_shape,
+    check_grid,
+    check_policy,
+    check_temperature,
+)
 from .errors import ValidationError
 from .mdp import action_grid
 
@@ -70,17 +76,21 @@ def boltzmann_policy(q: np.ndarray, temperature: float) -> np.ndarray:
     return p / p.sum(axis=1, keepdims=True)
 
 
-def gaussian_policy(mean, std, n_actions: int, grid: str = "periodic") -> np.ndarray:
+def gaussian_policy(mean, std, n_actions, grid: str = "periodic") -> np.ndarray:
     """A Gaussian with per-state mean and std, discretised on the action grid.
 
     The weight of grid point ``x_a`` is ``exp(-d(x_a, mean)^2 / (2 std^2))`` with ``d``
     the distance on the grid's geometry (wrapped on a periodic grid), normalised per
-    state. ``std = 0`` puts all mass on the nearest grid point.
+    state. ``std = 0`` puts all mass on the nearest grid point. On a product grid the
+    Gaussian is the product of one such factor per axis (independent axes), flattened
+    in row-major order.
 
     Parameters
     ----------
-    mean, std : (S,) array_like or float
-    n_actions : int
+    mean : (S,) array_like or float; (S, d) or (d,) on a product grid
+    std : (S,) array_like or float; on a product grid a scalar, (d,), (S, 1) or (S, d)
+    n_actions : int or tuple of int
+        Grid size ``A``, or the action shape ``(A_1, ..., A_d)``.
     grid : {"periodic", "interval"}
 
     Returns
@@ -92,7 +102,39 @@ def gaussian_policy(mean, std, n_actions: int, grid: str = "periodic") -> np.nda
     >>> p = gaussian_policy([0.0], [0.0], 5, grid="interval")
     >>> p
     array([[0., 0., 1., 0., 0.]])
+    >>> gaussian_policy([[0.0, 0.5]], 0.0, (3, 4), grid="periodic").reshape(3, 4)
+    array([[0., 0., 0., 0.],
+           [0., 0., 0., 1.],
+           [0., 0., 0., 0.]])
     """
+    if isinstance(n_actions, (tuple, list)):
+        shape = check_action_shape(n_actions, "n_actions")
+        if len(shape) > 1:
+            return _product_gaussian(mean, std, shape, grid)
+        n_actions = shape[0]
+    return _gaussian_1d(mean, std, n_actions, grid)
+
+
+def _product_gaussian(mean, std, shape: tuple[int, ...], grid: str) -> np.ndarray:
+    d = len(shape)
+    mean = np.atleast_2d(as_float_array(mean, "mean", ndim=(1, 2)))
+    if mean.shape[1] != d:
+        raise ValidationError(f"mean must have one column per action axis, (S, {d}) or "
+                              f"({d},), got shape {mean.shape}")
+    std = as_float_array(std, "std", ndim=(0, 1, 2))
+    try:
+        std = np.broadcast_to(std, mean.shape)
+    except ValueError:
+        raise ValidationError(f"std must be a scalar, ({d},), (S, 1) or (S, {d}) to match "
+                              f"mean {mean.shape}, got shape {std.shape}") from None
+    out = np.ones((mean.shape[0], 1))
+    for i, size in enumerate(shape):
+        axis = _gaussian_1d(mean[:, i], std[:, i], size, grid)
+        out = (out[:, :, None] * axis[:, None, :]).reshape(mean.shape[0], -1)
+    return out
+
+
+def _gaussian_1d(mean, std, n_actions: int, grid: str) -> np.ndarray:
     check_grid(grid)
     mean = np.atleast_1d(as_float_array(mean, "mean"))
     std = np.atleast_1d(as_float_array(std, "std"))
@@ -150,13 +192,32 @@ def normalized_entropy(policy: np.ndarray) -> np.ndarray:
     return entropy(pi) / np.log(A) if A > 1 else np.zeros(pi.shape[:-1])
 
 
-def policy_std(policy: np.ndarray, grid: str = "periodic") -> np.ndarray:
+def policy_std(policy: np.ndarray, grid: str = "periodic",
+               action_shape: tuple | None = None) -> np.ndarray:
     """Standard deviation of the action coordinate under ``policy``, per state.
 
     On a periodic grid the circular standard deviation ``sqrt(-2 log R) / pi`` (in
-    action units, the circle having length 2) is used.
+    action units, the circle having length 2) is used. On a product grid
+    (``action_shape`` with ``d >= 2`` axes) the std of each axis' marginal, ``(S, d)``.
+
+    Examples
+    --------
+    >>> pi = gaussian_policy([[0.0, 0.0]], [[0.1, 0.3]], (32, 32), grid="interval")
+    >>> policy_std(pi, "interval", (32, 32)).round(2)
+    array([[0.1, 0.3]])
     """
     pi = np.asarray(policy, dtype=float)
+    if action_shape is not None:
+        shape = check_action_shape(action_shape)
+        if int(np.prod(shape)) != pi.shape[-1]:
+            raise ValidationError(f"action_shape {shape} holds {int(np.prod(shape))} actions "
+                                  f"but the policy has {pi.shape[-1]}")
+        if len(shape) > 1:
+            grid_pi = pi.reshape(pi.shape[:-1] + shape)
+            lead = pi.ndim - 1
+            marginals = [grid_pi.sum(axis=tuple(lead + j for j in range(len(shape)) if j != i))
+                         for i in range(len(shape))]
+            return np.stack([policy_std(m, grid) for m in marginals], axis=-1)
     x = action_grid(pi.shape[-1], grid)
     if grid == "periodic":
         z = pi @ np.exp(1j * np.pi * x)
