@@ -432,3 +432,83 @@ def test_perron_radius_of_a_nonnegative_chain_with_equal_row_sums():
     signed = np.array([[0.5, -0.7], [0.4, 0.9]])
     assert fs.spectral.chain_radius(signed, 1.0) == pytest.approx(
         np.abs(np.linalg.eigvals(signed)).max(), rel=1e-12)
+
+
+# ------------------------------------------------------------- product action grids
+shapes_nd = st.sampled_from([(4, 4), (3, 5), (2, 3, 2), (3, 2, 2), (8,)])
+
+
+def _nd_problem(S, shape, seed, kind="dft", band="max", sparse=False):
+    """A random MDP on the product grid ``shape`` and a basis on it (cutoff 1, top 2)."""
+    base = random_mdp(S, int(np.prod(shape)), rng=seed, sparse=sparse,
+                      grid="periodic" if kind == "dft" else "interval")
+    mdp = fs.TabularMDP(base.transitions, base.rewards, base.discount, grid=base.grid,
+                        action_shape=shape)
+    tops = fs.FourierBasis.top_frequency(shape, kind)
+    kmax = tuple(min(2, t) for t in tops)
+    basis = fs.FourierBasis(shape if len(shape) > 1 else shape[0], tuple(min(1, m) for m in
+                            kmax) if len(shape) > 1 else min(1, kmax[0]),
+                            kmax if len(shape) > 1 else kmax[0], kind,
+                            band if len(shape) > 1 else "max")
+    return mdp, basis
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(2, 5), shapes_nd, kinds, st.sampled_from(["max", "l1", "l2"]),
+       st.integers(0, 10_000))
+def test_nd_uniform_and_low_band_policies_make_the_targets_coincide(S, shape, kind, band,
+                                                                     seed):
+    mdp, basis = _nd_problem(S, shape, seed, kind, band)
+    rng = np.random.default_rng(seed)
+    A = mdp.n_actions
+    dens = rng.random((S, A)) + 0.05
+    for pi in (fs.uniform_policy(S, A), _low_band_policy(S, A, basis, rng)):
+        assert np.abs(pi @ basis.high).max(initial=0.0) < 1e-12
+        for density in (None, dens):
+            c = fs.solve_fixed_point(mdp, pi, basis, 0.3, "classic", density)
+            b = fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited", density)
+            assert np.abs(c.q - b.q).max() < TOL * (1 + np.abs(c.q).max())
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(2, 5), shapes_nd, kinds, st.sampled_from(["max", "l1", "l2"]),
+       st.integers(0, 10_000))
+def test_nd_on_policy_classic_is_the_N_projection_of_the_exact_soft_q(S, shape, kind, band,
+                                                                       seed):
+    mdp, basis = _nd_problem(S, shape, seed, kind, band)
+    pi = random_policy(S, mdp.n_actions, 1.0, rng=seed + 1)
+    exact = fs.exact_soft_q(mdp, pi, 0.5)
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, "classic")
+    n = fs.stationary_density(mdp, pi)
+    phi = basis.matrix
+    V = np.einsum("ak,sa,al->skl", phi, n, phi)
+    proj = np.linalg.solve(V, ((n * exact) @ phi)[..., None])[..., 0]
+    assert np.abs(fp.omega - proj).max() < 1e-8 * (1 + np.abs(exact).max())
+
+
+@pytest.mark.parametrize("shape, kind, band", [((4, 4), "dft", "max"), ((3, 4), "dct", "l1"),
+                                               ((2, 3, 2), "dct", "l2"), ((4, 2, 2), "dft",
+                                                                          "max")])
+@pytest.mark.parametrize("target", ["classic", "bandlimited"])
+def test_nd_structured_equals_dense_reference_and_closed_forms(shape, kind, band, target):
+    mdp, basis = _nd_problem(5, shape, 7, kind, band, sparse=True)
+    pi = random_policy(5, mdp.n_actions, 0.7, rng=3)
+    for density in (None, np.random.default_rng(1).random((5, mdp.n_actions)) + 0.1):
+        fp = fs.solve_fixed_point(mdp, pi, basis, 0.4, target, density)
+        blk = fs.projected_blocks(mdp, pi, basis, 0.4, target, density)
+        ref = fs.dense_fixed_point(blk)
+        wl, wh = fs.block_closed_form(blk)
+        scale = np.abs(ref).max()
+        assert np.abs(fp.omega - ref).max() < TOL * scale
+        assert np.abs(np.hstack([wl, wh]) - ref).max() < TOL * scale
+
+
+def test_one_axis_through_the_product_path_gives_the_1d_answers_bit_for_bit():
+    flat = random_mdp(6, 12, rng=5)
+    tup = fs.TabularMDP(flat.transitions, flat.rewards, flat.discount, action_shape=(12,))
+    pi = random_policy(6, 12, rng=2)
+    for target in ("classic", "bandlimited"):
+        a = fs.solve_fixed_point(flat, pi, fs.FourierBasis(12, 2, 4), 0.3, target)
+        b = fs.solve_fixed_point(tup, pi, fs.FourierBasis((12,), 2, 4), 0.3, target)
+        assert np.array_equal(a.omega, b.omega) and np.array_equal(a.q, b.q)
+        assert a.coupling_norm == b.coupling_norm and a.radius == b.radius
