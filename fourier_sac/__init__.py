@@ -58,6 +58,7 @@ from .densities import (
 )
 from .errors import SingularSystemError, ValidationError, ValidationTypeError
 from .filters import (
+    filter_taps,
     frequency_response,
     gaussian_kernel_filter,
     gaussian_response,
@@ -106,7 +107,8 @@ __all__ = [
     "soft_reward", "soft_bellman", "exact_soft_v", "exact_soft_q", "soft_optimal_bellman",
     "soft_value_iteration", "SoftValueIteration",
     "Target",
-    "sinc_weights", "sinc_shifts", "sinc_filter", "gaussian_kernel_filter", "ideal_lowpass",
+    "sinc_weights", "sinc_shifts", "filter_taps", "sinc_filter", "gaussian_kernel_filter",
+    "ideal_lowpass",
     "frequency_response", "response_matrix", "sinc_response", "gaussian_response",
     "mode_angular_frequency",
     "FixedPoint", "ProjectedSystem", "projected_system", "solve_fixed_point", "ProjectedBlocks",

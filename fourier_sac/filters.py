@@ -36,6 +36,7 @@ from .policies import gaussian_policy
 __all__ = [
     "sinc_weights",
     "sinc_shifts",
+    "filter_taps",
     "sinc_filter",
     "gaussian_kernel_filter",
     "ideal_lowpass",
@@ -111,6 +112,73 @@ def sinc_shifts(taps: int, std) -> np.ndarray:
     # pi / w_cutoff with w_cutoff = pi / (2 std) is 2 std; writing it out keeps shifts that
     # should land on grid points exactly there.
     return 2.0 * std[..., None] * x
+
+
+def filter_taps(taps: int, n_dims: int, *, normalize: bool = True
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Unit shifts and weights of the separable sinc filter, zero-weight taps removed.
+
+    The paper's filter on ``N_A`` action axes samples the critic at ``2 taps + 1`` shifts
+    along each axis in turn (module docstring of :mod:`fourier_sac.deep.filter`). Its
+    taps in units of the policy std, as the deep runner
+    (:func:`fourier_sac.deep.filter.filtered_value`) applies them: the ``N_A`` centre
+    taps all sample the unshifted action and are merged into one, and the end taps
+    ``|k| = taps`` (weight ``sinc(1) = 0``) are dropped.
+
+    Parameters
+    ----------
+    taps : int
+        The half-length, ``>= 0``; ``0`` is the identity (plain SAC).
+    n_dims : int
+        Action dimension ``N_A >= 1``.
+    normalize : bool
+        Weights ``sinc(k / taps) / (N_A sum_j sinc(j / taps))``, summing to 1 (the
+        default, and what the deep runner uses). ``False``: the paper's raw weights
+        ``sinc(k / taps)`` on every axis (the merged centre tap has weight ``N_A``), summing
+        to ``N_A (1 + 4/pi)`` at ``taps = 2``.
+
+    Returns
+    -------
+    unit : (T, N_A) ndarray
+        Row ``t`` is the shift of tap ``t`` in units of the policy std: ``2 k / taps`` on
+        the axis ``i`` of the tap, 0 elsewhere. Row 0 is the merged centre tap, then the
+        taps of axis 0 (``k = -taps + 1 .. taps - 1``, ``k != 0``), axis 1, ...
+        ``T = 1 + 2 N_A (taps - 1)`` for ``taps >= 1``.
+    weights : (T,) ndarray
+        Nonnegative; summing to 1 when ``normalize``.
+
+    Examples
+    --------
+    >>> unit, w = filter_taps(2, 1)
+    >>> unit.ravel()
+    array([ 0., -1.,  1.])
+    >>> w.round(4)
+    array([0.4399, 0.28  , 0.28  ])
+    >>> unit, w = filter_taps(3, 2)
+    >>> unit.shape, float(w.sum())
+    ((9, 2), 1.0)
+    >>> filter_taps(2, 2, normalize=False)[1].round(4)
+    array([2.    , 0.6366, 0.6366, 0.6366, 0.6366])
+    """
+    taps = check_int(taps, "taps", minimum=0)
+    n_dims = check_int(n_dims, "n_dims", minimum=1)
+    if taps == 0:
+        return np.zeros((1, n_dims)), np.ones(1)
+    k = np.arange(-taps, taps + 1)
+    # the paper's weights w_k = sinc(k / taps), normalised to sum 1 unless raw
+    w = sinc_weights(taps, normalize=normalize)
+    inner = k[(k != 0) & (np.abs(k) < taps)]
+    w_inner = w[taps + inner]
+    unit = [np.zeros(n_dims)]
+    # N_A centre taps of weight w_0 / N_A each (normalised) or w_0 = 1 each (raw), merged
+    weights = [w[taps] if normalize else float(n_dims)]
+    for i in range(n_dims):
+        for kk, wk in zip(inner, w_inner, strict=True):
+            row = np.zeros(n_dims)
+            row[i] = 2.0 * kk / taps
+            unit.append(row)
+            weights.append(wk / n_dims if normalize else wk)
+    return np.array(unit), np.array(weights)
 
 
 def sinc_filter(

@@ -31,62 +31,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..errors import ValidationError
-from ..filters import sinc_weights
+# The separable sinc taps have one definition, in the numpy-only fourier_sac.filters
+# (shared with the tabular filters); re-exported here.
+from ..filters import filter_taps
 
 __all__ = ["filter_taps", "filtered_value", "filtered_value_loop"]
-
-
-def filter_taps(taps: int, n_dims: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit shifts and weights of the separable sinc filter, zero-weight taps removed.
-
-    Parameters
-    ----------
-    taps : int
-        The half-length, ``>= 0``; ``0`` is the identity (plain SAC).
-    n_dims : int
-        Action dimension ``N_A``.
-
-    Returns
-    -------
-    unit : (T, N_A) ndarray
-        Row ``t`` is the shift of tap ``t`` in units of the policy std: ``2 k / taps`` on
-        the axis ``i`` of the tap, 0 elsewhere. Row 0 is the merged centre tap.
-        ``T = 1 + 2 N_A (taps - 1)`` for ``taps >= 1``.
-    weights : (T,) ndarray
-        Nonnegative, summing to 1.
-
-    Examples
-    --------
-    >>> unit, w = filter_taps(2, 1)
-    >>> unit.ravel()
-    array([ 0., -1.,  1.])
-    >>> w.round(4)
-    array([0.4399, 0.28  , 0.28  ])
-    >>> unit, w = filter_taps(3, 2)
-    >>> unit.shape, float(w.sum())
-    ((9, 2), 1.0)
-    """
-    if not isinstance(taps, (int, np.integer)) or taps < 0:
-        raise ValidationError(f"taps must be an integer >= 0, got {taps!r}")
-    if not isinstance(n_dims, (int, np.integer)) or n_dims < 1:
-        raise ValidationError(f"n_dims must be an integer >= 1, got {n_dims!r}")
-    if taps == 0:
-        return np.zeros((1, n_dims)), np.ones(1)
-    taps = int(taps)
-    k = np.arange(-taps, taps + 1)
-    w = sinc_weights(taps)  # the paper's weights w_k = sinc(k / taps), normalised to sum 1
-    inner = k[(k != 0) & (np.abs(k) < taps)]
-    w_inner = w[taps + inner]
-    unit = [np.zeros(n_dims)]
-    weights = [w[taps]]  # N_A centre taps of weight w_0 / N_A each, merged
-    for i in range(n_dims):
-        for kk, wk in zip(inner, w_inner, strict=True):
-            row = np.zeros(n_dims)
-            row[i] = 2.0 * kk / taps
-            unit.append(row)
-            weights.append(wk / n_dims)
-    return np.array(unit), np.array(weights)
 
 
 def filtered_value(q_fn, obs: torch.Tensor, pre_action: torch.Tensor, std: torch.Tensor,
