@@ -311,3 +311,13 @@ def test_result_reprs_are_one_line():
                          "gap=", "reached=4", f"status={lp.status!r}", "solver='CLARABEL'")
     res = min_mspbe(mdp, fs.uniform_policy(4, 6), fs.FourierBasis(6, 1, 2), 0.5)
     assert_one_line_repr(res, "S=4", "K=5", "mspbe=", "gradient_norm=", "regularization=0")
+
+
+def test_min_mspbe_on_a_product_grid_is_the_fixed_point():
+    base = fs.garnet(4, 8, 2, rng=0)
+    mdp = fs.TabularMDP(base.transitions, base.rewards, base.discount, action_shape=(2, 4))
+    basis = fs.FourierBasis((2, 4), 1, (1, 1))
+    pi = fs.uniform_policy(4, 8)
+    res = min_mspbe(mdp, pi, basis, 0.5)
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.5)
+    assert res.mspbe < 1e-10 and np.abs(res.omega - fp.omega).max() < 1e-6

@@ -247,3 +247,13 @@ def test_sampled_td_repr_is_one_line():
                      rng=0)
     assert_one_line_repr(res, "target='classic'", "S=5", "K=7", f"n_samples={res.n_samples}",
                          "diverged=False")
+
+
+def test_mean_path_td_on_a_product_grid_converges_to_its_fixed_points():
+    base = fs.garnet(6, 16, rng=1)
+    mdp = fs.TabularMDP(base.transitions, base.rewards, base.discount, action_shape=(4, 4))
+    basis = fs.FourierBasis((4, 4), 1, 2)
+    pi = fs.soft_value_iteration(mdp, 0.5).policy
+    df = mean_path_td(mdp, pi, basis, 0.5, n_iter=3000, record_every=3000)
+    last = df[df.iteration == 3000]
+    assert (last.error < 1e-6 * df[df.iteration == 0].error.values).all()

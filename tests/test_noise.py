@@ -288,3 +288,19 @@ def test_result_reprs_are_one_line():
                          "value=", "length=0.2", "method='structured'")
     mc = noise_monte_carlo(mdp, pi, basis, n_samples=20, rng=0)
     assert_one_line_repr(mc, "target='classic'", "n_samples=20", "omega_low=", "+-")
+
+
+def test_noise_gains_on_a_product_grid_structured_equal_dense():
+    base = fs.garnet(5, 12, rng=2)
+    mdp = fs.TabularMDP(base.transitions, base.rewards, base.discount, action_shape=(3, 4))
+    basis = fs.FourierBasis((3, 4), 1, (1, 2))
+    pi = fs.soft_value_iteration(mdp, 0.5).policy
+    cov = ou_covariance((3, 4), 0.4)
+    # the product-grid OU kernel is the tensor product of the 1-D kernels
+    np.testing.assert_allclose(cov, np.kron(ou_covariance(3, 0.4), ou_covariance(4, 0.4)),
+                               rtol=1e-12)
+    for target in ("classic", "bandlimited"):
+        g = noise_gain(mdp, pi, basis, target, length=0.4)
+        d = noise_gain(mdp, pi, basis, target, length=0.4, method="dense")
+        np.testing.assert_allclose(list(g.as_dict().values())[:4],
+                                   list(d.as_dict().values())[:4], rtol=1e-9)

@@ -65,3 +65,13 @@ def test_repr_is_one_line():
     res = soft_policy_iteration(random_mdp(5, 8), 0.5, "exact")
     assert_one_line_repr(res, f"status={res.status!r}", f"iterates={len(res.policies)}",
                          "n_states=5", "n_actions=8", "soft_return=")
+
+
+def test_soft_policy_iteration_on_a_product_grid_reaches_the_soft_optimum():
+    base = fs.garnet(6, 12, rng=3)
+    mdp = fs.TabularMDP(base.transitions, base.rewards, base.discount, action_shape=(3, 4))
+    vi = fs.soft_value_iteration(mdp, 0.5)
+    complete = fs.FourierBasis.complete((3, 4), 1)
+    for evaluator in ("exact", "classic"):
+        res = soft_policy_iteration(mdp, 0.5, evaluator, complete)
+        assert np.abs(res.policy - vi.policy).max() < 1e-8

@@ -249,3 +249,16 @@ def test_several_closed_classes_at_low_temperature_are_flagged_not_raised():
     mdp = fs.TabularMDP(P, R, 0.9)
     df = coupling_sweep(mdp, fs.FourierBasis(8, 1, 3), temperatures=[0.0, 1.0], progress=False)
     assert df.singular.tolist() == [True, True, False, False]
+
+
+def test_sweep_on_a_product_grid():
+    """An N-D MDP through the sweep: the coupling vanishes at the uniform limit, the std
+    grid builds product Gaussians, and the rows name the band."""
+    base = fs.garnet(8, 16, rng=0)
+    mdp = fs.TabularMDP(base.transitions, base.rewards, base.discount, action_shape=(4, 4))
+    basis = fs.FourierBasis((4, 4), 1, 2, band="l1")
+    df = coupling_sweep(mdp, basis, temperatures=[0.3, 1e4], progress=False)
+    assert df[df.value == 1e4].coupling_norm.max() < 1e-3
+    assert (df.band == "l1").all() and (df.n_actions == 16).all()
+    stds = coupling_sweep(mdp, basis, stds=[0.2, 0.5], temperature=0.3, progress=False)
+    assert stds[stds.value == 0.5].entropy.min() > stds[stds.value == 0.2].entropy.max()

@@ -60,6 +60,7 @@ from .._linalg import SingularSystemError
 from .._repr import number, one_line
 from .._validation import (
     as_rng,
+    check_action_shape,
     check_covariance,
     check_grid,
     check_int,
@@ -116,10 +117,13 @@ def ou_covariance(n_actions: int, length: float, *, grid: str = "periodic",
     The covariance is that of one state; noise is independent across states, so over
     state-actions it is block diagonal with this block in every state.
 
+    On a product grid (``n_actions`` a tuple) ``d`` is the sum of the per-axis distances,
+    so the kernel is the tensor product of the 1-D kernels (positive definite).
+
     Parameters
     ----------
-    n_actions : int
-        Grid size ``A``.
+    n_actions : int or tuple of int
+        Grid size ``A``, or the action shape ``(A_1, ..., A_d)``.
     length : float, > 0
         Correlation length, in the action units of the grid (``[-1, 1]``).
     grid : {"periodic", "interval"}
@@ -145,23 +149,25 @@ def ou_covariance(n_actions: int, length: float, *, grid: str = "periodic",
     >>> ou_covariance(3, 1.0, grid="interval", white=0.5)[0]
     array([1.5       , 0.51341712, 0.26359714])
     """
-    A = check_int(n_actions, "n_actions", minimum=1)
     length = _check_length(length)
     white = _check_white(white)
     check_grid(grid)
-    x = action_grid(A, grid)
-    d = np.abs(x[:, None] - x[None, :])
+    shape = check_action_shape(n_actions, "n_actions")
+    x = action_grid(shape, grid).reshape(int(np.prod(shape)), len(shape))
+    d = np.abs(x[:, None, :] - x[None, :, :])
     if grid == "periodic":
         d = np.minimum(d, 2.0 - d)
-    C = np.exp(-d / length)
-    C[np.diag_indices(A)] += white
+    # the sum of the per-axis distances: exp(-sum_i d_i / length) is the tensor product of
+    # the 1-D kernels, positive definite on every product grid
+    C = np.exp(-d.sum(axis=-1) / length)
+    C[np.diag_indices(C.shape[0])] += white
     return C
 
 
 def _noise_covariance(mdp: TabularMDP, length, white, covariance) -> np.ndarray:
     if covariance is not None:
         return check_covariance(covariance, mdp.n_states, mdp.n_actions)
-    return ou_covariance(mdp.n_actions, length, grid=mdp.grid, white=white)
+    return ou_covariance(mdp.action_shape, length, grid=mdp.grid, white=white)
 
 
 # ------------------------------------------------------------------ results
@@ -569,7 +575,7 @@ def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     maps = [_noise_map(mdp, policy, basis, t, density) for t in tgts]
     rows = []
     for length in lens:
-        cov = ou_covariance(mdp.n_actions, length, grid=mdp.grid, white=white)
+        cov = ou_covariance(mdp.action_shape, length, grid=mdp.grid, white=white)
         for tgt, nm in zip(tgts, maps, strict=True):
             rows.append((length, tgt.name, white, *nm.gains(cov)))
     return pd.DataFrame(rows, columns=["length", "target", "white", "gain_low", "gain_high",
@@ -616,7 +622,7 @@ def noise_temperature_sweep(mdp: TabularMDP, basis: FourierBasis, temperatures,
     length = _check_length(length)
     white = _check_white(white)
     tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
-    cov = ou_covariance(mdp.n_actions, length, grid=mdp.grid, white=white)
+    cov = ou_covariance(mdp.action_shape, length, grid=mdp.grid, white=white)
     rows = []
     for T in temps:
         pi = soft_value_iteration(mdp, T).policy

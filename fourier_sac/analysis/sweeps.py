@@ -121,7 +121,8 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
 #: The columns of a results-file row, in a fixed order (rows of failed points hold NaN).
 #: Columns that say which problem and basis a row belongs to, so that the tables of two
 #: sweeps can be concatenated and still told apart.
-SETTING_COLUMNS = ("n_states", "n_actions", "discount", "basis", "cutoff", "max_frequency")
+SETTING_COLUMNS = ("n_states", "n_actions", "discount", "basis", "band", "cutoff",
+                   "max_frequency")
 
 ROW_COLUMNS = ("point_index", "parameter", "value", "temperature", "density", "seed",
                "target") + SETTING_COLUMNS + METRIC_COLUMNS
@@ -141,8 +142,13 @@ def _digest(h, obj) -> None:
             _digest(h, np.asarray(a))
         for a in (obj.rewards, obj.initial, obj.discount, obj.grid):
             _digest(h, a)
+        if obj.n_action_dims > 1:
+            _digest(h, obj.action_shape)
     elif isinstance(obj, FourierBasis):
-        h.update(repr((obj.n_actions, obj.cutoff, obj.max_frequency, obj.kind)).encode())
+        key = (obj.n_actions, obj.cutoff, obj.max_frequency, obj.kind)
+        if obj.n_dims > 1 or obj.band != "max":   # 1-D fingerprints stay as they were
+            key += (obj.action_shape, obj.band)
+        h.update(repr(key).encode())
     elif isinstance(obj, Target):
         h.update(obj.name.encode())
         _digest(h, obj.filter)
@@ -200,7 +206,8 @@ def _sweep_settings(mdp, basis, targets, options) -> dict:
         m = dict(mdp=f"factory {getattr(mdp, '__qualname__', type(mdp).__name__)} "
                      f"sha1:{_fingerprint(mdp)}")
     out = dict(m, basis=basis.kind, basis_actions=basis.n_actions, cutoff=basis.cutoff,
-               max_frequency=basis.max_frequency,
+               max_frequency=basis.max_frequency, band=basis.band,
+               action_shape=list(basis.action_shape),
                targets=[t.name for t in Target.parse_many(targets)] if targets else [],
                target_filters=_fingerprint([np.asarray(t.filter) for t in
                                             Target.parse_many(targets) if t.filter is not None]
@@ -262,12 +269,14 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) ->
         means = options.get("means")
         if means is None:
             means = mdp.actions[np.argmax(mdp.rewards, axis=1)]
-        policy = gaussian_policy(means, np.full(mdp.n_states, float(value)), mdp.n_actions,
-                                 mdp.grid)
+        std = np.full(mdp.n_states if mdp.n_action_dims == 1 else (mdp.n_states, 1),
+                      float(value))
+        policy = gaussian_policy(means, std, mdp.action_shape, mdp.grid)
     else:
         policy = options["policy"]
     if kind == "cutoff":
-        basis = FourierBasis(basis.n_actions, int(value), basis.max_frequency, basis.kind)
+        shape = basis.action_shape if basis.n_dims > 1 else basis.n_actions
+        basis = FourierBasis(shape, int(value), basis.max_frequency, basis.kind, basis.band)
     dens_spec = options["density_arrays"].get(point["density"], point["density"])
     try:
         n = (density_by_name(mdp, policy, dens_spec, mixing=options["mixing"],
@@ -287,7 +296,7 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) ->
         r.update(point_index=point["index"], parameter=kind, value=float(value),
                  density=point["density"], temperature=float(T), n_states=mdp.n_states,
                  n_actions=mdp.n_actions, discount=mdp.discount, basis=basis.kind,
-                 cutoff=basis.cutoff, max_frequency=basis.max_frequency)
+                 band=basis.band, cutoff=basis.cutoff, max_frequency=basis.max_frequency)
         if "seed" in point:
             r["seed"] = point["seed"]
     return rows
