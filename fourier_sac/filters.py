@@ -22,14 +22,34 @@ target they multiply the bootstrapped value, i.e. inflate the effective discount
 For comparison the module also builds the Gaussian policy kernel of Appendix B (the
 expectation over a Gaussian policy is a convolution with the policy density) and the
 ideal low-pass projector ``phi^L phi^L.T``.
+
+On a product action grid ``A = A_1 x ... x A_d`` (actions flattened row-major, as in
+:func:`~fourier_sac.mdp.action_grid`) the filters act on the flattened axis:
+:func:`separable_sinc_filter` is the paper's filter as the deep runner applies it
+(:mod:`fourier_sac.deep.filter`; a sum over axes of a 1-D sinc filter along each, with the
+taps of :func:`filter_taps`), :func:`tensor_sinc_filter` the tensor product of the 1-D
+filters, and :func:`gaussian_kernel_filter` the product Gaussian kernel; their gains on
+the tensor Fourier modes are :func:`separable_sinc_response`,
+:func:`tensor_sinc_response` and :func:`product_gaussian_response`. Every filter is dense:
+one per state, ``(S, A, A)``, holds ``8 S A^2`` bytes (1.05 GB at ``S = 2000`` and
+``A = 256``, a 16 x 16 grid).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ._validation import as_float_array, check_basis, check_filter, check_grid, check_int, check_std
+from ._validation import (
+    as_float_array,
+    check_action_shape,
+    check_basis,
+    check_filter,
+    check_grid,
+    check_int,
+    check_std,
+)
 from .basis import FourierBasis
+from .errors import ValidationError
 from .mdp import action_grid
 from .policies import gaussian_policy
 
@@ -38,12 +58,17 @@ __all__ = [
     "sinc_shifts",
     "filter_taps",
     "sinc_filter",
+    "separable_sinc_filter",
+    "tensor_sinc_filter",
     "gaussian_kernel_filter",
     "ideal_lowpass",
     "frequency_response",
     "response_matrix",
     "sinc_response",
     "gaussian_response",
+    "separable_sinc_response",
+    "tensor_sinc_response",
+    "product_gaussian_response",
     "mode_angular_frequency",
 ]
 
@@ -283,20 +308,206 @@ def _interval_interpolation(delta: np.ndarray, w: np.ndarray, A: int) -> np.ndar
     return H.reshape(S, A, A)
 
 
+# ------------------------------------------------------------ product action grids
+def _one_axis_std(std):
+    """A one-axis grid's std as :func:`sinc_filter` takes it: a scalar or ``(S,)``, with
+    ``(S, 1)`` (one state per row, one axis) read as ``(S,)``."""
+    if np.ndim(std) == 2 and np.shape(std)[1] == 1:
+        return as_float_array(std, "std")[:, 0]
+    return std
+
+
+def _axis_std(std, d: int, name: str = "std") -> tuple[np.ndarray, bool]:
+    """``std`` on ``d`` action axes as an ``(S, d)`` array, and whether it is per state.
+
+    A scalar applies to every axis (``S = 1``), ``(d,)`` is one std per axis (``S = 1``),
+    ``(S, d)`` one per state and axis. Every entry finite and > 0.
+    """
+    if np.ndim(std) == 0:
+        return np.full((1, d), float(check_std(std, name))), False
+    arr = as_float_array(std, name)
+    if arr.ndim == 1 and arr.shape[0] == d:
+        out, per_state = arr[None, :], False
+    elif arr.ndim == 2 and arr.shape[1] == d and arr.shape[0] >= 1:
+        out, per_state = arr, True
+    else:
+        raise ValidationError(
+            f"{name} must be a scalar, ({d},) (one per action axis) or (S, {d}) (one per "
+            f"state and axis), got shape {arr.shape}")
+    bad = np.argwhere(arr <= 0)
+    if bad.size:
+        idx = tuple(int(i) for i in bad[0])
+        raise ValidationError(
+            f"{name}[{', '.join(map(str, idx))}] is {arr[idx]:.6g}, expected > 0")
+    return out, per_state
+
+
+def _batched_kron(factors: list[np.ndarray]) -> np.ndarray:
+    """``F_1 kron ... kron F_d`` per state, for factors ``(S, A_i, A_i)``; row-major, so the
+    first axis varies slowest, as in :func:`~fourier_sac.mdp.action_grid`."""
+    H = factors[0]
+    for F in factors[1:]:
+        S, n = H.shape[0], H.shape[1] * F.shape[1]
+        # (H kron F)[i n_F + k, j n_F + l] = H[i, j] F[k, l]
+        H = (H[:, :, None, :, None] * F[:, None, :, None, :]).reshape(S, n, n)
+    return H
+
+
+def _add_on_axis(H: np.ndarray, M: np.ndarray, shape: tuple[int, ...], axis: int) -> None:
+    """``H[s] += I kron ... kron M[s] kron ... kron I`` (``M`` on ``axis``), in place: the
+    sum is written into the block diagonal of ``H`` through a view, with no ``(S, A, A)``
+    temporary."""
+    S = H.shape[0]
+    p, n, q = int(np.prod(shape[:axis])), shape[axis], int(np.prod(shape[axis + 1 :]))
+    # H[s, (i, a, k), (j, b, l)] with i = j and k = l: the entries I_p kron M kron I_q fills
+    block = np.einsum("siakibk->siakb", H.reshape(S, p, n, q, p, n, q))
+    block += M[:, None, :, None, :]
+
+
+def separable_sinc_filter(action_shape, std, taps: int, *, grid: str = "periodic",
+                          normalize: bool = True) -> np.ndarray:
+    """The paper's sinc filter on a product action grid, as the deep runner applies it.
+
+    The separable filter of :mod:`fourier_sac.deep.filter`: the critic is sampled along
+    each action axis in turn, with the taps and weights of :func:`filter_taps`
+    (``taps`` shifts ``2 std_i k / taps`` on axis ``i``, the ``d`` centre taps merged).
+    As a matrix on the flattened (row-major) grid it is
+
+        H = (1/d) sum_i I kron ... kron H_i kron ... kron I,
+        H_i = sinc_filter(A_i, std_i, taps, grid=grid),
+
+    a mean of one 1-D :func:`sinc_filter` per axis (``normalize=False``: the plain sum of
+    the raw 1-D filters, the paper's formula with its raw weights). On a periodic grid it
+    is diagonal in the tensor-product DFT basis with gain
+    :func:`separable_sinc_response`; each row samples only the ``1 + 2 d (taps - 1)``
+    neighbours on the axis lines through its action.
+
+    Parameters
+    ----------
+    action_shape : int or tuple of int
+        The axis sizes ``(A_1, ..., A_d)``, ``A = A_1 ... A_d``.
+    std : float, (d,) or (S, d) array_like
+        The policy std, finite and > 0: one for every axis, one per axis, or one per
+        state and axis. On a one-axis grid it is read as by :func:`sinc_filter` (a
+        scalar or ``(S,)`` per state; ``(S, 1)`` too).
+    taps : int
+        The half-length, ``>= 1``.
+    grid : {"periodic", "interval"}
+        Every axis' geometry, as in :func:`sinc_filter` (wrap-around shifts, or shifts of
+        ``atanh(x_i)`` mapped back with ``tanh``).
+    normalize : bool
+        Unit DC gain (``H @ ones = ones``), the default.
+
+    Returns
+    -------
+    H : (A, A) ndarray, or (S, A, A) for a per-state std
+        Nonnegative. For ``d = 1`` exactly :func:`sinc_filter`.
+
+    Notes
+    -----
+    A per-state filter holds ``8 S A^2`` bytes: 1.05 GB at ``S = 2000`` states on a
+    ``16 x 16`` grid (``A = 256``). It is built with whole-array operations (a loop over
+    the ``d`` axes only) in one output array, adding each axis' ``(S, A_i, A_i)``
+    filter into its block diagonal in place.
+
+    Examples
+    --------
+    >>> H = separable_sinc_filter((8, 4), [0.25, 0.5], 2)
+    >>> H.shape, bool(np.allclose(H.sum(axis=1), 1.0))
+    ((32, 32), True)
+    >>> H1, H2 = sinc_filter(8, 0.25, 2), sinc_filter(4, 0.5, 2)
+    >>> bool(np.allclose(H, (np.kron(H1, np.eye(4)) + np.kron(np.eye(8), H2)) / 2))
+    True
+    >>> separable_sinc_filter((6, 6, 6), np.full((5, 3), 0.2), 3).shape
+    (5, 216, 216)
+    >>> bool((separable_sinc_filter(8, 0.25, 2) == H1).all())
+    True
+    """
+    shape = check_action_shape(action_shape)
+    d = len(shape)
+    if d == 1:
+        return sinc_filter(shape[0], _one_axis_std(std), taps, grid=grid, normalize=normalize)
+    check_grid(grid)
+    taps = check_int(taps, "taps", minimum=1)
+    std, per_state = _axis_std(std, d)
+    unit, weights = filter_taps(taps, d, normalize=normalize)
+    S, A = std.shape[0], int(np.prod(shape))
+    H = np.zeros((S, A, A))
+    np.einsum("saa->sa", H)[...] = weights[0]  # the merged centre taps
+    interpolate = _periodic_interpolation if grid == "periodic" else _interval_interpolation
+    for i, n in enumerate(shape):
+        on_axis = unit[:, i] != 0
+        if on_axis.any():
+            # the taps of axis i, at shifts std_i * 2k / taps (filter_taps' units)
+            M = interpolate(std[:, i, None] * unit[on_axis, i], weights[on_axis], n)
+            _add_on_axis(H, M, shape, i)
+    return H if per_state else H[0]
+
+
+def tensor_sinc_filter(action_shape, std, taps: int, *, grid: str = "periodic",
+                       normalize: bool = True) -> np.ndarray:
+    """The tensor-product sinc filter ``H_1 kron ... kron H_d`` on a product action grid.
+
+    ``H_i = sinc_filter(A_i, std_i, taps, grid=grid, normalize=normalize)``: the 1-D sinc
+    filter along every axis at once, sampling the critic on the full
+    ``(2 taps - 1)^d`` tap lattice around each action (the deep runner's filter is
+    :func:`separable_sinc_filter` instead). On a periodic grid its gain on a tensor
+    DFT mode is the product of the 1-D gains, :func:`tensor_sinc_response`.
+
+    Parameters
+    ----------
+    action_shape : int or tuple of int
+        ``(A_1, ..., A_d)``.
+    std : float, (d,) or (S, d) array_like
+        As in :func:`separable_sinc_filter`.
+    taps : int
+        The half-length, ``>= 1``.
+    grid : {"periodic", "interval"}
+    normalize : bool
+        Unit DC gain (the default); the raw filter's rows sum to ``(sum_k w_k)^d``.
+
+    Returns
+    -------
+    H : (A, A) ndarray, or (S, A, A) for a per-state std
+        Nonnegative. For ``d = 1`` exactly :func:`sinc_filter`. Memory as in
+        :func:`separable_sinc_filter` (the last Kronecker step allocates the output).
+
+    Examples
+    --------
+    >>> H = tensor_sinc_filter((8, 4), [0.25, 0.5], 2)
+    >>> bool(np.allclose(H, np.kron(sinc_filter(8, 0.25, 2), sinc_filter(4, 0.5, 2))))
+    True
+    """
+    shape = check_action_shape(action_shape)
+    if len(shape) == 1:
+        return sinc_filter(shape[0], _one_axis_std(std), taps, grid=grid, normalize=normalize)
+    check_grid(grid)
+    taps = check_int(taps, "taps", minimum=1)
+    std, per_state = _axis_std(std, len(shape))
+    H = _batched_kron([sinc_filter(n, std[:, i], taps, grid=grid, normalize=normalize)
+                       for i, n in enumerate(shape)])
+    return H if per_state else H[0]
+
+
 # ---------------------------------------------------------- other reference filters
-def gaussian_kernel_filter(n_actions: int, std, *, grid: str = "periodic") -> np.ndarray:
+def gaussian_kernel_filter(n_actions, std, *, grid: str = "periodic") -> np.ndarray:
     """The Gaussian policy kernel of Appendix B as an action-axis matrix.
 
     Row ``a`` is the discretised Gaussian :func:`~fourier_sac.policies.gaussian_policy`
     centred at ``x_a``, so ``(H q)[a] = E_{a' ~ N(x_a, std)}[q(a')]``: the expected
     critic under a Gaussian policy with mean ``x_a`` (eq. becomesconv, ignoring tanh).
+    On a product grid the Gaussian has independent axes, so ``H`` is the Kronecker
+    product ``G_1 kron ... kron G_d`` of the 1-D kernels ``G_i`` of width ``std_i``, its
+    row ``a`` the product :func:`~fourier_sac.policies.gaussian_policy` with mean
+    ``x_a``, and its gain on a tensor mode :func:`product_gaussian_response`.
 
     Parameters
     ----------
-    n_actions : int
-        Grid size ``A >= 1``.
-    std : float or (S,) array_like
-        Finite and > 0.
+    n_actions : int or tuple of int
+        Grid size ``A >= 1``, or the axis sizes ``(A_1, ..., A_d)``.
+    std : float or (S,) array_like; on a product grid float, (d,) or (S, d)
+        Finite and > 0 (on a product grid: one for every axis, one per axis, or one per
+        state and axis, as in :func:`separable_sinc_filter`).
     grid : {"periodic", "interval"}
         ``"periodic"``: wrapped distance, so ``H`` is a symmetric circulant. Its response
         on DFT mode ``k`` approaches ``exp(-(pi k std)^2 / 2)`` on fine grids as long as
@@ -318,7 +529,23 @@ def gaussian_kernel_filter(n_actions: int, std, *, grid: str = "periodic") -> np
     array([1.    , 0.9519, 0.9519, 0.8209, 0.8209])
     >>> gaussian_response(mode_angular_frequency(b), 0.1).round(4)
     array([1.    , 0.9519, 0.9519, 0.8209, 0.8209])
+
+    On a ``16 x 8`` grid, one std per axis:
+
+    >>> G = gaussian_kernel_filter((16, 8), [0.1, 0.2])
+    >>> G.shape, bool(np.allclose(G, np.kron(gaussian_kernel_filter(16, 0.1),
+    ...                                      gaussian_kernel_filter(8, 0.2))))
+    ((128, 128), True)
     """
+    if isinstance(n_actions, (tuple, list)):
+        shape = check_action_shape(n_actions, "n_actions")
+        if len(shape) > 1:
+            check_grid(grid)
+            std, per_state = _axis_std(std, len(shape))
+            H = _batched_kron([gaussian_kernel_filter(n, std[:, i], grid=grid)
+                               for i, n in enumerate(shape)])
+            return H if per_state else H[0]
+        n_actions, std = shape[0], _one_axis_std(std)
     A = check_int(n_actions, "n_actions", minimum=1)
     check_grid(grid)
     std = check_std(std)
@@ -334,6 +561,10 @@ def gaussian_kernel_filter(n_actions: int, std, *, grid: str = "periodic") -> np
 
 def ideal_lowpass(basis: FourierBasis) -> np.ndarray:
     """The ideal low-pass filter ``phi^L phi^L.T``, the orthogonal projector on the low band.
+
+    Any basis: one axis, or a product grid with any band norm (``"max"``, ``"l1"``,
+    ``"l2"``); the projector keeps exactly the low columns, i.e. the tensor modes whose
+    frequency vector lies in the low band of that norm.
 
     Parameters
     ----------
@@ -352,6 +583,9 @@ def ideal_lowpass(basis: FourierBasis) -> np.ndarray:
     (True, True)
     >>> round(float(np.trace(P)), 12)
     3.0
+    >>> b2 = FourierBasis((8, 8), cutoff=1, max_frequency=2, band="l1")
+    >>> round(float(np.trace(ideal_lowpass(b2))), 12)  # (0,0), (0,1) x 2, (1,0) x 2
+    5.0
     """
     return check_basis(basis).lowpass()
 
@@ -362,6 +596,9 @@ def response_matrix(H, basis: FourierBasis) -> np.ndarray:
 
     The diagonal is the gain on each mode; off-diagonal entries are leakage from one
     mode into another (zero for a symmetric circulant ``H`` on a DFT basis).
+
+    Any basis, a product-grid one included (``A = A_1 ... A_d``, the filter on the
+    flattened grid).
 
     Parameters
     ----------
@@ -390,7 +627,9 @@ def frequency_response(H, basis: FourierBasis) -> np.ndarray:
     """Gain of ``H`` on each basis mode, ``diag(phi.T H phi)``.
 
     For a filter that is diagonal in the basis (``H phi = phi diag(h)``) this is ``h``;
-    otherwise see :func:`response_matrix` for the leakage it leaves out.
+    otherwise see :func:`response_matrix` for the leakage it leaves out. Any basis, a
+    product-grid one included: there ``h`` is the gain on each tensor mode, to compare
+    with :func:`separable_sinc_response` etc. at :func:`mode_angular_frequency`.
 
     Parameters
     ----------
@@ -412,6 +651,11 @@ def frequency_response(H, basis: FourierBasis) -> np.ndarray:
     True
     >>> h.round(4)
     array([1.    , 0.836 , 0.836 , 0.4399, 0.4399, 0.0439, 0.0439])
+    >>> b2 = FourierBasis((16, 8), cutoff=1, max_frequency=2)
+    >>> h2 = frequency_response(separable_sinc_filter((16, 8), [0.25, 0.5], 2), b2)
+    >>> bool(np.allclose(h2, separable_sinc_response(mode_angular_frequency(b2), 2,
+    ...                                              [0.25, 0.5])))
+    True
     """
     basis = check_basis(basis)
     H = check_filter(H, basis.n_actions)
@@ -495,12 +739,119 @@ def gaussian_response(omega, std) -> np.ndarray:
     return np.exp(-0.5 * (omega * std) ** 2)
 
 
+def _axis_freq(omega, std):
+    """``omega`` ``(..., d)`` (last axis: the action axes) and ``std`` as ``(S, d)``."""
+    omega = as_float_array(omega, "omega")
+    if omega.ndim == 0:
+        raise ValidationError("omega must be (..., d), one angular frequency per action axis "
+                              "on its last axis, got a scalar")
+    std, per_state = _axis_std(std, omega.shape[-1])
+    return omega, std, per_state
+
+
+def separable_sinc_response(omega, taps: int, std, normalize: bool = True) -> np.ndarray:
+    """Frequency response of :func:`separable_sinc_filter`: the mean over axes of the 1-D
+    :func:`sinc_response`.
+
+    ``(1/d) sum_i sinc_response(omega_i, taps, std_i)`` on the mode
+    ``exp(i omega . x)``; ``normalize=False`` gives the plain sum of the raw 1-D responses.
+
+    Parameters
+    ----------
+    omega : (..., d) array_like
+        Angular frequency vectors, the action axes last (e.g.
+        :func:`mode_angular_frequency` of a product-grid basis, ``(K, d)``).
+    taps : int
+        The half-length, ``>= 1``.
+    std : float, (d,) or (S, d) array_like
+        Finite and > 0; per axis, or per state and axis.
+    normalize : bool
+        Unit DC gain.
+
+    Returns
+    -------
+    ndarray
+        ``omega.shape[:-1]``, or ``(S,) + omega.shape[:-1]`` for an ``(S, d)`` std.
+
+    Examples
+    --------
+    The cutoff ``pi / (2 std_0)`` on axis 0 alone, then on both axes:
+
+    >>> w = np.pi / 0.5
+    >>> separable_sinc_response([[0.0, 0.0], [w, 0.0], [w, w]], 2, 0.25).round(4)
+    array([1.    , 0.72  , 0.4399])
+    """
+    omega, std, per_state = _axis_freq(omega, std)
+    d = omega.shape[-1]
+    r = sum(sinc_response(omega[..., i], taps, std[:, i], normalize) for i in range(d))
+    if normalize:
+        r = r / d
+    return r if per_state else r[0]
+
+
+def tensor_sinc_response(omega, taps: int, std, normalize: bool = True) -> np.ndarray:
+    """Frequency response of :func:`tensor_sinc_filter`: the product over axes of the 1-D
+    :func:`sinc_response`.
+
+    Parameters and returns as in :func:`separable_sinc_response`.
+
+    Examples
+    --------
+    >>> w = np.pi / 0.5
+    >>> tensor_sinc_response([[0.0, 0.0], [w, 0.0], [w, w]], 2, 0.25).round(4)
+    array([1.    , 0.4399, 0.1935])
+    """
+    omega, std, per_state = _axis_freq(omega, std)
+    r = 1.0
+    for i in range(omega.shape[-1]):
+        r = r * sinc_response(omega[..., i], taps, std[:, i], normalize)
+    return r if per_state else r[0]
+
+
+def product_gaussian_response(omega, std) -> np.ndarray:
+    """Fourier transform of the product Gaussian density,
+    ``prod_i exp(-omega_i^2 std_i^2 / 2)``.
+
+    The response of the product-grid :func:`gaussian_kernel_filter` (independent axes).
+    It is a function of its own rather than a mode of :func:`gaussian_response`, whose
+    ``(S,)`` std is per state: there a ``(K, d)`` omega with a ``(d,)`` std would be read
+    as ``d`` states.
+
+    Parameters
+    ----------
+    omega : (..., d) array_like
+        Angular frequency vectors, the action axes last.
+    std : float, (d,) or (S, d) array_like
+        Finite and > 0; per axis, or per state and axis.
+
+    Returns
+    -------
+    ndarray
+        ``omega.shape[:-1]``, or ``(S,) + omega.shape[:-1]`` for an ``(S, d)`` std.
+
+    Examples
+    --------
+    At the paper's cutoff ``pi / (2 std_i)`` on one axis, then on both, each axis passes
+    ``exp(-pi^2 / 8)``:
+
+    >>> product_gaussian_response([[np.pi / 0.2, 0.0], [np.pi / 0.2, np.pi]], [0.1, 0.5])
+    array([0.29121293, 0.08480497])
+    """
+    omega, std, per_state = _axis_freq(omega, std)
+    s = std.reshape((std.shape[0],) + (1,) * (omega.ndim - 1) + (omega.shape[-1],))
+    r = np.exp(-0.5 * ((omega * s) ** 2).sum(axis=-1))
+    return r if per_state else r[0]
+
+
 def mode_angular_frequency(basis: FourierBasis) -> np.ndarray:
     """Angular frequency of each basis column: ``pi k`` (DFT) or ``pi k / 2`` (DCT).
 
     DFT mode ``k`` is ``cos/sin(pi k (x + 1))``, DCT mode ``k`` is ``cos(pi k (x + 1) / 2)``,
     so these are the ``omega`` at which to compare a grid response with
-    :func:`sinc_response` or :func:`gaussian_response`.
+    :func:`sinc_response` or :func:`gaussian_response`. On a product grid each column is a
+    product of such modes, one per axis, and its frequency vector ``(pi k_1, ..., pi k_d)``
+    is what :func:`separable_sinc_response`, :func:`tensor_sinc_response` and
+    :func:`product_gaussian_response` take.
 
     Parameters
     ----------
@@ -508,7 +859,7 @@ def mode_angular_frequency(basis: FourierBasis) -> np.ndarray:
 
     Returns
     -------
-    (K,) ndarray
+    (K,) ndarray, or (K, d) for a basis on a product grid
 
     Examples
     --------
@@ -516,6 +867,10 @@ def mode_angular_frequency(basis: FourierBasis) -> np.ndarray:
     array([0., 1., 1., 2., 2.])
     >>> mode_angular_frequency(FourierBasis(8, 1, 2, "dct")) / np.pi
     array([0. , 0.5, 1. ])
+    >>> (mode_angular_frequency(FourierBasis((8, 4), 1, 1, "dft")) / np.pi)[:3]
+    array([[0., 0.],
+           [0., 1.],
+           [0., 1.]])
     """
     basis = check_basis(basis)
     unit = np.pi if basis.kind == "dft" else np.pi / 2.0
