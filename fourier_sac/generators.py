@@ -1,14 +1,20 @@
-"""Random and structured test MDPs whose actions sit on a one-dimensional grid.
+"""Random and structured test MDPs whose actions sit on a grid (one axis or a product).
 
 Four families, each returning arrays or :class:`~fourier_sac.mdp.TabularMDP`:
 
 * :func:`reward_shape`: reward arrays ``(S, A)`` that are smooth (band-limited), rough
-  (white), smooth plus noise, or multi-peaked along the action axis;
+  (white), smooth plus noise, or multi-peaked along the action axis (or axes);
 * :func:`garnet`: random sparse transition graphs whose probabilities change along the
-  action axis at a controlled rate (the ``bandwidth`` of their logits);
+  action axis (every axis of a product grid) at a controlled rate (the ``bandwidth`` of
+  their logits);
 * :func:`chain_world`: a line or ring of states where the action coordinate is a step size;
 * :func:`inverted_pendulum`: the linearised pendulum of the paper's Appendix D on a
   ``(theta, theta_dot)`` grid.
+
+On a product grid ``A = A_1 x ... x A_d`` (``n_actions`` a tuple, actions flattened in
+row-major order, see :class:`~fourier_sac.mdp.TabularMDP`) the smooth shapes are tensor
+products of the per-axis modes below, each of frequency ``<= bandwidth`` (a box in
+frequency: :class:`~fourier_sac.basis.FourierBasis`'s ``band="max"``).
 
 Frequencies follow the geometry of the action grid (:func:`~fourier_sac.mdp.action_grid`):
 on a periodic grid mode ``k`` is ``cos / sin(pi k (x + 1))`` (the real DFT's modes), on an
@@ -31,6 +37,7 @@ from ._limits import GENERATOR_DENSE_MAX_BYTES as DENSE_MAX_BYTES
 from ._validation import (
     as_float_array,
     as_rng,
+    check_action_shape,
     check_grid,
     check_int,
     check_real,
@@ -85,6 +92,25 @@ def _action_modes(n_actions: int, grid: str, bandwidth: int) -> np.ndarray:
     return np.cos(0.5 * np.pi * np.outer(x + 1.0, np.arange(kmax + 1)))
 
 
+def _product_modes(shape: tuple[int, ...], grid: str, bandwidth: int) -> np.ndarray:
+    """Tensor products of the per-axis modes of frequency ``<= bandwidth``, ``(A, K)``.
+
+    Rows are the actions in row-major order, columns the mode index vectors in row-major
+    order (``np.kron``); one axis gives :func:`_action_modes` itself.
+    """
+    modes = _action_modes(shape[0], grid, bandwidth)
+    for n in shape[1:]:
+        modes = np.kron(modes, _action_modes(n, grid, bandwidth))
+    return modes
+
+
+def _as_action_shape(n_actions, name: str = "n_actions") -> tuple[int, ...]:
+    """``n_actions`` (an int, or a tuple of axis sizes) as a tuple of axis sizes."""
+    if isinstance(n_actions, (tuple, list, np.ndarray)):
+        return check_action_shape(n_actions, name)
+    return (check_int(n_actions, name, minimum=1),)
+
+
 def _scale_unit(r: np.ndarray) -> np.ndarray:
     m = np.abs(r).max()
     return r / m if m > 0 else r
@@ -116,8 +142,11 @@ def _assemble(rows, cols, vals, n_states: int, n_actions: int, sparse: bool):
     return P.reshape(n_states, n_actions, n_states)
 
 
-def _rewards_for(reward, n_states: int, n_actions: int, grid: str, rng, reward_kwargs: dict):
+def _rewards_for(reward, n_states: int, n_actions: int, grid: str, rng, reward_kwargs: dict,
+                 action_shape: tuple[int, ...] | None = None):
     if isinstance(reward, str):
+        if action_shape is not None and len(action_shape) > 1:
+            reward_kwargs = dict(reward_kwargs, action_shape=action_shape)
         return reward_shape(reward, n_states, n_actions, grid=grid, rng=rng, **reward_kwargs)
     if reward_kwargs:
         raise ValidationTypeError(
@@ -130,24 +159,31 @@ def _rewards_for(reward, n_states: int, n_actions: int, grid: str, rng, reward_k
 
 
 # ---------------------------------------------------------------------- reward_shape
-def reward_shape(kind: str, n_states: int, n_actions: int, *, grid: str = "periodic",
+def reward_shape(kind: str, n_states: int, n_actions, *, grid: str = "periodic",
                  noise: float = 0.1, bandwidth: int = 2, n_peaks: int = 3,
-                 peak_width: float = 0.05, rng=None) -> np.ndarray:
-    """A random reward array with a prescribed shape along the action axis.
+                 peak_width: float = 0.05, rng=None,
+                 action_shape: tuple | None = None) -> np.ndarray:
+    """A random reward array with a prescribed shape along the action axis (or axes).
 
     Parameters
     ----------
     kind : {"smooth", "rough", "smooth+noise", "multipeak"}
         ``"smooth"``: per state, a combination of the grid's Fourier modes of frequency
         ``<= bandwidth`` with independent standard normal coefficients, so it has no
-        energy above ``bandwidth`` in :class:`~fourier_sac.basis.FourierBasis`.
+        energy above ``bandwidth`` in :class:`~fourier_sac.basis.FourierBasis` (on a
+        product grid: the tensor products of the per-axis modes, frequency
+        ``<= bandwidth`` on every axis, a box).
         ``"rough"``: independent standard normal values per ``(s, a)`` (white along the
         axis). ``"smooth+noise"``: the smooth shape (scaled to ``max |r| = 1``) plus
         ``noise`` times white standard normal noise. ``"multipeak"``: the failure the
         paper reports for recommendation systems, ``n_peaks`` narrow maxima with valleys
-        of low value between them (see Notes).
-    n_states, n_actions : int
-        ``S`` and ``A``, both >= 1.
+        of low value between them (see Notes; on a product grid narrow isotropic N-D
+        bumps).
+    n_states : int
+        ``S >= 1``.
+    n_actions : int or tuple of int
+        ``A >= 1``, or the axis sizes ``(A_1, ..., A_d)`` of a product grid (as
+        ``action_shape``).
     grid : {"periodic", "interval"}
         Geometry of the action axis (mode shapes, wrapped or plain peak distances).
     noise : float, >= 0
@@ -162,6 +198,12 @@ def reward_shape(kind: str, n_states: int, n_actions: int, *, grid: str = "perio
         length 2); at most a quarter of the guaranteed peak separation (see Notes).
     rng : int, numpy.random.Generator or None
         Seed or generator.
+    action_shape : tuple of int, optional
+        ``(A_1, ..., A_d)`` with product ``A``: the rewards live on that product grid
+        (actions flattened in row-major order, as in
+        :class:`~fourier_sac.mdp.TabularMDP`). Default ``(A,)``, or ``n_actions`` when
+        that is a tuple; giving both, they must agree. One axis is the 1-D case exactly
+        (the same draws).
 
     Returns
     -------
@@ -180,6 +222,13 @@ def reward_shape(kind: str, n_states: int, n_actions: int, *, grid: str = "perio
     neighbours or vanish from the grid altogether. With ``peak_width`` at most a quarter
     of that separation every state has exactly ``n_peaks`` strict local maxima.
 
+    On a product grid the bumps are isotropic Gaussians in the action coordinates,
+    ``d`` the Euclidean distance (wrapped per axis on a periodic grid). Along the longest
+    axis (the first of the longest) the centres follow the 1-D rule above, so any two
+    centres are at least ``ceil(m / 2)`` of that axis' grid steps apart whatever their
+    other coordinates, which are uniform grid indices; ``n_peaks`` and ``peak_width``
+    are bounded as in 1-D by that axis' size.
+
     Examples
     --------
     >>> r = reward_shape("multipeak", 2, 32, n_peaks=3, rng=0)
@@ -190,11 +239,30 @@ def reward_shape(kind: str, n_states: int, n_actions: int, *, grid: str = "perio
     >>> s = reward_shape("smooth", 1, 16, bandwidth=2, rng=0)
     >>> bool(np.abs(np.fft.rfft(s[0])[3:]).max() < 1e-12)
     True
+
+    On a 16 x 8 product grid, a smooth reward has no energy above frequency 2 on
+    either axis:
+
+    >>> s2 = reward_shape("smooth", 1, (16, 8), bandwidth=2, rng=0).reshape(16, 8)
+    >>> e = np.abs(np.fft.rfft2(s2))
+    >>> bool(e[3:14].max() < 1e-12 and e[:, 3:].max() < 1e-12)
+    True
     """
     if kind not in REWARD_KINDS:
         raise ValidationError(f"kind must be one of {REWARD_KINDS}, got {kind!r}")
     S = check_int(n_states, "n_states", minimum=1)
-    A = check_int(n_actions, "n_actions", minimum=1)
+    shape = _as_action_shape(n_actions)
+    A = int(np.prod(shape))
+    if action_shape is not None:
+        given = check_action_shape(action_shape)
+        if int(np.prod(given)) != A:
+            raise ValidationError(
+                f"action_shape {given} holds {int(np.prod(given))} actions but n_actions is "
+                f"{A}; the product of the axis sizes must equal n_actions")
+        if len(shape) > 1 and given != shape:
+            raise ValidationError(f"action_shape {given} differs from n_actions {shape}; give "
+                                  "the product grid once")
+        shape = given
     grid = check_grid(grid)
     noise = check_real(noise, "noise", low=0.0)
     bandwidth = check_int(bandwidth, "bandwidth", minimum=0)
@@ -205,11 +273,13 @@ def reward_shape(kind: str, n_states: int, n_actions: int, *, grid: str = "perio
     if kind == "rough":
         return _scale_unit(rng.standard_normal((S, A)))
     if kind in ("smooth", "smooth+noise"):
-        modes = _action_modes(A, grid, bandwidth)
+        modes = _product_modes(shape, grid, bandwidth)
         r = _scale_unit(rng.standard_normal((S, modes.shape[1])) @ modes.T)
         if kind == "smooth+noise":
             r = _scale_unit(r + noise * rng.standard_normal((S, A)))
         return r
+    if len(shape) > 1:
+        return _multipeak_nd(S, shape, grid, n_peaks, peak_width, rng)
     return _multipeak(S, A, grid, n_peaks, peak_width, rng)
 
 
@@ -243,8 +313,45 @@ def _multipeak(S: int, A: int, grid: str, n_peaks: int, width: float, rng) -> np
     return _scale_unit((1.0 + _VALLEY) * bumps - _VALLEY)
 
 
+def _multipeak_nd(S: int, shape: tuple[int, ...], grid: str, n_peaks: int, width: float,
+                  rng) -> np.ndarray:
+    """Narrow isotropic bumps on a product grid; the 1-D centre rule on the longest axis."""
+    axis = int(np.argmax(shape))
+    n = shape[axis]
+    m = n // n_peaks
+    where = f"the longest action axis (axis {axis}, {n} of {shape})"
+    if m < 3:
+        raise ValidationError(
+            f"n_peaks must be <= {n // 3} (a third of {where}) so that valleys separate the "
+            f"peaks on the grid, got {n_peaks}")
+    gap = m - m // 2
+    limit = gap * (2.0 / n) / 4.0
+    if width > limit:
+        raise ValidationError(
+            f"peak_width must be <= {limit:.6g} (a quarter of the guaranteed peak separation "
+            f"along {where} with n_peaks={n_peaks}) so the peaks stay distinct maxima, "
+            f"got {width}")
+    jitter = rng.integers(0, m // 2 + 1, size=(S, n_peaks))
+    if grid == "periodic":
+        offset = rng.integers(0, n, size=(S, 1))
+    else:
+        offset = rng.integers(0, n - n_peaks * m + 1, size=(S, 1))
+    heights = rng.uniform(_PEAK_LOW, 1.0, size=(S, n_peaks))
+    centre = [(offset + m * np.arange(n_peaks) + jitter) % n if i == axis
+              else rng.integers(0, size, size=(S, n_peaks)) for i, size in enumerate(shape)]
+    coords = action_grid(shape, grid)  # (A, d)
+    d2 = np.zeros((S, coords.shape[0], n_peaks))
+    for i, size in enumerate(shape):
+        diff = coords[None, :, i, None] - action_grid(size, grid)[centre[i]][:, None, :]
+        if grid == "periodic":
+            diff = (diff + 1.0) % 2.0 - 1.0
+        d2 += diff**2
+    bumps = (heights[:, None, :] * np.exp(-0.5 * d2 / width**2)).sum(axis=2)
+    return _scale_unit((1.0 + _VALLEY) * bumps - _VALLEY)
+
+
 # ---------------------------------------------------------------------------- garnet
-def garnet(n_states: int, n_actions: int, n_successors: int = 5, *, bandwidth: int | None = 2,
+def garnet(n_states: int, n_actions, n_successors: int = 5, *, bandwidth: int | None = 2,
            reward="smooth", discount: float = 0.9, grid: str = "periodic",
            irreducible: bool = True, sparse: bool | None = None, rng=None,
            **reward_kwargs) -> TabularMDP:
@@ -255,25 +362,32 @@ def garnet(n_states: int, n_actions: int, n_successors: int = 5, *, bandwidth: i
     ``L[s, j, .]`` is a combination of the grid's Fourier modes of frequency
     ``<= bandwidth`` with coefficients ``N(0, 1 / K)`` (``K`` modes, so every logit has unit
     variance whatever the bandwidth): ``bandwidth`` sets how fast the transitions change
-    with the action, not how random they are.
+    with the action, not how random they are. On a product grid the modes are the tensor
+    products of the per-axis modes of frequency ``<= bandwidth`` on every axis (a box,
+    ``K = K_1 ... K_d``), so the transitions vary at that rate along each axis.
 
     Parameters
     ----------
-    n_states, n_actions : int
-        ``S >= 1`` and ``A >= 1``.
+    n_states : int
+        ``S >= 1``.
+    n_actions : int or tuple of int
+        ``A >= 1``, or the axis sizes ``(A_1, ..., A_d)`` of a product action grid
+        (``A = A_1 ... A_d`` actions in row-major order; the MDP's ``action_shape``).
+        ``(A,)`` gives the same MDP as ``A`` for the same seed.
     n_successors : int
         Successors per state, in ``[1, S]``.
     bandwidth : int >= 0 or None
-        Highest logit frequency; ``0`` makes the transitions independent of the action.
-        ``None`` draws ``p(. | s, a)`` independently per action from a flat Dirichlet.
+        Highest logit frequency (on every axis); ``0`` makes the transitions independent
+        of the action. ``None`` draws ``p(. | s, a)`` independently per action from a
+        flat Dirichlet.
     reward : str or (S, A) array_like
         A :func:`reward_shape` kind (drawn from the same generator after the transitions,
-        with ``reward_kwargs``; its own bandwidth is ``reward_shape``'s, not this one) or
-        an explicit reward array.
+        with ``reward_kwargs``, on the same action grid; its own bandwidth is
+        ``reward_shape``'s, not this one) or an explicit reward array.
     discount : float
         In ``[0, 1)``.
     grid : {"periodic", "interval"}
-        Geometry of the action axis.
+        Geometry of the action axis (of every axis).
     irreducible : bool
         If true (and ``S > 1``), successor 0 of state ``s`` is ``(s + 1) mod S`` and
         keeps probability ``>= 1 / (2 n_successors)`` for every action (half its share
@@ -290,7 +404,8 @@ def garnet(n_states: int, n_actions: int, n_successors: int = 5, *, bandwidth: i
     Returns
     -------
     TabularMDP
-        With ``S * A * n_successors`` stored transition entries when sparse.
+        With ``action_shape`` the action grid's axis sizes, and ``S * A * n_successors``
+        stored transition entries when sparse.
 
     Examples
     --------
@@ -302,9 +417,19 @@ def garnet(n_states: int, n_actions: int, n_successors: int = 5, *, bandwidth: i
     >>> big = garnet(10_000, 128, 5, rng=0)
     >>> big.is_sparse, big.nnz
     (True, 6400000)
+
+    A 16 x 16 action grid (256 actions, transitions smooth along both axes):
+
+    >>> grid2 = garnet(20, (16, 16), 3, rng=0)
+    >>> grid2.n_actions, grid2.action_shape, grid2.actions.shape
+    (256, (16, 16), (256, 2))
     """
     S = check_int(n_states, "n_states", minimum=1)
-    A = check_int(n_actions, "n_actions", minimum=1)
+    shape = _as_action_shape(n_actions)
+    A = int(np.prod(shape))
+    if "action_shape" in reward_kwargs:
+        raise ValidationTypeError("garnet takes its action grid as n_actions=(A_1, ..., A_d), "
+                                  "not as action_shape")
     k = check_int(n_successors, "n_successors", minimum=1, maximum=S)
     if bandwidth is not None:
         bandwidth = check_int(bandwidth, "bandwidth", minimum=0)
@@ -326,7 +451,7 @@ def garnet(n_states: int, n_actions: int, n_successors: int = 5, *, bandwidth: i
         g = rng.standard_gamma(1.0, size=(S, A, k))
         p = g / g.sum(axis=2, keepdims=True)
     else:
-        modes = _action_modes(A, grid, bandwidth)
+        modes = _product_modes(shape, grid, bandwidth)
         n_modes = modes.shape[1]
         coef = rng.standard_normal((S, k, n_modes)) / np.sqrt(n_modes)
         logits = np.einsum("sjm,am->saj", coef, modes)
@@ -348,8 +473,8 @@ def garnet(n_states: int, n_actions: int, n_successors: int = 5, *, bandwidth: i
     else:
         P = np.zeros((S, A, S))
         P[np.arange(S)[:, None, None], np.arange(A)[None, :, None], succ[:, None, :]] = p
-    r = _rewards_for(reward, S, A, grid, rng, reward_kwargs)
-    return TabularMDP(P, r, discount, grid=grid)
+    r = _rewards_for(reward, S, A, grid, rng, reward_kwargs, shape)
+    return TabularMDP(P, r, discount, grid=grid, action_shape=shape)
 
 
 # ----------------------------------------------------------------------- chain_world
@@ -365,10 +490,13 @@ def chain_world(n_states: int, n_actions: int, *, ring: bool = False, max_step: 
     steps one state left or one state right, each with probability ``slip / 3``. Moves
     are clamped at the ends of a line and wrap on a ring.
 
+    The action grid has one axis only (a step along a line has one coordinate); for
+    product action grids see :func:`garnet`.
+
     Parameters
     ----------
     n_states, n_actions : int
-        ``S >= 1`` and ``A >= 1``.
+        ``S >= 1`` and ``A >= 1`` (an int: one action axis).
     ring : bool
         Wrap around instead of clamping.
     max_step : int, >= 0
@@ -408,6 +536,9 @@ def chain_world(n_states: int, n_actions: int, *, ring: bool = False, max_step: 
     array([0., 0., 0., 0., 1.])
     """
     S = check_int(n_states, "n_states", minimum=1)
+    if isinstance(n_actions, (tuple, list, np.ndarray)):
+        raise ValidationTypeError(f"n_actions must be an integer: chain_world has one action "
+                                  f"axis (a step size), got {n_actions!r}")
     A = check_int(n_actions, "n_actions", minimum=1)
     if not isinstance(ring, (bool, np.bool_)):
         raise ValidationTypeError(f"ring must be True or False, got {ring!r}")

@@ -472,3 +472,230 @@ def test_pendulum_sparse_when_large():
 def test_pendulum_rejects_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         inverted_pendulum(**kwargs)
+
+
+# ------------------------------------------------------------ product action grids
+shapes2 = st.lists(st.integers(2, 9), min_size=2, max_size=3).map(tuple)
+
+
+def spectrum_nd(r: np.ndarray, shape, grid: str) -> np.ndarray:
+    """Energy per frequency vector of ``(..., A)`` arrays on the product grid ``shape``,
+    ``(..., F_1, ..., F_d)`` with ``F_i`` the frequencies of axis ``i`` (folded for DFT)."""
+    x = r.reshape(r.shape[:-1] + tuple(shape))
+    axes = tuple(range(x.ndim - len(shape), x.ndim))
+    if grid == "interval":
+        return scipy.fft.dctn(x, type=2, axes=axes, norm="ortho") ** 2
+    e = np.abs(np.fft.fftn(x, axes=axes)) ** 2
+    # fold negative frequencies onto their positive twin: frequency min(j, n - j)
+    for ax, n in zip(axes, shape, strict=True):
+        f = np.minimum(np.arange(n), n - np.arange(n))
+        e = np.stack([np.take(e, np.flatnonzero(f == k), axis=ax).sum(axis=ax)
+                      for k in range(n // 2 + 1)], axis=ax)
+    return e
+
+
+def outside_box(e: np.ndarray, band: int, d: int) -> float:
+    """Energy of frequency vectors with some component above ``band`` (last ``d`` axes)."""
+    grids = np.meshgrid(*[np.arange(n) for n in e.shape[-d:]], indexing="ij")
+    outside = np.any([g > band for g in grids], axis=0)
+    return float(e[..., outside].sum())
+
+
+def n_strict_maxima_nd(r: np.ndarray, shape, grid: str) -> np.ndarray:
+    """Strict local maxima per row of ``(S, A)`` on the product grid (axis neighbours)."""
+    x = r.reshape((r.shape[0],) + tuple(shape))
+    mask = np.ones(x.shape, bool)
+    for ax in range(1, x.ndim):
+        if x.shape[ax] == 1:
+            continue  # no neighbours along a one-point axis
+        for shift in (1, -1):
+            if grid == "periodic":
+                nb = np.roll(x, shift, axis=ax)
+            else:
+                nb = np.full_like(x, -np.inf)
+                dst = [slice(None)] * x.ndim
+                src = [slice(None)] * x.ndim
+                dst[ax], src[ax] = ((slice(1, None), slice(None, -1)) if shift == 1
+                                    else (slice(None, -1), slice(1, None)))
+                nb[tuple(dst)] = x[tuple(src)]
+            mask &= x > nb
+    return mask.reshape(r.shape[0], -1)
+
+
+@FAST
+@given(S=st.integers(1, 12), A=st.integers(1, 10), k=st.integers(1, 4),
+       band=st.one_of(st.none(), st.integers(0, 3)), grid=grids,
+       reward=st.sampled_from(REWARD_KINDS), sparse=st.booleans(), seed=seeds)
+def test_garnet_one_axis_tuple_is_the_int_bit_for_bit(S, A, k, band, grid, reward, sparse,
+                                                     seed):
+    k = min(k, S)
+    kw = dict(bandwidth=band, grid=grid, sparse=sparse, rng=seed,
+              reward=reward if A >= 6 else "rough", n_peaks=1)
+    a, b = garnet(S, A, k, **kw), garnet(S, (A,), k, **kw)
+    assert a.action_shape == b.action_shape == (A,)
+    np.testing.assert_array_equal(dense(a), dense(b))
+    np.testing.assert_array_equal(a.rewards, b.rewards)
+    if sparse:
+        for field in ("data", "indices", "indptr"):
+            np.testing.assert_array_equal(getattr(a.transitions, field),
+                                          getattr(b.transitions, field))
+    np.testing.assert_array_equal(
+        reward_shape(kw["reward"], S, A, grid=grid, n_peaks=1, rng=seed),
+        reward_shape(kw["reward"], S, A, grid=grid, n_peaks=1, rng=seed, action_shape=(A,)))
+
+
+@FAST
+@given(shape=shapes2, k=st.integers(1, 4), band=st.one_of(st.none(), st.integers(0, 3)),
+       grid=grids, irreducible=st.booleans(), seed=seeds)
+def test_garnet_on_a_product_grid_is_stochastic_on_shared_successors(shape, k, band, grid,
+                                                                     irreducible, seed):
+    S = 7
+    mdp = garnet(S, shape, k, bandwidth=band, grid=grid, irreducible=irreducible, rng=seed)
+    A = int(np.prod(shape))
+    assert mdp.action_shape == shape and mdp.n_actions == A
+    assert mdp.actions.shape == (A, len(shape))
+    check_stochastic(mdp)
+    support = dense(mdp) > 0
+    assert (support.sum(axis=2) == k).all() and (support == support[:, :1, :]).all()
+    sparse = garnet(S, shape, k, bandwidth=band, grid=grid, irreducible=irreducible,
+                    sparse=True, rng=seed)
+    assert sparse.action_shape == shape
+    np.testing.assert_array_equal(dense(sparse), dense(mdp))
+
+
+@FAST
+@given(shape=shapes2, band=st.integers(0, 3), grid=grids, seed=seeds)
+def test_garnet_log_odds_are_band_limited_on_every_axis(shape, band, grid, seed):
+    S, k = 5, 3
+    mdp = garnet(S, shape, k, bandwidth=band, grid=grid, irreducible=False, rng=seed)
+    P = dense(mdp)
+    succ = np.sort(np.argsort(-P[:, 0, :], axis=1)[:, :k], axis=1)
+    logp = np.log(np.take_along_axis(P, succ[:, None, :], axis=2))      # (S, A, k)
+    log_odds = np.moveaxis(logp[:, :, 1:] - logp[:, :, :1], 1, 2)       # (S, k-1, A)
+    e = spectrum_nd(log_odds, shape, grid)
+    assert outside_box(e, band, len(shape)) <= 1e-18 * e.sum() + 1e-20
+    if band == 0:
+        np.testing.assert_allclose(P, P[:, :1, :].repeat(mdp.n_actions, axis=1), atol=1e-14)
+
+
+def test_garnet_bandwidth_controls_variation_along_each_axis():
+    def tv(mdp, axis):
+        P = dense(mdp).reshape((mdp.n_states,) + mdp.action_shape + (mdp.n_states,))
+        return float(0.5 * np.abs(np.diff(P, axis=1 + axis)).sum(axis=-1).mean())
+
+    mdps = {b: garnet(60, (12, 12), 4, bandwidth=b, rng=3) for b in (0, 1, 3, None)}
+    for axis in (0, 1):
+        v = {b: tv(m, axis) for b, m in mdps.items()}
+        assert v[0] < 1e-14 and 0 < v[1] < v[3] < v[None]
+
+
+@FAST
+@given(shape=shapes2, band=st.integers(0, 4), grid=grids, seed=seeds)
+def test_smooth_reward_on_a_product_grid_lies_in_the_box(shape, band, grid, seed):
+    r = reward_shape("smooth", 3, shape, grid=grid, bandwidth=band, rng=seed)
+    assert r.shape == (3, int(np.prod(shape))) and np.abs(r).max() == pytest.approx(1.0)
+    e = spectrum_nd(r, shape, grid)
+    assert outside_box(e, band, len(shape)) <= 1e-20 * e.sum() + 1e-24
+    np.testing.assert_array_equal(
+        r, reward_shape("smooth", 3, int(np.prod(shape)), grid=grid, bandwidth=band,
+                        rng=seed, action_shape=shape))
+    # ... and the package's own box basis sees no energy above the band
+    kind = FourierBasis.kind_for(grid)
+    tops = FourierBasis.top_frequency(shape, kind)
+    if any(band < t for t in tops):
+        basis = FourierBasis(shape, tuple(min(band, t) for t in tops), tops, kind)
+        low, high = basis.band_energy(r)
+        assert (high <= 1e-20 * low).all()
+
+
+def test_rough_and_noisy_rewards_on_a_product_grid():
+    shape = (16, 16)
+    rough = reward_shape("rough", 50, shape, rng=1)
+    e = spectrum_nd(rough, shape, "periodic")
+    assert outside_box(e, 2, 2) > 0.7 * e.sum()
+    smooth = reward_shape("smooth", 50, shape, rng=1)
+    np.testing.assert_array_equal(reward_shape("smooth+noise", 50, shape, noise=0.0, rng=1),
+                                  smooth)
+    fractions = []
+    for noise in (0.02, 0.2, 1.0):
+        e = spectrum_nd(reward_shape("smooth+noise", 50, shape, noise=noise, rng=1), shape,
+                        "periodic")
+        fractions.append(outside_box(e, 2, 2) / e.sum())
+    assert 0 < fractions[0] < 0.05 and fractions[0] < fractions[1] < fractions[2]
+
+
+@FAST
+@given(n_peaks=st.integers(1, 3), extra=st.integers(0, 12), other=st.integers(1, 12),
+       grid=grids, seed=seeds)
+def test_multipeak_on_a_product_grid_has_n_peaks_maxima(n_peaks, extra, other, grid, seed):
+    n = 3 * n_peaks + extra
+    shape = (other, n) if other < n else (n, other)
+    longest = max(shape)
+    m = longest // n_peaks
+    width = min(0.05, (m - m // 2) * (2.0 / longest) / 4.0)
+    r = reward_shape("multipeak", 6, shape, grid=grid, n_peaks=n_peaks, peak_width=width,
+                     rng=seed)
+    is_max = n_strict_maxima_nd(r, shape, grid)
+    np.testing.assert_array_equal(is_max.sum(axis=1), n_peaks)
+    assert (r[is_max] > 0).all() and (r.min(axis=1) < 0).all()
+
+
+def test_multipeak_bumps_are_narrow_and_isotropic():
+    shape, width = (40, 40), 0.04
+    r = reward_shape("multipeak", 3, shape, n_peaks=3, peak_width=width, rng=2)
+    x = action_grid(shape, "periodic")
+    for row, is_max in zip(r, n_strict_maxima_nd(r, shape, "periodic"), strict=True):
+        peaks = x[is_max]
+        diff = (x[:, None, :] - peaks[None, :, :] + 1.0) % 2.0 - 1.0
+        dist = np.sqrt((diff**2).sum(axis=2)).min(axis=1)
+        far = row[dist > 5 * width]
+        assert far.size > 0.9 * row.size
+        np.testing.assert_allclose(far, far.min(), atol=1e-4)
+        assert far.max() < 0
+
+
+def test_garnet_rewards_follow_its_product_grid():
+    mdp = garnet(10, (8, 8), 3, reward="multipeak", n_peaks=2, rng=4)
+    np.testing.assert_array_equal(n_strict_maxima_nd(mdp.rewards, (8, 8), "periodic")
+                                  .sum(axis=1), 2)
+    smooth = garnet(10, (8, 6), 3, reward="smooth", bandwidth=None, rng=4)
+    e = spectrum_nd(smooth.rewards, (8, 6), "periodic")
+    assert outside_box(e, 2, 2) <= 1e-20 * e.sum()
+    r = np.arange(480.0).reshape(10, 48)
+    np.testing.assert_array_equal(garnet(10, (8, 6), 3, reward=r, rng=0).rewards, r)
+    with pytest.raises(ValueError, match=r"reward must have shape \(10, 48\)"):
+        garnet(10, (8, 6), 3, reward=np.zeros((10, 8)), rng=0)
+
+
+def test_product_grid_mdp_round_trips_through_a_file(tmp_path):
+    mdp = garnet(6, (4, 3, 2), 2, rng=0)
+    mdp.save(tmp_path / "m.npz")
+    back = type(mdp).load(tmp_path / "m.npz")
+    assert back.action_shape == (4, 3, 2)
+    np.testing.assert_array_equal(back.transitions, mdp.transitions)
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda: garnet(5, (4, 0)), r"n_actions\[1\] must be >= 1, got 0"),
+    (lambda: garnet(5, ()), r"n_actions must be a non-empty tuple"),
+    (lambda: reward_shape("smooth", 2, 12, action_shape=(4, 4)),
+     r"action_shape \(4, 4\) holds 16 actions but n_actions is 12"),
+    (lambda: reward_shape("smooth", 2, (3, 4), action_shape=(4, 3)),
+     r"action_shape \(4, 3\) differs from n_actions \(3, 4\)"),
+    (lambda: reward_shape("multipeak", 2, (8, 5), n_peaks=3),
+     r"n_peaks must be <= 2 \(a third of the longest action axis \(axis 0, 8 of \(8, 5\)\)"),
+    (lambda: reward_shape("multipeak", 2, (5, 30), peak_width=0.5),
+     r"peak_width must be <= .*along the longest action axis \(axis 1"),
+])
+def test_product_grids_reject_bad_input(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def test_product_grid_type_errors():
+    with pytest.raises(TypeError, match="n_actions must be an integer: chain_world has one"):
+        chain_world(5, (3, 3))
+    with pytest.raises(TypeError, match=r"garnet takes its action grid as n_actions="):
+        garnet(5, 16, action_shape=(4, 4))
+    with pytest.raises(TypeError, match=r"n_actions\[0\] must be an integer"):
+        garnet(5, (4.0, 4))
