@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._repr import one_line, shape
-from ._validation import as_float_array
+from ._validation import as_float_array, check_action_shape
 from .basis import FourierBasis
 from .errors import ValidationError, ValidationTypeError
-from .filters import gaussian_kernel_filter, sinc_filter
+from .filters import gaussian_kernel_filter, separable_sinc_filter, sinc_filter
 from .policies import policy_std
 
 __all__ = ["Target", "TARGET_NAMES", "TARGET_SPECS", "FILTER_STD_MIN", "FILTER_STD_MAX"]
@@ -142,13 +142,16 @@ class Target:
         return out
 
     @staticmethod
-    def filter_std(policy: np.ndarray, grid: str = "periodic") -> np.ndarray:
+    def filter_std(policy: np.ndarray, grid: str = "periodic",
+                   action_shape: tuple | None = None) -> np.ndarray:
         """The per-state width of the policy-adaptive filters: the policy's std, clipped.
 
-        ``policy_std(policy, grid)`` clipped to ``[FILTER_STD_MIN, FILTER_STD_MAX]`` =
-        ``[1e-3, 0.5]``: the floor keeps deterministic policies finite, the cap keeps the
-        sinc taps (at ``|delta| <= 2 std``) inside the periodic axis; see
-        :data:`FILTER_STD_MAX`.
+        ``policy_std(policy, grid, action_shape)`` clipped to
+        ``[FILTER_STD_MIN, FILTER_STD_MAX]`` = ``[1e-3, 0.5]``: the floor keeps
+        deterministic policies finite, the cap keeps the sinc taps (at
+        ``|delta| <= 2 std``) inside the periodic axis; see :data:`FILTER_STD_MAX`. On a
+        product grid (``action_shape`` of ``d >= 2`` axes) the std of each axis'
+        marginal, clipped the same way, ``(S, d)``.
 
         Examples
         --------
@@ -156,13 +159,15 @@ class Target:
         array([0.5, 0.5])
         >>> Target.filter_std(np.eye(8)[:1])               # deterministic: floored
         array([0.001])
+        >>> Target.filter_std(np.eye(8)[:1], action_shape=(4, 2))
+        array([[0.001, 0.001]])
         """
         pi = as_float_array(policy, "policy", ndim=2)
-        return np.clip(policy_std(pi, grid), FILTER_STD_MIN, FILTER_STD_MAX)
+        return np.clip(policy_std(pi, grid, action_shape), FILTER_STD_MIN, FILTER_STD_MAX)
 
     @classmethod
     def sinc(cls, policy: np.ndarray, grid: str, taps: int, *, normalize: bool = True,
-             label: str | None = None) -> Target:
+             label: str | None = None, action_shape: tuple | None = None) -> Target:
         """The paper's sinc-filter target with the policy's own width in every state.
 
         The filter :func:`~fourier_sac.filters.sinc_filter` has ``2 taps + 1`` taps at
@@ -175,6 +180,12 @@ class Target:
         wider taps would wrap around the circle and alias. The same clip applies on an
         interval grid, so that the target is one function of the policy.
 
+        On a product grid (``action_shape`` of ``d >= 2`` axes) the filter is the paper's
+        separable one as the deep runner applies it,
+        :func:`~fourier_sac.filters.separable_sinc_filter`, with one width per state and
+        axis: the std of the policy's marginal on that axis, clipped the same way
+        (:meth:`filter_std`).
+
         Parameters
         ----------
         policy : (S, A) ndarray
@@ -186,6 +197,9 @@ class Target:
             Unit DC gain (the default; the raw weights inflate the discount).
         label : str, optional
             Default ``"sinc K=<taps>"``.
+        action_shape : tuple of int, optional
+            The product grid ``(A_1, ..., A_d)`` (``mdp.action_shape``), with
+            ``A_1 ... A_d = A``; default one axis of ``A`` actions.
 
         Examples
         --------
@@ -195,41 +209,57 @@ class Target:
         ('sinc K=2', (3, 8, 8))
         >>> bool(np.allclose(t.filter.sum(axis=-1), 1.0))
         True
+        >>> Target.sinc(np.full((3, 32), 1 / 32), "periodic", 2, action_shape=(8, 4)).filter.shape
+        (3, 32, 32)
         """
         pi = as_float_array(policy, "policy", ndim=2)
-        H = sinc_filter(pi.shape[1], cls.filter_std(pi, grid), taps, grid=grid,
-                        normalize=normalize)
+        if action_shape is None:
+            H = sinc_filter(pi.shape[1], cls.filter_std(pi, grid), taps, grid=grid,
+                            normalize=normalize)
+        else:
+            H = separable_sinc_filter(action_shape, cls.filter_std(pi, grid, action_shape),
+                                      taps, grid=grid, normalize=normalize)
         return cls("filtered", H, label=label or f"sinc K={taps}")
 
     @classmethod
-    def gaussian(cls, policy: np.ndarray, grid: str, label: str | None = None) -> Target:
+    def gaussian(cls, policy: np.ndarray, grid: str, label: str | None = None, *,
+                 action_shape: tuple | None = None) -> Target:
         """The Gaussian policy-kernel target (Appendix B) with the policy's own width.
 
         ``(H q)[a] = E_{a' ~ N(x_a, std)}[q(a')]``
         (:func:`~fourier_sac.filters.gaussian_kernel_filter`), one width per state from
         :meth:`filter_std`, the same clipped std as :meth:`sinc`, so that the two
-        filtered targets compare at the same width.
+        filtered targets compare at the same width. On a product grid
+        (``action_shape``) the product Gaussian with one width per state and axis.
 
         Examples
         --------
         >>> t = Target.gaussian(np.full((2, 8), 1 / 8), "periodic")
         >>> t.name, t.filter.shape
         ('gaussian', (2, 8, 8))
+        >>> Target.gaussian(np.full((2, 8), 1 / 8), "interval", action_shape=(2, 4)).filter.shape
+        (2, 8, 8)
         """
         pi = as_float_array(policy, "policy", ndim=2)
-        H = gaussian_kernel_filter(pi.shape[1], cls.filter_std(pi, grid), grid=grid)
+        if action_shape is None:
+            H = gaussian_kernel_filter(pi.shape[1], cls.filter_std(pi, grid), grid=grid)
+        else:
+            shape = check_action_shape(action_shape)
+            H = gaussian_kernel_filter(shape, cls.filter_std(pi, grid, shape), grid=grid)
         return cls("filtered", H, label=label or "gaussian")
 
     @classmethod
     def parse_spec(cls, text: str, policy: np.ndarray | None = None,
-                   grid: str = "periodic", *, arg: str = "targets") -> list[Target]:
+                   grid: str = "periodic", *, arg: str = "targets",
+                   action_shape: tuple | None = None) -> list[Target]:
         """Targets from a comma-separated spec such as ``"classic,bandlimited,sinc:3"``.
 
         Each item is one of :data:`TARGET_SPECS`: ``classic``, ``bandlimited``,
         ``sinc:K`` (:meth:`sinc` with ``taps = K``) or ``gaussian`` (:meth:`gaussian`);
         the filtered targets are labelled by their spec (``"sinc:3"``) and need the
         evaluated ``policy`` and the grid. ``arg`` names the argument in error messages
-        (e.g. ``"--targets"`` on a command line).
+        (e.g. ``"--targets"`` on a command line). ``action_shape`` (a product grid
+        ``(A_1, ..., A_d)``, ``mdp.action_shape``) is passed on to the filtered targets.
 
         Raises
         ------
@@ -269,12 +299,12 @@ bandlimited, sinc:K, gaussian
                 raise ValidationError(f"{arg}: {name!r} adapts to the policy, so it needs one; "
                                       "got policy=None")
             if name == "gaussian":
-                out.append(cls.gaussian(policy, grid, label=name))
+                out.append(cls.gaussian(policy, grid, label=name, action_shape=action_shape))
                 continue
             taps = name.split(":", 1)[1]
             if not (taps.isdigit() and int(taps) >= 1):
                 raise ValidationError(f"{arg}: sinc:K needs an integer K >= 1, got {name!r}")
-            out.append(cls.sinc(policy, grid, int(taps), label=name))
+            out.append(cls.sinc(policy, grid, int(taps), label=name, action_shape=action_shape))
         if not out:
             raise ValidationError(f"{arg}: give at least one target, got {text!r}")
         return out
