@@ -86,7 +86,7 @@ from .fixed_point import (
     projected_system,
     solve_fixed_point,
 )
-from .generators import chain_world, garnet, inverted_pendulum, reward_shape
+from .generators import chain_world, garnet, inverted_pendulum, point_mass, reward_shape
 from .mdp import TabularMDP, action_grid
 from .policies import (
     boltzmann_policy,
@@ -102,7 +102,7 @@ from .targets import Target
 
 __all__ = [
     "TabularMDP", "action_grid",
-    "garnet", "chain_world", "inverted_pendulum", "reward_shape",
+    "garnet", "chain_world", "inverted_pendulum", "point_mass", "reward_shape",
     "FourierBasis", "angular_cutoff", "cutoff_from_std",
     "uniform_policy", "boltzmann_policy", "gaussian_policy", "mix_policy", "entropy",
     "normalized_entropy", "policy_std",

@@ -1,6 +1,6 @@
 """Random and structured test MDPs whose actions sit on a grid (one axis or a product).
 
-Four families, each returning arrays or :class:`~fourier_sac.mdp.TabularMDP`:
+Five families, each returning arrays or :class:`~fourier_sac.mdp.TabularMDP`:
 
 * :func:`reward_shape`: reward arrays ``(S, A)`` that are smooth (band-limited), rough
   (white), smooth plus noise, or multi-peaked along the action axis (or axes);
@@ -9,7 +9,9 @@ Four families, each returning arrays or :class:`~fourier_sac.mdp.TabularMDP`:
   their logits);
 * :func:`chain_world`: a line or ring of states where the action coordinate is a step size;
 * :func:`inverted_pendulum`: the linearised pendulum of the paper's Appendix D on a
-  ``(theta, theta_dot)`` grid.
+  ``(theta, theta_dot)`` grid;
+* :func:`point_mass`: a point mass in the plane pushed by a 2-D force, on a
+  ``(x, y, vx, vy)`` grid with a ``(n_forces, n_forces)`` product action grid.
 
 On a product grid ``A = A_1 x ... x A_d`` (``n_actions`` a tuple, actions flattened in
 row-major order, see :class:`~fourier_sac.mdp.TabularMDP`) the smooth shapes are tensor
@@ -53,6 +55,7 @@ __all__ = [
     "garnet",
     "chain_world",
     "inverted_pendulum",
+    "point_mass",
 ]
 
 #: Reward shapes understood by :func:`reward_shape`.
@@ -491,7 +494,7 @@ def chain_world(n_states: int, n_actions: int, *, ring: bool = False, max_step: 
     are clamped at the ends of a line and wrap on a ring.
 
     The action grid has one axis only (a step along a line has one coordinate); for
-    product action grids see :func:`garnet`.
+    product action grids see :func:`garnet` and :func:`point_mass`.
 
     Parameters
     ----------
@@ -706,3 +709,135 @@ def _cell(y: np.ndarray, lo: float, hi: float, n: int):
     pos = np.where(np.abs(pos - near) < 1e-9, near, pos)
     idx = np.clip(np.floor(pos).astype(np.int64), 0, n - 2)
     return idx, pos - idx
+
+
+# ------------------------------------------------------------------------ point_mass
+def point_mass(n_positions: int = 5, n_velocities: int = 5, n_forces: int = 5, *,
+               dt: float = 0.1, mass: float = 1.0, friction: float = 0.5,
+               max_position: float = 1.0, max_velocity: float = 1.0, max_force: float = 1.0,
+               position_cost: float = 1.0, velocity_cost: float = 0.1,
+               force_cost: float = 0.01, discount: float = 0.95, grid: str = "interval",
+               sparse: bool | None = None) -> TabularMDP:
+    """A point mass in the plane pushed by a 2-D force: a product action grid.
+
+    The state is the position and velocity ``(x, y, vx, vy)``, the action the force
+    ``(ux, uy)`` on a ``(n_forces, n_forces)`` grid. One semi-implicit Euler step of
+    length ``dt`` with linear friction gives, per axis,
+
+    ``v' = v + dt (u / mass - friction v)``, ``p' = p + dt v'``.
+
+    Positions and velocities are then clipped to their grids' boxes: the walls of the
+    square ``[-max_position, max_position]^2`` stop the mass there (it does not wrap
+    around), and the speed per axis saturates at ``max_velocity``. As in
+    :func:`inverted_pendulum`, the next continuous state is spread onto the 16 corners of
+    its 4-D grid cell with multilinear weights (a product of the per-axis linear
+    weights), which are exact probabilities and keep the mean of the next state on the
+    grid away from the clipped edges. The dynamics are deterministic otherwise.
+
+    Parameters
+    ----------
+    n_positions, n_velocities : int, >= 2
+        Grid points per position and per velocity axis; ``S = n_positions^2
+        n_velocities^2``. The state index is row-major over ``(x, y, vx, vy)``:
+        ``s = ((i * n_positions + j) * n_velocities + k) * n_velocities + l`` for
+        ``x = linspace(-max_position, max_position, n_positions)[i]``, ``y`` its ``j``-th
+        point, and ``vx, vy`` the ``k``-th and ``l``-th points of
+        ``linspace(-max_velocity, max_velocity, n_velocities)``. Odd sizes put the rest
+        state at the origin on the grid, at ``s = S // 2``.
+    n_forces : int, >= 1
+        Force grid points per axis: ``action_shape = (n_forces, n_forces)``, action
+        ``a = p * n_forces + q`` the force ``max_force * (x_p, x_q)`` on the action grid
+        (:func:`~fourier_sac.mdp.action_grid`). An odd interval grid contains ``u = 0``
+        (at ``a = A // 2``).
+    dt : float, > 0
+        Time step (s).
+    mass : float, > 0
+    friction : float, >= 0
+        Linear friction rate (1/s): the velocity decays as ``exp(-friction t)`` without
+        force.
+    max_position, max_velocity, max_force : float, > 0
+        Half-widths of the position and velocity grids, and the largest force per axis.
+    position_cost, velocity_cost, force_cost : float, >= 0
+        ``r(s, a) = -(position_cost |p|^2 + velocity_cost |v|^2 + force_cost |u|^2)``: a
+        quadratic cost, 0 at rest at the origin with zero force.
+    discount : float
+    grid : {"periodic", "interval"}
+        Action-grid geometry of both force axes (``"interval"``: a force range is not
+        periodic).
+    sparse : bool or None
+        As in :func:`garnet`; at most ``16`` stored entries per row.
+
+    Returns
+    -------
+    TabularMDP
+        With ``action_shape = (n_forces, n_forces)``.
+
+    Examples
+    --------
+    >>> mdp = point_mass(3, 3, 3)
+    >>> mdp.n_states, mdp.n_actions, mdp.action_shape
+    (81, 9, (3, 3))
+    >>> float(mdp.transitions[40, 4, 40])  # at rest at the origin, no force: stays
+    1.0
+    >>> mdp.actions[4].tolist(), float(mdp.rewards.max()), int(mdp.rewards.argmax())
+    ([0.0, 0.0], 0.0, 364)
+    """
+    npos = check_int(n_positions, "n_positions", minimum=2)
+    nvel = check_int(n_velocities, "n_velocities", minimum=2)
+    nf = check_int(n_forces, "n_forces", minimum=1)
+    dt = check_real(dt, "dt", low=0.0, low_open=True)
+    mass = check_real(mass, "mass", low=0.0, low_open=True)
+    friction = check_real(friction, "friction", low=0.0)
+    max_position = check_real(max_position, "max_position", low=0.0, low_open=True)
+    max_velocity = check_real(max_velocity, "max_velocity", low=0.0, low_open=True)
+    max_force = check_real(max_force, "max_force", low=0.0, low_open=True)
+    position_cost = check_real(position_cost, "position_cost", low=0.0)
+    velocity_cost = check_real(velocity_cost, "velocity_cost", low=0.0)
+    force_cost = check_real(force_cost, "force_cost", low=0.0)
+    grid = check_grid(grid)
+    shape = (nf, nf)
+    S, A = npos**2 * nvel**2, nf * nf
+    use_sparse = _want_sparse(S, A, sparse)
+
+    p_axis = np.linspace(-max_position, max_position, npos)
+    v_axis = np.linspace(-max_velocity, max_velocity, nvel)
+    sizes = (npos, npos, nvel, nvel)
+    idx = np.indices(sizes).reshape(4, S)
+    x, y = p_axis[idx[0]][:, None], p_axis[idx[1]][:, None]  # (S, 1)
+    vx, vy = v_axis[idx[2]][:, None], v_axis[idx[3]][:, None]
+    u = max_force * action_grid(shape, grid)  # (A, 2)
+    ux, uy = u[None, :, 0], u[None, :, 1]  # (1, A)
+
+    vx_next = vx + dt * (ux / mass - friction * vx)  # (S, A)
+    vy_next = vy + dt * (uy / mass - friction * vy)
+    x_next = x + dt * vx_next
+    y_next = y + dt * vy_next
+    cells = [_cell(x_next, -max_position, max_position, npos),
+             _cell(y_next, -max_position, max_position, npos),
+             _cell(vx_next, -max_velocity, max_velocity, nvel),
+             _cell(vy_next, -max_velocity, max_velocity, nvel)]
+    cols, vals = _multilinear(cells, sizes)  # (S, A, 16)
+    rows = np.broadcast_to((np.arange(S)[:, None] * A + np.arange(A))[:, :, None], cols.shape)
+    P = _assemble(rows.ravel(), cols.ravel(), vals.ravel(), S, A, use_sparse)
+
+    # 0.0 - cost rather than -cost: the rest state's reward is +0.0, not -0.0
+    r = 0.0 - (position_cost * (x**2 + y**2) + velocity_cost * (vx**2 + vy**2)
+               + force_cost * (ux**2 + uy**2))
+    return TabularMDP(P, r, discount, grid=grid, action_shape=shape)
+
+
+def _multilinear(cells, sizes):
+    """Corners and weights of multilinear interpolation on a row-major product grid.
+
+    ``cells`` holds one ``(index, fraction)`` pair per axis (from :func:`_cell`), each
+    ``(...)``; returns the flat corner indices and their weights, ``(..., 2^k)``, corners
+    in row-major order of their ``{0, 1}^k`` offsets.
+    """
+    strides = np.cumprod((1,) + tuple(sizes[:0:-1]))[::-1]
+    cols = np.zeros(cells[0][0].shape + (1,), dtype=np.int64)
+    vals = np.ones(cells[0][0].shape + (1,))
+    for (i, t), stride in zip(cells, strides, strict=True):
+        cols = np.concatenate([cols + (i * stride)[..., None],
+                               cols + ((i + 1) * stride)[..., None]], axis=-1)
+        vals = np.concatenate([vals * (1.0 - t)[..., None], vals * t[..., None]], axis=-1)
+    return cols, vals

@@ -21,6 +21,7 @@ from fourier_sac.generators import (
     chain_world,
     garnet,
     inverted_pendulum,
+    point_mass,
     reward_shape,
 )
 from fourier_sac.mdp import action_grid
@@ -699,3 +700,136 @@ def test_product_grid_type_errors():
         garnet(5, 16, action_shape=(4, 4))
     with pytest.raises(TypeError, match=r"n_actions\[0\] must be an integer"):
         garnet(5, (4.0, 4))
+
+
+# -------------------------------------------------------------------- point_mass
+def point_mass_axes(npos, nvel, max_position=1.0, max_velocity=1.0):
+    """(x, y, vx, vy) of every state, each (S,), in the generator's row-major order."""
+    p = np.linspace(-max_position, max_position, npos)
+    v = np.linspace(-max_velocity, max_velocity, nvel)
+    idx = np.indices((npos, npos, nvel, nvel)).reshape(4, -1)
+    return p[idx[0]], p[idx[1]], v[idx[2]], v[idx[3]]
+
+
+def mirror_permutations(npos, nvel, nf, axis):
+    """States and actions under the mirror of position axis ``axis`` (0: x, 1: y) with
+    its velocity and force, and under the swap x <-> y (``axis="swap"``)."""
+    idx = np.indices((npos, npos, nvel, nvel)).reshape(4, -1)
+    act = np.indices((nf, nf)).reshape(2, -1)
+    if axis == "swap":
+        idx, act = idx[[1, 0, 3, 2]], act[[1, 0]]
+    else:
+        idx[axis] = npos - 1 - idx[axis]
+        idx[2 + axis] = nvel - 1 - idx[2 + axis]
+        act[axis] = nf - 1 - act[axis]
+    states = np.ravel_multi_index(tuple(idx), (npos, npos, nvel, nvel))
+    return states, np.ravel_multi_index(tuple(act), (nf, nf))
+
+
+def test_point_mass_rows_rewards_and_shape():
+    mdp = point_mass(5, 3, 3)
+    S, A = 5**2 * 3**2, 9
+    assert (mdp.n_states, mdp.n_actions, mdp.action_shape) == (S, A, (3, 3))
+    assert mdp.actions.shape == (A, 2) and mdp.grid == "interval"
+    check_stochastic(mdp)
+    assert (dense(mdp) > 0).sum(axis=2).max() <= 16
+    x, y, vx, vy = point_mass_axes(5, 3)
+    u = mdp.actions
+    expected = -(x**2 + y**2 + 0.1 * (vx**2 + vy**2))[:, None] - 0.01 * (u**2).sum(1)[None]
+    np.testing.assert_allclose(mdp.rewards, expected, atol=1e-15)
+    origin, zero = S // 2, A // 2
+    assert (x[origin], y[origin], vx[origin], vy[origin]) == (0, 0, 0, 0)
+    assert u[zero].tolist() == [0.0, 0.0]
+    assert mdp.rewards[origin, zero] == 0.0 and int(mdp.rewards.argmax()) == origin * A + zero
+    assert (np.delete(mdp.rewards.ravel(), origin * A + zero) < 0).all()
+
+
+def test_point_mass_rest_at_the_origin_is_a_fixed_point():
+    mdp = point_mass(5, 5, 3)
+    P, S, A = dense(mdp), mdp.n_states, mdp.n_actions
+    origin, zero = S // 2, A // 2
+    assert P[origin, zero, origin] == 1.0
+    # ... and any force moves it (only the velocity, within one step)
+    for a in np.delete(np.arange(A), zero):
+        assert P[origin, a, origin] < 1.0
+    # without friction or force a moving mass keeps its velocity and drifts
+    drift = point_mass(5, 5, 3, friction=0.0, dt=1.0, max_velocity=0.5)
+    x, y, vx, vy = point_mass_axes(5, 5, max_velocity=0.5)
+    s = int(np.flatnonzero((x == 0) & (y == 0) & (vx == 0.5) & (vy == 0))[0])
+    nxt = int(np.flatnonzero((x == 0.5) & (y == 0) & (vx == 0.5) & (vy == 0))[0])
+    assert dense(drift)[s, zero, nxt] == 1.0
+
+
+def test_point_mass_mean_next_state_is_the_euler_step():
+    dt, mass, friction = 0.1, 2.0, 0.5
+    mdp = point_mass(7, 5, 3, dt=dt, mass=mass, friction=friction, max_force=2.0)
+    x, y, vx, vy = point_mass_axes(7, 5)
+    u = 2.0 * mdp.actions
+    vx1 = vx[:, None] + dt * (u[None, :, 0] / mass - friction * vx[:, None])
+    vy1 = vy[:, None] + dt * (u[None, :, 1] / mass - friction * vy[:, None])
+    x1, y1 = x[:, None] + dt * vx1, y[:, None] + dt * vy1
+    P = dense(mdp)
+    inside = (np.abs(x1) < 1) & (np.abs(y1) < 1) & (np.abs(vx1) < 1) & (np.abs(vy1) < 1)
+    assert inside.mean() > 0.5
+    for coord, want in ((x, x1), (y, y1), (vx, vx1), (vy, vy1)):
+        np.testing.assert_allclose((P @ coord)[inside], want[inside], atol=1e-12)
+    # the walls: nothing leaves the box, and the clipped mean is the clipped step
+    np.testing.assert_allclose(P @ x, np.clip(x1, -1, 1), atol=1e-12)
+
+
+@pytest.mark.parametrize("axis", [0, 1, "swap"])
+def test_point_mass_is_mirror_symmetric(axis):
+    npos, nvel, nf = 5, 3, 4
+    mdp = point_mass(npos, nvel, nf, friction=0.3)
+    states, actions = mirror_permutations(npos, nvel, nf, axis)
+    P = dense(mdp)
+    np.testing.assert_allclose(P[np.ix_(states, actions, states)], P, atol=1e-12)
+    np.testing.assert_allclose(mdp.rewards[np.ix_(states, actions)], mdp.rewards,
+                               atol=1e-15)
+    # the force mirrors with the state: (ux, uy) -> (-ux, uy) for the x mirror
+    if axis == 0:
+        np.testing.assert_allclose(mdp.actions[actions], mdp.actions * [-1, 1], atol=1e-15)
+
+
+def test_point_mass_sparse_when_large():
+    mdp = point_mass(9, 7, 5)  # dense would be 8 * 3969^2 * 25 bytes = 3.2 GB
+    assert mdp.is_sparse and mdp.action_shape == (5, 5)
+    assert mdp.nnz <= mdp.n_states * mdp.n_actions * 16
+    sums = np.asarray(mdp.flat_transitions.sum(axis=1)).ravel()
+    np.testing.assert_allclose(sums, 1.0, atol=1e-12)
+    small = point_mass(3, 3, 3, sparse=True)
+    np.testing.assert_array_equal(dense(small), point_mass(3, 3, 3).transitions)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_point_mass_solvers_run(sparse):
+    import fourier_sac as fs
+
+    mdp = point_mass(3, 3, 3, sparse=sparse)
+    basis = FourierBasis((3, 3), 1, 2, "dct")
+    pi = fs.soft_value_iteration(mdp, 0.5).policy
+    for target in ("classic", "bandlimited"):
+        fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, target)
+        assert fp.q.shape == (mdp.n_states, 9) and np.isfinite(fp.q).all()
+        assert fp.residual < 1e-8
+    # the complete basis recovers the exact soft Q of the policy
+    full = FourierBasis.complete((3, 3), 1, "dct")
+    fp = fs.solve_fixed_point(mdp, pi, full, 0.5, "classic")
+    np.testing.assert_allclose(fp.q, fs.exact_soft_q(mdp, pi, 0.5), atol=1e-8)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(n_positions=1), r"n_positions must be >= 2, got 1"),
+    (dict(n_velocities=1), r"n_velocities must be >= 2, got 1"),
+    (dict(n_forces=0), r"n_forces must be >= 1, got 0"),
+    (dict(mass=0.0), r"mass must be > 0.0, got 0.0"),
+    (dict(friction=-0.1), r"friction must be >= 0.0, got -0.1"),
+    (dict(dt=float("inf")), r"dt must be finite, got inf"),
+    (dict(max_force=-1.0), r"max_force must be > 0.0, got -1.0"),
+    (dict(force_cost=-1.0), r"force_cost must be >= 0.0, got -1.0"),
+    (dict(grid="torus"), r"grid must be one of .*'torus'"),
+    (dict(discount=1.0), r"discount must lie in \[0, 1\), got 1.0"),
+])
+def test_point_mass_rejects_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        point_mass(**(dict(n_positions=3, n_velocities=3, n_forces=3) | kwargs))
