@@ -9,19 +9,27 @@ from hypothesis import strategies as st
 from scipy.special import ndtr, sici
 
 from fourier_sac.basis import FourierBasis, angular_cutoff
+from fourier_sac.errors import ValidationError
 from fourier_sac.filters import (
+    filter_taps,
     frequency_response,
     gaussian_kernel_filter,
     gaussian_response,
     ideal_lowpass,
     mode_angular_frequency,
+    product_gaussian_response,
     response_matrix,
+    separable_sinc_filter,
+    separable_sinc_response,
     sinc_filter,
     sinc_response,
     sinc_shifts,
     sinc_weights,
+    tensor_sinc_filter,
+    tensor_sinc_response,
 )
 from fourier_sac.mdp import action_grid
+from fourier_sac.policies import gaussian_policy
 
 # Filters are built from O(K) additions of terms of size <= 1, so a few hundred ulps
 # bounds the rounding of every entry and of every product with an orthonormal basis.
@@ -421,3 +429,348 @@ def test_non_basis_rejected():
 def test_non_finite_omega_rejected():
     with pytest.raises(ValueError, match=r"omega\[1\] is inf, expected a finite number"):
         sinc_response([0.0, np.inf], 2, 0.1)
+
+
+# ------------------------------------------------------------ product action grids
+# Shapes for d = 1, 2, 3 (axes of 2..8 points, both parities), kept small: the product
+# filters are dense (A, A) and the Kronecker references are built entry by entry.
+nd_shapes = st.sampled_from([(8,), (5,), (6, 4), (3, 5), (4, 4, 2), (3, 2, 4)])
+
+
+def _axis_stds(data, d, low=1e-3, high=2.0):
+    return np.array(data.draw(st.lists(st.floats(low, high), min_size=d, max_size=d)))
+
+
+def _one_state(std):
+    """A single state's per-axis std as the product filters read it: on one axis an
+    array is per state (as in sinc_filter), so one state's std is the scalar."""
+    return std[0] if len(std) == 1 else std
+
+
+def _on_axis(M, shape, i):
+    """``I kron ... kron M kron ... kron I`` with ``M`` on axis ``i``, by np.kron."""
+    out = np.eye(1)
+    for j, n in enumerate(shape):
+        out = np.kron(out, M if j == i else np.eye(n))
+    return out
+
+
+def _kron_all(factors):
+    out = np.eye(1)
+    for F in factors:
+        out = np.kron(out, F)
+    return out
+
+
+def _omega(basis):
+    w = mode_angular_frequency(basis)
+    return w.reshape(len(w), -1)  # (K,) on one axis -> (K, 1)
+
+
+@fast
+@given(data=st.data(), shape=nd_shapes, K=taps, grid=grids, normalize=st.booleans())
+def test_separable_filter_is_the_mean_over_axes_of_one_axis_filters(data, shape, K, grid,
+                                                                     normalize):
+    d = len(shape)
+    std = _axis_stds(data, d)
+    H = separable_sinc_filter(shape, _one_state(std), K, grid=grid, normalize=normalize)
+    A = int(np.prod(shape))
+    assert H.shape == (A, A)
+    # (1/d) sum_i I x .. x H_i x .. x I (the plain sum of the raw filters), by np.kron
+    parts = [_on_axis(sinc_filter(n, std[i], K, grid=grid, normalize=normalize), shape, i)
+             for i, n in enumerate(shape)]
+    ref = sum(parts) / d if normalize else sum(parts)
+    np.testing.assert_allclose(H, ref, rtol=0, atol=EPS)
+    assert (H >= 0).all()
+    dc = 1.0 if normalize else d * sinc_weights(K, False).sum()
+    np.testing.assert_allclose(H.sum(1), dc, rtol=0, atol=EPS)
+    # the taps of filter_taps: every row samples only the axis lines through its action
+    assert (np.count_nonzero(H, axis=1) <= 1 + 2 * d * (2 * K - 1)).all()
+
+
+@fast
+@given(data=st.data(), shape=nd_shapes, K=taps, grid=grids, normalize=st.booleans())
+def test_tensor_filter_and_gaussian_kernel_are_kronecker_products(data, shape, K, grid,
+                                                                  normalize):
+    d = len(shape)
+    std = _axis_stds(data, d)
+    T = tensor_sinc_filter(shape, _one_state(std), K, grid=grid, normalize=normalize)
+    ref = _kron_all([sinc_filter(n, std[i], K, grid=grid, normalize=normalize)
+                     for i, n in enumerate(shape)])
+    np.testing.assert_allclose(T, ref, rtol=0, atol=EPS)
+    assert (T >= 0).all()
+    dc = 1.0 if normalize else sinc_weights(K, False).sum() ** d
+    np.testing.assert_allclose(T.sum(1), dc, rtol=0, atol=EPS * dc)
+    # The product Gaussian kernel: row a is the product gaussian_policy with mean x_a.
+    G = gaussian_kernel_filter(shape, _one_state(std), grid=grid)
+    np.testing.assert_allclose(G, _kron_all([gaussian_kernel_filter(n, std[i], grid=grid)
+                                             for i, n in enumerate(shape)]), rtol=0, atol=EPS)
+    x = action_grid(shape, grid)  # (A,) on one axis, (A, d) on a product grid
+    np.testing.assert_allclose(G, gaussian_policy(x, _one_state(std), shape, grid), rtol=0,
+                               atol=EPS)
+    assert (G >= 0).all()
+    np.testing.assert_allclose(G.sum(1), 1.0, rtol=0, atol=EPS)
+
+
+@fast
+@given(data=st.data(), shape=st.sampled_from([(6, 4), (4, 4, 2)]), K=taps, grid=grids)
+def test_per_state_product_filters_stack_single_state_filters(data, shape, K, grid):
+    d, S = len(shape), 3
+    std = np.stack([_axis_stds(data, d) for _ in range(S)])
+    for build in (lambda s: separable_sinc_filter(shape, s, K, grid=grid),
+                  lambda s: tensor_sinc_filter(shape, s, K, grid=grid),
+                  lambda s: gaussian_kernel_filter(shape, s, grid=grid)):
+        H = build(std)
+        assert H.shape == (S, np.prod(shape), np.prod(shape))
+        for s in range(S):
+            np.testing.assert_allclose(H[s], build(std[s]), rtol=0, atol=1e-15)
+    # a scalar std is that std on every axis
+    np.testing.assert_array_equal(separable_sinc_filter(shape, 0.3, K, grid=grid),
+                                  separable_sinc_filter(shape, np.full(d, 0.3), K, grid=grid))
+
+
+@fast
+@given(A=sizes, K=taps, std=stds, grid=grids, normalize=st.booleans())
+def test_one_axis_product_filters_are_the_1d_filters_bit_for_bit(A, K, std, grid, normalize):
+    s = np.array([std, std / 2 + 1e-3])
+    H = sinc_filter(A, std, K, grid=grid, normalize=normalize)
+    Hs = sinc_filter(A, s, K, grid=grid, normalize=normalize)
+    for f in (separable_sinc_filter, tensor_sinc_filter):
+        for shape in (A, (A,)):
+            np.testing.assert_array_equal(f(shape, std, K, grid=grid, normalize=normalize), H)
+            np.testing.assert_array_equal(f(shape, s, K, grid=grid, normalize=normalize), Hs)
+        np.testing.assert_array_equal(f((A,), s[:, None], K, grid=grid, normalize=normalize),
+                                      Hs)
+    np.testing.assert_array_equal(gaussian_kernel_filter((A,), std, grid=grid),
+                                  gaussian_kernel_filter(A, std, grid=grid))
+    np.testing.assert_array_equal(gaussian_kernel_filter((A,), s[:, None], grid=grid),
+                                  gaussian_kernel_filter(A, s, grid=grid))
+    omega = np.linspace(0.0, 20.0, 7)
+    for nd, one in ((separable_sinc_response, sinc_response),
+                    (tensor_sinc_response, sinc_response)):
+        np.testing.assert_array_equal(nd(omega[:, None], K, [std], normalize),
+                                      one(omega, K, std, normalize))
+        np.testing.assert_array_equal(nd(omega[:, None], K, s[:, None], normalize),
+                                      one(omega, K, s, normalize))
+    np.testing.assert_array_equal(product_gaussian_response(omega[:, None], [std]),
+                                  gaussian_response(omega, std))
+
+
+@fast
+@given(shape=st.sampled_from([(8,), (6, 4), (4, 4, 2), (5, 6)]), K=taps,
+       m=st.lists(st.integers(1, 3), min_size=3, max_size=3))
+def test_product_grid_responses_equal_closed_forms_for_shifts_on_grid_points(shape, K, m):
+    # std_i = m_i K / A_i puts every shift 2 std_i k / K = m_i k (2 / A_i) on a grid point,
+    # so each 1-D factor is exactly a sum of circular shifts: diagonal in the DFT basis
+    # with the closed-form gain at the mode's frequency, and so are their sums and
+    # Kronecker products, with mean and product gains. Exact up to rounding (EPS).
+    d = len(shape)
+    std = np.array([m[i] * K / n for i, n in enumerate(shape)])
+    b = FourierBasis.complete(shape, cutoff=0, kind="dft")
+    omega = _omega(b)
+    one = _one_state(std)
+    for H, closed in ((separable_sinc_filter(shape, one, K),
+                       separable_sinc_response(omega, K, std)),
+                      (tensor_sinc_filter(shape, one, K), tensor_sinc_response(omega, K, std))):
+        h = frequency_response(H, b)
+        np.testing.assert_allclose(h, closed, rtol=0, atol=EPS)
+        np.testing.assert_allclose(H @ b.matrix, b.matrix * h, rtol=0, atol=EPS)
+        R = response_matrix(H, b)
+        np.testing.assert_allclose(R, np.diag(h), rtol=0, atol=EPS)
+    # the separable gain is the mean of the per-axis gains, the tensor gain their product
+    per_axis = np.stack([sinc_response(omega[:, i], K, std[i]) for i in range(d)])
+    np.testing.assert_allclose(separable_sinc_response(omega, K, std), per_axis.mean(0),
+                               rtol=0, atol=EPS)
+    np.testing.assert_allclose(tensor_sinc_response(omega, K, std), per_axis.prod(0),
+                               rtol=0, atol=EPS)
+
+
+def test_product_grid_responses_broadcast_state_axis_first():
+    b = FourierBasis((6, 4), cutoff=1, max_frequency=2)
+    omega = mode_angular_frequency(b)
+    assert omega.shape == (b.n_columns, 2)
+    np.testing.assert_array_equal(omega, np.pi * b.frequencies)
+    std = np.array([[0.1, 0.2], [0.3, 0.4], [0.5, 0.25]])
+    for f in (lambda s: separable_sinc_response(omega, 3, s),
+              lambda s: tensor_sinc_response(omega, 3, s),
+              lambda s: product_gaussian_response(omega, s)):
+        r = f(std)
+        assert r.shape == (3, b.n_columns)
+        for s in range(3):
+            np.testing.assert_array_equal(r[s], f(std[s]))
+    H = separable_sinc_filter((6, 4), std, 3)
+    h = frequency_response(H, b)
+    assert h.shape == (3, b.n_columns)
+    np.testing.assert_allclose(h[1], frequency_response(H[1], b), atol=1e-15)
+    np.testing.assert_allclose(response_matrix(H, b)[2], response_matrix(H[2], b), atol=1e-15)
+
+
+@pytest.mark.parametrize("shape, std", [((64, 48), (0.1, 0.12)), ((48, 64), (0.12, 0.08))])
+def test_product_gaussian_grid_response_matches_the_fourier_transform(shape, std):
+    # The gain of G_1 kron G_2 on a tensor DFT mode is the product of the 1-D gains, and
+    # |a_1 a_2 - b_1 b_2| <= |a_1 - b_1| + |a_2 - b_2| for gains of modulus <= 1, so the
+    # error is at most the sum of the 1-D bounds of
+    # test_periodic_gaussian_response_matches_fourier_transform: the tail cut beyond
+    # distance 1 (2 Phi(-1 / std) plus a boundary sample h g(1)) and the grid aliasing
+    # (~ exp(-(pi A std)^2 / 8)). On these fine grids that sum is below 1e-13.
+    bound = 0.0
+    for n, s in zip(shape, std, strict=True):
+        h = 2.0 / n
+        g1 = np.exp(-0.5 / s**2) / (s * np.sqrt(2 * np.pi))
+        bound += 2 * (2 * ndtr(-1.0 / s) + h * g1) + 4 * np.exp(-((np.pi * n * s) ** 2) / 8)
+    assert bound < 1e-13
+    b = FourierBasis(shape, cutoff=0, max_frequency=4)
+    G = gaussian_kernel_filter(shape, std)
+    err = np.abs(frequency_response(G, b) - product_gaussian_response(_omega(b), std))
+    assert err.max() <= bound + EPS
+
+
+@pytest.mark.parametrize("shape, kind", [((6, 4), "dft"), ((4, 4, 2), "dft"),
+                                         ((6, 4), "dct"), ((4, 3, 2), "dct")])
+@pytest.mark.parametrize("band", ["max", "l1", "l2"])
+def test_ideal_lowpass_projects_on_the_low_band_of_each_norm(shape, kind, band):
+    b = FourierBasis.complete(shape, cutoff=1, kind=kind, band=band)
+    P = ideal_lowpass(b)
+    np.testing.assert_allclose(P @ P, P, atol=EPS)
+    np.testing.assert_allclose(P, P.T, atol=EPS)
+    np.testing.assert_allclose(P @ b.low, b.low, atol=EPS)
+    np.testing.assert_allclose(P @ b.high, 0.0, atol=EPS)
+    # the low columns are exactly the modes within the band's unit ball (cutoff 1)
+    f = b.frequencies
+    norm = {"max": f.max(1), "l1": f.sum(1), "l2": (f**2).sum(1)}[band]
+    low = norm <= 1
+    np.testing.assert_allclose(np.diag(response_matrix(P, b)), low.astype(float), atol=EPS)
+    assert round(np.trace(P)) == low.sum() == b.n_low
+
+
+@pytest.mark.parametrize("shape", [(8,), (6, 4), (4, 4, 2)])
+@pytest.mark.parametrize("grid", ["periodic", "interval"])
+@pytest.mark.parametrize("K", [2, 3])
+def test_separable_filter_is_the_deep_runners_filter_on_grid_actions(shape, grid, K):
+    """THE link between the theory and the deep runner: on a critic that interpolates a
+    grid table, the runner's filtered_value at the grid actions is H @ q.
+
+    The critic is the multilinear (per-axis linear) interpolation of a random table q(s, .)
+    on the grid. On an interval grid it reads the action as the runner gives it, and the
+    runner shifts the pre-squash u = atanh(x) on one axis at a time and squashes with tanh:
+    exactly sinc_filter(grid="interval")'s samples on that axis, with the other
+    coordinates on their grid points. On a periodic grid the critic reads the action
+    through atanh (undoing the runner's squash, so the pre-squash shifts are plain shifts
+    of x) and wraps around the circle. filter_taps' merged centre tap is the d centre
+    taps of the per-axis filters, so the runner computes sum_i (1/d) H_i along axis i.
+    Both sides are the same sums of the same products; they differ by rounding only (a
+    tanh/atanh round trip of coordinates |u| <= 2 moves a sample by a few 1e-16 times
+    cosh(2)^2 = 14, i.e. <= 1e-14 of a grid step of A_i / 2 <= 4 per unit, on values
+    |q| <= 5): hence 1e-12.
+    """
+    torch = pytest.importorskip("torch")
+    from fourier_sac.deep.filter import filtered_value
+
+    rng = np.random.default_rng(len(shape) + 10 * K + (grid == "interval"))
+    d, A, S = len(shape), int(np.prod(shape)), 3
+    table = rng.normal(size=(S, A))
+    std = rng.uniform(0.05, 0.5, size=(S, d))
+    x = action_grid(shape, grid).reshape(A, d)
+    sizes_t = torch.tensor(shape)
+    strides = torch.tensor([int(np.prod(shape[i + 1:])) for i in range(d)])
+    q_tab = torch.as_tensor(table)
+
+    def critic(obs, action):  # (M, 1) state index, (M, d) -> (1, M)
+        s = obs[:, 0].long()
+        if grid == "periodic":
+            t = (torch.atanh(action) + 1.0) * sizes_t / 2.0
+            lo = torch.floor(t)
+            frac = t - lo
+            lo = lo.long() % sizes_t
+            hi = (lo + 1) % sizes_t
+        else:
+            t = torch.clamp((action + 1.0) * sizes_t / 2.0 - 0.5, min=torch.zeros(d),
+                            max=(sizes_t - 1).double())
+            lo = torch.minimum(torch.floor(t), (sizes_t - 2).clamp(min=0).double())
+            frac = t - lo
+            lo = lo.long()
+            hi = torch.minimum(lo + 1, sizes_t - 1)
+        value = torch.zeros(len(s), dtype=torch.float64)
+        for corner in np.ndindex(*(2,) * d):
+            c = torch.tensor(corner, dtype=torch.bool)
+            index = torch.where(c, hi, lo)
+            weight = torch.where(c, frac, 1.0 - frac).prod(1)
+            value = value + weight * q_tab[s, (index * strides).sum(1)]
+        return value[None]
+
+    u = x if grid == "periodic" else np.arctanh(x)
+    obs = torch.as_tensor(np.repeat(np.arange(S, dtype=float), A)[:, None])
+    pre = torch.as_tensor(np.tile(u, (S, 1)))
+    std_b = torch.as_tensor(np.repeat(std, A, axis=0))
+    unit, w = (torch.as_tensor(a) for a in filter_taps(K, d))
+    got = filtered_value(critic, obs, pre, std_b, unit, w)[0].numpy().reshape(S, A)
+    # the critic interpolates: at the grid actions, unfiltered, it is the table
+    plain = critic(obs, torch.tanh(pre))[0].numpy().reshape(S, A)
+    np.testing.assert_allclose(plain, table, rtol=0, atol=1e-12)
+    H = separable_sinc_filter(shape, std, K, grid=grid)
+    np.testing.assert_allclose(got, np.einsum("sab,sb->sa", H, table), rtol=0, atol=1e-12)
+    # and the filter does something: far from the identity at these widths
+    assert np.abs(got - table).max() > 1e-2
+
+
+# ------------------------------------------------------- product-grid validation
+def test_product_filter_std_of_the_wrong_width_rejected():
+    pattern = (r"std must be a scalar, \(2,\) \(one per action axis\) or \(S, 2\) \(one per "
+               r"state and axis\), got shape \(3,\)")
+    omega = np.zeros((4, 2))
+    for call in (lambda s: separable_sinc_filter((6, 4), s, 2),
+                 lambda s: tensor_sinc_filter((6, 4), s, 2),
+                 lambda s: gaussian_kernel_filter((6, 4), s),
+                 lambda s: separable_sinc_response(omega, 2, s),
+                 lambda s: tensor_sinc_response(omega, 2, s),
+                 lambda s: product_gaussian_response(omega, s)):
+        with pytest.raises(ValidationError, match=pattern):
+            call([0.1, 0.2, 0.3])
+        with pytest.raises(ValidationError, match=r"or \(S, 2\) .*got shape \(5, 3\)"):
+            call(np.full((5, 3), 0.1))
+        with pytest.raises(ValidationError, match=r"got shape \(0, 2\)"):
+            call(np.zeros((0, 2)))
+
+
+@pytest.mark.parametrize("std, pattern", [
+    (0.0, r"std must be finite and > 0, got 0\.0"),
+    ([0.1, 0.0], r"std\[1\] is 0, expected > 0"),
+    ([[0.1, 0.2], [0.3, -0.2]], r"std\[1, 1\] is -0\.2, expected > 0"),
+    ([[0.1, np.nan]], r"std\[0, 1\] is nan, expected a finite number"),
+])
+def test_product_filter_non_positive_std_rejected(std, pattern):
+    omega = np.zeros((4, 2))
+    for call in (lambda: separable_sinc_filter((6, 4), std, 2),
+                 lambda: tensor_sinc_filter((6, 4), std, 2, grid="interval"),
+                 lambda: gaussian_kernel_filter((6, 4), std),
+                 lambda: separable_sinc_response(omega, 2, std),
+                 lambda: product_gaussian_response(omega, std)):
+        with pytest.raises(ValidationError, match=pattern):
+            call()
+
+
+@pytest.mark.parametrize("bad", [0, -2])
+def test_product_filter_taps_below_one_rejected(bad):
+    omega = np.zeros((4, 2))
+    for call in (lambda: separable_sinc_filter((6, 4), 0.1, bad),
+                 lambda: separable_sinc_filter((8,), 0.1, bad),
+                 lambda: tensor_sinc_filter((6, 4), 0.1, bad),
+                 lambda: separable_sinc_response(omega, bad, 0.1),
+                 lambda: tensor_sinc_response(omega, bad, 0.1)):
+        with pytest.raises(ValidationError, match=rf"taps must be >= 1, got {bad}"):
+            call()
+    with pytest.raises(ValidationError, match=r"taps must be >= 0, got -2"):
+        filter_taps(-2, 2)
+    with pytest.raises(ValidationError, match=r"n_dims must be >= 1, got 0"):
+        filter_taps(2, 0)
+
+
+def test_product_filter_bad_shape_grid_and_omega_rejected():
+    with pytest.raises(ValidationError, match=r"action_shape\[1\] must be >= 1, got 0"):
+        separable_sinc_filter((6, 0), 0.1, 2)
+    with pytest.raises(ValidationError, match=r"n_actions\[0\] must be >= 1, got 0"):
+        gaussian_kernel_filter((0, 4), 0.1)
+    with pytest.raises(ValidationError, match=r"grid must be one of .*, got 'circle'"):
+        tensor_sinc_filter((6, 4), 0.1, 2, grid="circle")
+    with pytest.raises(ValidationError, match=r"omega must be \(\.\.\., d\).*got a scalar"):
+        separable_sinc_response(1.0, 2, 0.1)
