@@ -83,3 +83,57 @@ def test_repr_shows_the_filter_shape_not_the_filter():
     pi = fs.uniform_policy(30, 64)
     assert_one_line_repr(Target.sinc(pi, "periodic", 3), "'filtered'", "filter=(30, 64, 64)",
                          "label=")
+
+
+@pytest.fixture(params=["periodic", "interval"])
+def product_policy(request):
+    grid, shape = request.param, (6, 4)
+    rng = np.random.default_rng(3)
+    mean = rng.uniform(-1, 1, size=(5, 2))
+    std = np.array([[0.05, 0.3], [0.2, 0.1], [1e-4, 0.4], [2.0, 2.0], [0.15, 0.15]])
+    return grid, shape, fs.gaussian_policy(mean, std, shape, grid)
+
+
+def test_product_grid_filter_std_is_the_clipped_per_axis_marginal_std(product_policy):
+    grid, shape, pi = product_policy
+    std = Target.filter_std(pi, grid, shape)
+    assert std.shape == (5, 2)
+    np.testing.assert_array_equal(
+        std, np.clip(fs.policy_std(pi, grid, shape), FILTER_STD_MIN, FILTER_STD_MAX))
+    assert std.min() >= FILTER_STD_MIN and std.max() <= FILTER_STD_MAX
+    assert std.max() == FILTER_STD_MAX  # the wide state (std 2 on both axes) is capped
+
+
+def test_product_grid_sinc_and_gaussian_targets(product_policy):
+    grid, shape, pi = product_policy
+    std = Target.filter_std(pi, grid, shape)
+    for normalize in (True, False):
+        t = Target.sinc(pi, grid, 3, normalize=normalize, action_shape=shape)
+        assert t.name == "sinc K=3" and t.filter.shape == (5, 24, 24)
+        np.testing.assert_array_equal(
+            t.filter, fs.separable_sinc_filter(shape, std, 3, grid=grid, normalize=normalize))
+    g = Target.gaussian(pi, grid, action_shape=shape)
+    np.testing.assert_array_equal(g.filter, fs.gaussian_kernel_filter(shape, std, grid=grid))
+    np.testing.assert_allclose(g.filter.sum(-1), 1.0, atol=1e-12)
+    ts = Target.parse_spec("classic,sinc:2,gaussian", pi, grid, action_shape=shape)
+    np.testing.assert_array_equal(ts[1].filter,
+                                  Target.sinc(pi, grid, 2, action_shape=shape).filter)
+    np.testing.assert_array_equal(ts[2].filter, g.filter)
+
+
+def test_one_axis_action_shape_changes_nothing(policies):
+    _, pi, _ = policies
+    for grid in ("periodic", "interval"):
+        np.testing.assert_array_equal(Target.sinc(pi, grid, 3, action_shape=(16,)).filter,
+                                      Target.sinc(pi, grid, 3).filter)
+        np.testing.assert_array_equal(Target.gaussian(pi, grid, action_shape=(16,)).filter,
+                                      Target.gaussian(pi, grid).filter)
+
+
+def test_action_shape_must_hold_the_policys_actions(policies):
+    _, pi, _ = policies
+    with pytest.raises(fs.ValidationError, match=r"action_shape \(6, 4\) holds 24 actions but "
+                                                 r"the policy has 16"):
+        Target.sinc(pi, "periodic", 2, action_shape=(6, 4))
+    with pytest.raises(fs.ValidationError, match=r"holds 24 actions"):
+        Target.parse_spec("gaussian", pi, action_shape=(6, 4))
