@@ -143,3 +143,31 @@ def test_agent_target_uses_the_filter_and_the_min_of_the_twin_critics():
     # and the filter changed the target compared with the plain critic at a'
     plain = agent.critic_target(next_obs, a).min(0).values - 0.1 * logp
     assert not torch.allclose(v, plain)
+
+
+def test_filter_taps_is_the_numpy_filters_definition():
+    """One definition, in the torch-free fourier_sac.filters, re-exported here."""
+    import fourier_sac as fs
+    from fourier_sac import filters
+
+    assert filter_taps is filters.filter_taps is fs.filter_taps
+    for K, n_dims in ((2, 1), (3, 2), (4, 3)):
+        unit_raw, raw = filter_taps(K, n_dims, normalize=False)
+        unit, w = filter_taps(K, n_dims)
+        np.testing.assert_array_equal(unit_raw, unit)
+        # the paper's raw weights: the N_A merged centre taps weigh 1 each, the rest sinc
+        assert raw[0] == n_dims
+        np.testing.assert_allclose(raw[1:], np.sinc(unit[1:].sum(1) / 2), rtol=1e-15)
+        np.testing.assert_allclose(raw / raw.sum(), w, rtol=1e-14)
+
+
+@pytest.mark.parametrize("bad, pattern", [
+    ((-1, 2), r"taps must be >= 0, got -1"),
+    ((2, 0), r"n_dims must be >= 1, got 0"),
+    ((2.5, 1), r"taps must be an integer, got 2\.5"),
+])
+def test_filter_taps_rejects_bad_arguments(bad, pattern):
+    from fourier_sac.errors import ValidationError
+
+    with pytest.raises(ValidationError, match=pattern):
+        filter_taps(*bad)
