@@ -27,9 +27,11 @@ from pathlib import Path
 from ._version import __version__
 from .errors import USER_ERRORS, ValidationError
 
+BANDS = ("max", "l1", "l2")          # fourier_sac.basis.BANDS, without importing numpy
+
 __all__ = ["main", "build_parser", "OneLineParser"]
 
-GENERATORS = ("garnet", "chain", "ring", "pendulum")
+GENERATORS = ("garnet", "chain", "ring", "pendulum", "point-mass")
 POLICIES = ("soft-optimal", "uniform", "gaussian")
 
 
@@ -72,6 +74,36 @@ def _positive(kind):
 
     parse.__name__ = f"positive {kind.__name__}"
     return parse
+
+
+def _action_shape(text: str):
+    """An argparse type: ``A`` (an int, one axis) or ``A_1xA_2x...`` (a product grid).
+
+    One axis gives an int, so one-axis commands and their records are unchanged; a
+    product grid gives a tuple of axis sizes (actions flattened in row-major order).
+    """
+    parts = text.split("x")
+    try:
+        sizes = [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer or axis sizes joined by 'x' such as 16x16, got {text!r}"
+        ) from None
+    if len(sizes) == 1:
+        if not sizes[0] > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return sizes[0]
+    if not all(n > 0 for n in sizes):
+        raise argparse.ArgumentTypeError(f"every axis size must be > 0, got {text}")
+    return tuple(sizes)
+
+
+_action_shape.__name__ = "action grid"
+
+
+def _shape_text(actions) -> str:
+    """``16`` or ``16x16``: the ``--actions`` value as written."""
+    return "x".join(str(n) for n in actions) if isinstance(actions, tuple) else str(actions)
 
 
 def _nonnegative_float(text: str) -> float:
@@ -120,9 +152,13 @@ def _add_mdp_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("MDP (when no MDP file is given)")
     g.add_argument("--kind", choices=GENERATORS, default="garnet",
                    help="generator (pendulum: a square angle x velocity grid of about "
-                        "--states states on an interval action grid; deterministic)")
+                        "--states states on an interval action grid; point-mass: an "
+                        "(x, y, vx, vy) grid of side about --states ** (1/4), at least 3, "
+                        "with an NxN interval force grid; both deterministic)")
     g.add_argument("--states", type=_positive(int), default=50, help="number of states S")
-    g.add_argument("--actions", type=_positive(int), default=32, help="action grid size A")
+    g.add_argument("--actions", type=_action_shape, default=32,
+                   help="action grid: A (one axis) or the axis sizes of a product grid "
+                        "such as 16x16 or 4x4x2 (garnet; point-mass takes N or NxN)")
     g.add_argument("--successors", type=_positive(int), default=5,
                    help="Garnet successors per state")
     g.add_argument("--bandwidth", type=int, default=2,
@@ -140,7 +176,10 @@ def _mdp_settings(args) -> dict:
     """What the MDP of a command is: its file (with a fingerprint) or its generator."""
     if getattr(args, "mdp", None):
         return dict(mdp_file=str(args.mdp), mdp_sha1=_sha1(args.mdp))
-    return dict(generator=args.kind, states=args.states, actions=args.actions,
+    # a product grid is recorded as a list of axis sizes (what JSON reads back), one axis
+    # as an int as before
+    actions = list(args.actions) if isinstance(args.actions, tuple) else args.actions
+    return dict(generator=args.kind, states=args.states, actions=actions,
                 successors=args.successors, bandwidth=args.bandwidth, reward=args.reward,
                 discount=args.discount, grid=args.grid, seed=args.seed)
 
@@ -148,7 +187,7 @@ def _mdp_settings(args) -> dict:
 def _make_mdp(args):
     import numpy as np
 
-    from . import chain_world, garnet, inverted_pendulum
+    from . import chain_world, garnet, inverted_pendulum, point_mass
 
     if getattr(args, "mdp", None):
         from .mdp import TabularMDP
@@ -156,6 +195,17 @@ def _make_mdp(args):
         if not Path(args.mdp).is_file():
             raise ValidationError(f"mdp: no such file {args.mdp!r}")
         return TabularMDP.load(args.mdp)
+    if args.kind == "point-mass":
+        shape = args.actions if isinstance(args.actions, tuple) else (args.actions,) * 2
+        if len(shape) != 2 or shape[0] != shape[1]:
+            raise ValidationError(f"--actions: point-mass has a square force grid, N or NxN, "
+                                  f"got {_shape_text(args.actions)}")
+        side = max(3, int(round(args.states ** 0.25)))
+        return point_mass(side, side, shape[0], discount=args.discount)
+    if isinstance(args.actions, tuple) and args.kind != "garnet":
+        raise ValidationError(f"--actions: {args.kind} has one action axis, got "
+                              f"{_shape_text(args.actions)} (product grids: garnet, "
+                              "point-mass)")
     if args.kind == "garnet":
         bw = None if args.bandwidth < 0 else args.bandwidth
         return garnet(args.states, args.actions, args.successors, bandwidth=bw,
@@ -176,6 +226,10 @@ def _add_basis_options(p: argparse.ArgumentParser, densities) -> None:
     g.add_argument("--max-frequency", type=int, default=6, help="highest basis frequency")
     g.add_argument("--basis", choices=("dft", "dct"), default=None,
                    help="basis kind (default: dft on a periodic grid, dct on an interval)")
+    g.add_argument("--band", choices=BANDS, default="max",
+                   help="on a product action grid, the norm of the frequency vector that "
+                        "--cutoff and --max-frequency bound: max (a box), l1 (a diamond), "
+                        "l2 (a ball); all agree on one axis")
     g.add_argument("--targets", default="classic,bandlimited",
                    help="comma-separated targets: classic, bandlimited, sinc:TAPS (the "
                         "paper's sinc filter with 2*TAPS+1 taps), gaussian (the policy kernel)")
@@ -187,12 +241,39 @@ def _basis(args, mdp):
     from .basis import FourierBasis
 
     kind = args.basis or FourierBasis.kind_for(mdp.grid)
-    return FourierBasis(mdp.n_actions, args.cutoff, args.max_frequency, kind)
+    shape = mdp.action_shape if mdp.n_action_dims > 1 else mdp.n_actions
+    return FourierBasis(shape, args.cutoff, args.max_frequency, kind, args.band)
+
+
+def _action_dims(args) -> int:
+    """Number of action axes of the command's MDP, without building it (a file's
+    ``action_shape`` entry is read alone; an unreadable file counts as one axis here and
+    is reported when it is loaded)."""
+    if not getattr(args, "mdp", None):
+        return len(args.actions) if isinstance(args.actions, tuple) else (
+            2 if args.kind == "point-mass" else 1)
+    import zipfile
+
+    import numpy as np
+
+    try:
+        f = np.load(args.mdp, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return 1
+    if not isinstance(f, np.lib.npyio.NpzFile):
+        return 1
+    with f:
+        return int(np.size(f["action_shape"])) if "action_shape" in f.files else 1
 
 
 def _basis_settings(args) -> dict:
-    return dict(basis=args.basis or "auto", cutoff=args.cutoff,
-                max_frequency=args.max_frequency)
+    out = dict(basis=args.basis or "auto", cutoff=args.cutoff,
+               max_frequency=args.max_frequency)
+    # the band is recorded where it can matter (a product grid) or was asked for, so a
+    # one-axis record is what it was before --band existed (absent means "max")
+    if args.band != "max" or _action_dims(args) > 1:
+        out["band"] = args.band
+    return out
 
 
 def _policy(args, mdp):
@@ -206,6 +287,9 @@ def _policy(args, mdp):
     if args.policy == "soft-optimal":
         return soft_value_iteration(mdp, args.temperature).policy
     means = mdp.actions[np.argmax(mdp.rewards, axis=1)]
+    if mdp.n_action_dims > 1:          # (S, d) means, the same std on every axis
+        return gaussian_policy(means, np.full((mdp.n_states, 1), args.std), mdp.action_shape,
+                               mdp.grid)
     return gaussian_policy(means, np.full(mdp.n_states, args.std), mdp.n_actions, mdp.grid)
 
 
@@ -216,7 +300,8 @@ def cmd_generate(args) -> int:
     settings = dict(command="generate", **_mdp_settings(args))
     with open(out, "wb") as fh:             # the name exactly as given (numpy adds .npz)
         mdp.save(fh, settings=settings)
-    print(json.dumps(dict(out=str(out), states=mdp.n_states, actions=mdp.n_actions,
+    shape = {} if mdp.n_action_dims == 1 else {"action_shape": list(mdp.action_shape)}
+    print(json.dumps(dict(out=str(out), states=mdp.n_states, actions=mdp.n_actions, **shape,
                           format="csr" if mdp.is_sparse else "dense",
                           nnz=mdp.nonzero_transitions, stored_entries=mdp.nnz,
                           discount=mdp.discount)))
@@ -239,19 +324,21 @@ def cmd_solve(args) -> int:
                                  else npz.with_name(npz.name + ".json"), args.force)
     mdp = _make_mdp(args)
     basis = _basis(args, mdp)
+    grid_shape = {} if mdp.n_action_dims == 1 else {"action_shape": mdp.action_shape}
     # the names are checked before the policy is computed (filters are built for it below)
     Target.parse_spec(args.targets, np.full((1, mdp.n_actions), 1 / mdp.n_actions), mdp.grid,
-                      arg="--targets")
+                      arg="--targets", **grid_shape)
     pi = _policy(args, mdp)
+    shape = {k: list(v) for k, v in grid_shape.items()}
     settings = {"command": "solve", **_mdp_settings(args), **_basis_settings(args),
-                "n_states": mdp.n_states, "n_actions": mdp.n_actions,
+                "n_states": mdp.n_states, "n_actions": mdp.n_actions, **shape,
                 "discount": mdp.discount, "policy": args.policy,
                 "std": args.std if args.policy == "gaussian" else None,
                 "temperature": args.temperature, "basis_kind": basis.kind,
                 "targets": args.targets, "density": density}
     summary = {}
     arrays = {"policy": pi}
-    for target in Target.parse_spec(args.targets, pi, mdp.grid, arg="--targets"):
+    for target in Target.parse_spec(args.targets, pi, mdp.grid, arg="--targets", **grid_shape):
         fp = solve_fixed_point(mdp, pi, basis, args.temperature, target, density)
         name = fp.target.name
         arrays[f"{name}/omega"] = fp.omega

@@ -189,6 +189,8 @@ def files(tmp_path):
     (tmp_path / "plain.md").write_text("# no claims table here\n")
     (tmp_path / "afile").write_text("x")
     (tmp_path / "outdir").mkdir()
+    np.savez(tmp_path / "badshape.npz", transitions=good.transitions, rewards=good.rewards,
+             discount=0.9, action_shape=np.array([3, 3]))
     return tmp_path
 
 
@@ -226,6 +228,24 @@ BAD_INPUTS = [
     (["generate", "--out", "{d}/existing.npz"], "exists; pass --force to replace it"),
     (["generate", "--kind", "maze", "--out", "{d}/m.npz"], "invalid choice: 'maze'"),
     (["generate", "--states", "5"], "the following arguments are required: --out"),
+    (["generate", "--actions", "16x0", "--out", "{d}/m.npz"],
+     "--actions: every axis size must be > 0, got 16x0"),
+    (["generate", "--actions", "ax3", "--out", "{d}/m.npz"],
+     "--actions: expected an integer or axis sizes joined by 'x' such as 16x16, got 'ax3'"),
+    (["generate", "--actions", "", "--out", "{d}/m.npz"], "--actions: expected an integer"),
+    (["generate", "--actions", "4x-2", "--out", "{d}/m.npz"], "every axis size must be > 0"),
+    (["generate", "--kind", "point-mass", "--actions", "4x5", "--out", "{d}/m.npz"],
+     "--actions: point-mass has a square force grid, N or NxN, got 4x5"),
+    (["generate", "--kind", "ring", "--actions", "4x4", "--out", "{d}/m.npz"],
+     "--actions: ring has one action axis, got 4x4"),
+    (["solve", "--actions", "16x4", "--max-frequency", "6"],
+     "max_frequency must be <= 2 for a dft basis on 4 actions on axis 1"),
+    (["solve", "--actions", "4x4", "--band", "l1", "--max-frequency", "5"],
+     "max_frequency must be <= 4 for a l1 band of a dft basis on (4, 4) actions"),
+    (["solve", *SMALL, "--band", "l3"], "invalid choice: 'l3'"),
+    (["solve", "{d}/badshape.npz"], "action_shape (3, 3) holds 9 actions but the MDP has 8"),
+    (["sweep", "--actions", "8x8", "--temperatures", "1", "--out", "{d}/s.csv"],
+     "max_frequency must be <= 4 for a dft basis on 8 actions on axis 0"),
     (["sweep", "--temperatures", "1", "--out", "{d}/s.txt"],
      "--out must end in .csv or .parquet"),
     (["sweep", *SMALL, "--temperatures", "1", "--density", "on-polcy", "--out", "{d}/s.csv"],
@@ -283,6 +303,77 @@ def test_errors_through_the_console_script_are_one_line(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "cutoff must be <= max_frequency=4, got 9" in lines[0]
     assert "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------ product grids
+def test_actions_option_parses_axis_sizes():
+    from fourier_sac.cli import _action_shape
+
+    assert _action_shape("16") == 16 and isinstance(_action_shape("16"), int)
+    assert _action_shape("16x16") == (16, 16) and _action_shape("4x4x2") == (4, 4, 2)
+    from fourier_sac import cli
+    assert cli.BANDS == fs.basis.BANDS
+
+
+def test_product_grid_generate_solve_sweep(tmp_path):
+    m = tmp_path / "m.npz"
+    code, out, _ = run(["generate", "--states", "8", "--actions", "4x4", "--successors", "3",
+                        "--seed", "2", "--out", str(m)])
+    assert code == 0 and json.loads(out)["action_shape"] == [4, 4]
+    mdp = fs.TabularMDP.load(m)
+    ref = fs.garnet(8, (4, 4), 3, bandwidth=2, reward="smooth", discount=0.9, rng=2)
+    assert mdp.action_shape == (4, 4)
+    assert np.array_equal(mdp.transitions, ref.transitions)
+    assert np.array_equal(mdp.rewards, ref.rewards)
+    assert read_provenance(m)["settings"]["actions"] == [4, 4]
+    out = tmp_path / "r.npz"
+    assert run(["solve", str(m), "--cutoff", "1", "--max-frequency", "2", "--band", "l1",
+                "--targets", "classic,bandlimited,sinc:2", "--out", str(out)])[0] == 0
+    summary = json.loads(out.with_suffix(".json").read_text())
+    settings = summary["provenance"]["settings"]
+    assert settings["band"] == "l1" and settings["action_shape"] == [4, 4]
+    basis = fs.FourierBasis((4, 4), 1, 2, "dft", "l1")
+    with np.load(out, allow_pickle=False) as f:
+        fp = fs.solve_fixed_point(mdp, f["policy"], basis, 0.5, "bandlimited")
+        assert np.allclose(f["bandlimited__q"], fp.q, atol=1e-12)
+        assert f["classic__omega"].shape == (8, basis.n_columns)
+    code, _, err = run(["solve", "--states", "6", "--actions", "4x2", "--policy", "gaussian",
+                        "--cutoff", "1", "--max-frequency", "1"])
+    assert code == 0 and err == ""
+    args = ["sweep", "--states", "6", "--actions", "4x4", "--max-frequency", "2", "--cutoff",
+            "1", "--temperatures", "0.5", "1.0", "--quiet", "--out", str(tmp_path / "s.csv")]
+    assert run(args)[0] == 0
+    df = read_csv(tmp_path / "s.csv")
+    assert len(df) == 4 and (df.n_actions == 16).all()
+    settings = read_provenance(tmp_path / "s.csv")["settings"]
+    assert settings["actions"] == [4, 4] and settings["band"] == "max"
+    before = (tmp_path / "s.csv").read_bytes()
+    code, _, err = run([a for a in args if a != "--quiet"])   # the settings read back equal
+    assert code == 0 and "complete" in err and (tmp_path / "s.csv").read_bytes() == before
+
+
+def test_point_mass_kind(tmp_path):
+    for actions in ("3", "3x3"):
+        m = tmp_path / f"pm{actions}.npz"
+        assert run(["generate", "--kind", "point-mass", "--states", "81", "--actions", actions,
+                    "--out", str(m)])[0] == 0
+        mdp = fs.TabularMDP.load(m)
+        ref = fs.point_mass(3, 3, 3, discount=0.9)
+        assert mdp.action_shape == (3, 3) and np.array_equal(mdp.transitions, ref.transitions)
+    code, out, err = run(["solve", str(m), "--cutoff", "1", "--max-frequency", "2"])
+    assert code == 0 and err == "" and json.loads(out)["classic"]["residual"] < 1e-10
+
+
+def test_one_axis_records_are_unchanged(tmp_path):
+    """--band and product grids add nothing to a one-axis command's settings."""
+    out = tmp_path / "r.npz"
+    assert run(["solve", *SMALL, "--out", str(out)])[0] == 0
+    settings = json.loads(out.with_suffix(".json").read_text())["provenance"]["settings"]
+    assert "band" not in settings and "action_shape" not in settings
+    assert settings["actions"] == 8 and settings["max_frequency"] == 3
+    assert run(["solve", *SMALL, "--band", "l2", "--out", str(out), "--force"])[0] == 0
+    settings = json.loads(out.with_suffix(".json").read_text())["provenance"]["settings"]
+    assert settings["band"] == "l2"
 
 
 def test_hard_greedy_policy_solves_with_the_suggested_density():
