@@ -10,6 +10,7 @@ shared two-core box); they set the scale, not a contract.
 from __future__ import annotations
 
 __all__ = [
+    "DIVERGENCE_FACTOR",
     "DENSE_SOLVE_MAX",
     "DENSE_SPECTRAL_MAX",
     "RADIUS_DENSE_MAX",
@@ -84,3 +85,10 @@ TO_DENSE_MAX_BYTES = 2e9
 #: more than this (4 GB): they are independent checks for small problems, and the
 #: operator routes (``coupling_operator``, ``solve_fixed_point``) serve large ones.
 DENSE_REFERENCE_MAX_BYTES = 4e9
+
+# ------------------------------------------------------------------ numerical limits
+#: Mean-path TD is declared divergent once its coefficient error exceeds this multiple of
+#: the initial error (or stops being finite): a million-fold growth is far past any
+#: transient of a stable iteration (whose error shrinks geometrically), and stops a
+#: diverging one long before float64 overflows.
+DIVERGENCE_FACTOR = 1e6

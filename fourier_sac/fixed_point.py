@@ -768,12 +768,12 @@ class DenseProjectedSystem:
     """
 
     def __init__(self, blocks: ProjectedBlocks):
-        S, L, H = blocks.n_states, blocks.n_low, blocks.n_high
-        self.blocks, self.n_states, self.n_low, self.n_high = blocks, S, L, H
-        self.n_features = K = L + H
+        S, L, n_high = blocks.n_states, blocks.n_low, blocks.n_high
+        self.blocks, self.n_states, self.n_low, self.n_high = blocks, S, L, n_high
+        self.n_features = K = L + n_high
         s, k = np.divmod(np.arange(S * K), K)
         # state-major (s, k) -> the band-major index of the paper's ordering
-        self._perm = np.where(k < L, s * L + k, S * L + s * H + (k - L))
+        self._perm = np.where(k < L, s * L + k, S * L + s * n_high + (k - L))
         ix = np.ix_(self._perm, self._perm)
         self.M, self.V = blocks.M[ix], blocks.V[ix]
         self.reward_features = blocks.r_soft[self._perm].reshape(S, K)

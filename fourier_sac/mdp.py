@@ -523,18 +523,32 @@ class TabularMDP:
         with archive as f:
             keys = set(f.files)
 
+            def entry(key):
+                try:
+                    return f[key]
+                except ValueError:
+                    # an object array: numpy's text would suggest allow_pickle=True
+                    raise ValidationError(
+                        f"{os.fspath(path)}: not a fourier_sac MDP file: entry {key!r} holds "
+                        "Python objects, which are never loaded (they could run code)"
+                    ) from None
+
             def need(key):
                 if key not in keys:
                     raise ValidationError(f"{os.fspath(path)}: not a fourier_sac MDP file: "
                                           f"missing key {key!r} (has: "
                                           f"{', '.join(sorted(keys)) or 'nothing'})")
-                return f[key]
+                return entry(key)
 
-            fmt = str(f["format"]) if "format" in keys else (
+            fmt = str(entry("format")) if "format" in keys else (
                 "dense" if "transitions" in keys or "data" not in keys else "csr")
             if fmt == "csr":
-                P = sp.csr_matrix((need("data"), need("indices"), need("indptr")),
-                                  shape=tuple(int(v) for v in need("shape")))
+                try:
+                    P = sp.csr_matrix((need("data"), need("indices"), need("indptr")),
+                                      shape=tuple(int(v) for v in need("shape")))
+                except (ValueError, TypeError) as exc:
+                    raise ValidationError(f"{os.fspath(path)}: its CSR transitions are "
+                                          f"malformed ({exc})") from None
             elif fmt == "dense":
                 P = need("transitions")
             else:
@@ -542,11 +556,17 @@ class TabularMDP:
                                       "(known: dense, csr)")
             rewards = need("rewards")
             discount = need("discount")
-            if np.ndim(discount) != 0:
-                raise ValidationError(f"{os.fspath(path)}: discount must be a scalar, got "
-                                      f"shape {np.shape(discount)}")
-            initial = f["initial"] if "initial" in keys else None
-            grid = str(f["grid"]) if "grid" in keys else "periodic"
-            shape = (tuple(int(a) for a in np.atleast_1d(f["action_shape"]))
-                     if "action_shape" in keys else None)
+            if np.ndim(discount) != 0 or not np.issubdtype(np.asarray(discount).dtype,
+                                                           np.number):
+                raise ValidationError(f"{os.fspath(path)}: discount must be a number, got "
+                                      f"{discount!r}")
+            initial = entry("initial") if "initial" in keys else None
+            grid = str(entry("grid")) if "grid" in keys else "periodic"
+            shape = None
+            if "action_shape" in keys:
+                raw = np.atleast_1d(entry("action_shape"))
+                if not np.issubdtype(raw.dtype, np.integer):
+                    raise ValidationError(f"{os.fspath(path)}: action_shape must hold "
+                                          f"integers, got {raw!r}")
+                shape = tuple(int(a) for a in raw)
             return cls(P, rewards, float(discount), initial, grid, shape)

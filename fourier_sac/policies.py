@@ -112,6 +112,10 @@ def gaussian_policy(mean, std, n_actions, grid: str = "periodic") -> np.ndarray:
         if len(shape) > 1:
             return _product_gaussian(mean, std, shape, grid)
         n_actions = shape[0]
+        if np.ndim(mean) == 2 and np.shape(mean)[1] == 1:   # (S, 1): one axis
+            mean = np.asarray(mean)[:, 0]
+        if np.ndim(std) == 2 and np.shape(std)[1] == 1:
+            std = np.asarray(std)[:, 0]
     return _gaussian_1d(mean, std, n_actions, grid)
 
 

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
+from .errors import ValidationError
 
 __all__ = ["provenance", "write_csv", "read_csv", "write_parquet", "read_provenance",
            "CSV_PREFIX"]
@@ -118,8 +119,26 @@ def write_parquet(df, path, settings: dict | None = None) -> None:
 
 
 def read_provenance(path) -> dict | None:
-    """The record stored in a CSV, parquet, ``.npz`` or JSON output (``None`` if absent)."""
+    """The record stored in a CSV, parquet, ``.npz`` or JSON output (``None`` if absent).
+
+    Raises
+    ------
+    ValidationError
+        If the file cannot be read as its kind, or its record is not a JSON object.
+    """
     path = Path(path)
+    try:
+        record = _read_record(path)
+    except (ValueError, OSError, KeyError, EOFError) as exc:
+        # a file of another kind under this name (or a damaged one): say so in one line
+        raise ValidationError(f"{path}: cannot read a fourier_sac record "
+                              f"({type(exc).__name__})") from None
+    if record is not None and not isinstance(record, dict):
+        raise ValidationError(f"{path}: its fourier_sac record is not a JSON object")
+    return record
+
+
+def _read_record(path: Path):
     suffix = path.suffix.lower()
     if suffix in (".parquet", ".pq"):
         import pyarrow.parquet as pq

@@ -172,3 +172,22 @@ def test_propagate_is_the_adjoint_of_expect_next(sparse):
     d = np.full(7, 1 / 7)
     np.testing.assert_allclose(mdp.propagate(d[:, None] * pi),
                                d @ mdp.state_matrix(pi), rtol=1e-12)
+
+
+def test_files_that_could_run_code_or_are_malformed_are_named(tmp_path):
+    good = random_mdp(3, 2)
+    cases = {
+        "obj.npz": dict(transitions=np.array([{}], dtype=object), rewards=good.rewards,
+                        discount=0.9),
+        "disc.npz": dict(transitions=good.transitions, rewards=good.rewards, discount="x"),
+        "csr.npz": dict(format="csr", data=np.ones(2), indices=np.zeros(2, int),
+                        indptr=np.array([0, 5]), shape=np.array([6, 3]),
+                        rewards=good.rewards, discount=0.9),
+    }
+    messages = {"obj.npz": "holds Python objects", "disc.npz": "discount must be a number",
+                "csr.npz": "CSR transitions are malformed"}
+    for name, arrays in cases.items():
+        np.savez(tmp_path / name, **arrays)
+        with pytest.raises(fs.ValidationError, match=messages[name]) as exc:
+            fs.TabularMDP.load(tmp_path / name)
+        assert "allow_pickle" not in str(exc.value)

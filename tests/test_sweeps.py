@@ -262,3 +262,31 @@ def test_sweep_on_a_product_grid():
     assert (df.band == "l1").all() and (df.n_actions == 16).all()
     stds = coupling_sweep(mdp, basis, stds=[0.2, 0.5], temperature=0.3, progress=False)
     assert stds[stds.value == 0.5].entropy.min() > stds[stds.value == 0.2].entropy.max()
+
+
+def test_a_record_cut_short_by_a_kill_resumes_and_a_damaged_one_is_refused(tmp_path):
+    mdp, basis = fs.garnet(8, 8, rng=2), fs.FourierBasis(8, 1, 3)
+    path = tmp_path / "cut.csv"
+    full = coupling_sweep(mdp, basis, temperatures=[0.3, 1.0, 3.0], results=path,
+                          progress=False)
+    raw = path.read_bytes()
+    path.write_bytes(raw[:-40])                  # the last row half written
+    again = coupling_sweep(mdp, basis, temperatures=[0.3, 1.0, 3.0], results=path,
+                           progress=False)
+    np.testing.assert_allclose(again.coupling_norm, full.coupling_norm, rtol=1e-12)
+    assert len(read_csv(path)) == len(full)
+    # damage that is not a cut-off last line is reported, not parsed
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:2]) + "not,a,row\n" + "".join(lines[2:]))
+    with pytest.raises(fs.ValidationError, match="is damaged"):
+        coupling_sweep(mdp, basis, temperatures=[0.3], results=path, progress=False)
+
+
+def test_another_density_is_another_configuration(tmp_path):
+    mdp, basis = fs.garnet(8, 8, rng=2), fs.FourierBasis(8, 1, 3)
+    path = tmp_path / "d.csv"
+    coupling_sweep(mdp, basis, temperatures=[0.5], results=path, progress=False)
+    with pytest.raises(fs.ValidationError, match=r"densities: \['on-policy'\] there, "
+                                                 r"\['discounted'\] here"):
+        coupling_sweep(mdp, basis, temperatures=[0.5], density="discounted", results=path,
+                       progress=False)

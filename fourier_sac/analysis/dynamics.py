@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .._limits import SAMPLE_CHUNK, TD_DENSE_EIG_MAX, TD_DENSE_SA_MAX
+from .._limits import DIVERGENCE_FACTOR, SAMPLE_CHUNK, TD_DENSE_EIG_MAX, TD_DENSE_SA_MAX
 from .._repr import one_line
 from .._validation import (
     as_rng,
@@ -60,9 +60,6 @@ __all__ = [
     "DIVERGENCE_FACTOR",
 ]
 
-#: Mean-path TD is declared divergent once its coefficient error exceeds this multiple of
-#: the initial error (or stops being finite).
-DIVERGENCE_FACTOR = 1e6
 
 
 # ------------------------------------------------------------------------ helpers

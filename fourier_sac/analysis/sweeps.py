@@ -243,6 +243,41 @@ def _check_same_settings(path: Path, stored: dict | None, settings: dict) -> Non
                 "give another file, or overwrite=True (command line: --force) to replace it")
 
 
+def _read_results(path: Path, rows_per_point=None) -> pd.DataFrame:
+    """The rows of a results file.
+
+    A sweep killed while writing leaves at most its last point incomplete (points are
+    appended one at a time and flushed): a last line cut short, or fewer rows than the
+    point has targets (``rows_per_point(point_key)``). That point is removed from the file,
+    so it is computed again and appends cleanly. Any other damage is reported, never
+    parsed into wrong numbers.
+    """
+    raw = path.read_bytes()
+    if raw and not raw.endswith(b"\n"):
+        raw = raw[: raw.rfind(b"\n") + 1]
+        path.write_bytes(raw)
+    try:
+        table = pd.read_csv(path, comment="#")
+        if "point_key" not in table:
+            raise ValueError("no point_key column")
+        for key in pd.unique(table.point_key):
+            if not isinstance(json.loads(key), dict):
+                raise ValueError(f"point_key {key!r} is not a point")
+    except (ValueError, TypeError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise ValidationError(
+            f"results: {path} is damaged and cannot be resumed ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0] if str(exc) else ''}); give another file, or "
+            "overwrite=True (command line: --force) to start it anew") from None
+    if rows_per_point is not None and len(table):
+        last = table.point_key.iloc[-1]
+        n = int((table.point_key == last).sum())
+        if n < rows_per_point(last):
+            lines = raw.splitlines(keepends=True)
+            path.write_bytes(b"".join(lines[: len(lines) - n]))
+            table = table.iloc[: len(table) - n]
+    return table
+
+
 def _targets_for(point: dict, targets, mdp, policy, basis):
     """The targets of a point; filter-length sweeps add the paper's sinc filter."""
     out = list(targets)
@@ -426,7 +461,10 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
                    density_arrays=density_arrays)
     target_list = list(targets)
     config = _config_digest(mdp, basis, target_list, options)
-    settings = dict(_sweep_settings(mdp, basis, target_list, options), config=config)
+    # the densities are part of the configuration: a file is resumed only by a sweep over
+    # the same ones (the grid values may grow)
+    settings = dict(_sweep_settings(mdp, basis, target_list, options),
+                    densities=list(density_names), config=config)
     for p in points:
         p["config"] = config
     done: dict[str, list[dict]] = {}
@@ -438,7 +476,11 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         else:
             _check_same_settings(path, None if stored is None else stored.get("settings"),
                                  settings)
-            old = pd.read_csv(path, comment="#")
+
+            def rows_per_point(key):
+                return len(target_list) + (json.loads(key).get("kind") == "filter_taps")
+
+            old = _read_results(path, rows_per_point)
             for key, grp in old.groupby("point_key", sort=False):
                 done[key] = grp.drop(columns="point_key").to_dict("records")
     todo = [p for p in points if _point_key(p) not in done]
@@ -500,7 +542,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     if path is not None:
         # the table is always read back from the file, so a resumed sweep and an
         # uninterrupted one return identical values
-        table = pd.read_csv(path, comment="#")
+        table = _read_results(path)
         keys = {_point_key(p): p["index"] for p in points}
         table = table[table.point_key.isin(keys)]
         # indices of this call's grid (a resumed file may hold points of a smaller grid)

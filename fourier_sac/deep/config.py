@@ -190,6 +190,10 @@ uses 2, 3, 4), got 7
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValidationError(f"config has unknown fields {unknown}")
+        hints = {f.name: f.type for f in dataclasses.fields(cls)}
+        # JSON has no NaN: a float field saved as null reads back as nan
+        d = {k: (float("nan") if v is None and hints[k] in (float, "float") else v)
+             for k, v in d.items()}
         return cls(**d)
 
     def save(self, path: str | os.PathLike) -> None:
@@ -200,10 +204,18 @@ uses 2, 3, 4), got 7
 
         from ..provenance import provenance
 
-        record = provenance(self.to_dict())
+        fields = {k: (None if isinstance(v, float) and v != v else v)   # NaN -> null
+                  for k, v in self.to_dict().items()}
+        record = provenance(fields)
         record.update(torch=torch.__version__, gymnasium=gymnasium.__version__)
+        if self.env.startswith("tabular:"):
+            import hashlib
+
+            mdp_file = self.env.split(":", 1)[1]
+            with open(mdp_file, "rb") as fh:
+                record["mdp_sha1"] = hashlib.sha1(fh.read()).hexdigest()[:16]
         with open(path, "w") as fh:
-            json.dump(dict(self.to_dict(), provenance=record), fh, indent=1, allow_nan=True)
+            json.dump(dict(fields, provenance=record), fh, indent=1, allow_nan=False)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> SACConfig:
