@@ -43,6 +43,10 @@ class OneLineParser(argparse.ArgumentParser):
     """
 
     def error(self, message: str):
+        if "required: command" in message:     # no subcommand given
+            choices = next(a.choices for a in self._actions
+                           if isinstance(a, argparse._SubParsersAction))
+            message = f"choose a command: {', '.join(choices)}"
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
@@ -106,6 +110,16 @@ def _shape_text(actions) -> str:
     return "x".join(str(n) for n in actions) if isinstance(actions, tuple) else str(actions)
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
 def _nonnegative_float(text: str) -> float:
     try:
         value = float(text)
@@ -118,8 +132,10 @@ def _nonnegative_float(text: str) -> float:
 
 # --------------------------------------------------------------- outputs
 def _output_file(path: str | os.PathLike, force: bool, flag: str = "--out") -> Path:
-    """Check before any work that ``path`` can be written: its folder is created if
-    missing and must be writable, and an existing file is replaced only with ``--force``."""
+    """Check before any work that ``path`` can be written: an existing file is replaced
+    only with ``--force``, and its folder must exist as a writable directory or be
+    creatable (:func:`_output_dir`; it is created when the output is written, so a
+    command refused later leaves nothing behind)."""
     p = Path(path)
     if p.is_dir():
         raise ValidationError(f"{flag}: {p} is a directory, expected a file name")
@@ -130,13 +146,25 @@ def _output_file(path: str | os.PathLike, force: bool, flag: str = "--out") -> P
 
 
 def _output_dir(path: str | os.PathLike, flag: str = "--out") -> Path:
+    """Check that the directory ``path`` exists and is writable, or can be created: its
+    nearest existing ancestor is a writable directory. Nothing is created here."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ValidationError(f"{flag}: {p} exists and is not a directory")
-    p.mkdir(parents=True, exist_ok=True)
-    if not os.access(p, os.W_OK | os.X_OK):
-        raise ValidationError(f"{flag}: the directory {p} is not writable")
+    ancestor = p
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ValidationError(f"{flag}: {ancestor} exists and is not a directory")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise ValidationError(f"{flag}: the directory {ancestor} is not writable")
     return p
+
+
+def _create_parent(path: Path) -> Path:
+    """Create the (checked) folder of an output just before it is written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def _sha1(path) -> str:
@@ -180,8 +208,22 @@ def _mdp_settings(args) -> dict:
     # as an int as before
     actions = list(args.actions) if isinstance(args.actions, tuple) else args.actions
     return dict(generator=args.kind, states=args.states, actions=actions,
-                successors=args.successors, bandwidth=args.bandwidth, reward=args.reward,
+                successors=args.successors, bandwidth=args.bandwidth,
+                reward=_reward(args),
                 discount=args.discount, grid=args.grid, seed=args.seed)
+
+
+def _reward(args) -> str | None:
+    """The reward shape a generator uses: ``--reward`` checked against the known shapes,
+    or the generator's default (recorded as used, not as ``None``)."""
+    from .generators import REWARD_KINDS
+
+    if args.kind in ("pendulum", "point-mass"):
+        return None if args.reward is None else _choice("--reward", args.reward, ())
+    known = REWARD_KINDS + (("goal",) if args.kind in ("chain", "ring") else ())
+    if args.reward is None:
+        return "smooth" if args.kind == "garnet" else "goal"
+    return _choice("--reward", args.reward, known)
 
 
 def _make_mdp(args):
@@ -192,6 +234,9 @@ def _make_mdp(args):
     if getattr(args, "mdp", None):
         from .mdp import TabularMDP
 
+        if Path(args.mdp).is_dir():
+            raise ValidationError(f"mdp: {args.mdp!r} is a directory, expected an MDP .npz "
+                                  "file")
         if not Path(args.mdp).is_file():
             raise ValidationError(f"mdp: no such file {args.mdp!r}")
         return TabularMDP.load(args.mdp)
@@ -209,11 +254,11 @@ def _make_mdp(args):
     if args.kind == "garnet":
         bw = None if args.bandwidth < 0 else args.bandwidth
         return garnet(args.states, args.actions, args.successors, bandwidth=bw,
-                      reward=args.reward or "smooth", discount=args.discount, grid=args.grid,
+                      reward=_reward(args), discount=args.discount, grid=args.grid,
                       rng=args.seed)
     if args.kind in ("chain", "ring"):
         return chain_world(args.states, args.actions, ring=args.kind == "ring",
-                           reward=args.reward or "goal", discount=args.discount,
+                           reward=_reward(args), discount=args.discount,
                            grid=args.grid, rng=args.seed)
     side = max(3, int(round(np.sqrt(args.states))))
     return inverted_pendulum(side, side, args.actions, discount=args.discount)
@@ -293,12 +338,21 @@ def _policy(args, mdp):
     return gaussian_policy(means, np.full(mdp.n_states, args.std), mdp.n_actions, mdp.grid)
 
 
+def _first_difference(stored: dict, current: dict) -> str:
+    """``"cutoff: 1 there, 2 here"`` for the first setting two records disagree on."""
+    for key in list(current) + [k for k in stored if k not in current]:
+        there, here = stored.get(key, "<absent>"), current.get(key, "<absent>")
+        if there != here:
+            return f"{key}: {there!r} there, {here!r} here"
+    return "same settings"
+
+
 # --------------------------------------------------------------- commands
 def cmd_generate(args) -> int:
     out = _output_file(args.out, args.force)
     mdp = _make_mdp(args)
     settings = dict(command="generate", **_mdp_settings(args))
-    with open(out, "wb") as fh:             # the name exactly as given (numpy adds .npz)
+    with open(_create_parent(out), "wb") as fh:   # the name exactly as given (numpy adds .npz)
         mdp.save(fh, settings=settings)
     shape = {} if mdp.n_action_dims == 1 else {"action_shape": list(mdp.action_shape)}
     print(json.dumps(dict(out=str(out), states=mdp.n_states, actions=mdp.n_actions, **shape,
@@ -350,7 +404,7 @@ def cmd_solve(args) -> int:
     record = provenance(settings)
     if npz is not None:
         arrays["provenance"] = np.array(json.dumps(record, sort_keys=True))
-        with open(npz, "wb") as fh:
+        with open(_create_parent(npz), "wb") as fh:
             np.savez_compressed(fh, **{k.replace("/", "__"): v for k, v in arrays.items()})
         json_path.write_text(json.dumps(dict(summary, provenance=record), indent=2))
     print(json.dumps(summary, indent=2))
@@ -381,25 +435,35 @@ def cmd_sweep(args) -> int:
     settings = dict(command="sweep", **_mdp_settings(args), **_basis_settings(args),
                     targets=targets, density=densities, temperatures=args.temperatures)
     if out.exists() and not args.force:
-        stored = (read_provenance(out) or {}).get("settings")
+        try:
+            stored = (read_provenance(out) or {}).get("settings")
+        except ValidationError:
+            stored = None          # not a sweep of this toolkit: never replaced unasked
         if stored != settings:
-            raise ValidationError(f"--out: {out} exists and holds another sweep; pass "
-                                  "--force to replace it, or give another file")
+            what = "holds another sweep" if stored is None else (
+                f"holds another sweep ({_first_difference(stored, settings)})")
+            raise ValidationError(f"--out: {out} exists and {what}; pass --force to replace "
+                                  "it, or give another file")
         df = read_csv(out) if out.suffix == ".csv" else pd.read_parquet(out)
         if not args.quiet:
             print(f"{out}: this sweep is complete (rerun with --force to recompute)",
                   file=sys.stderr)
     else:
         _output_file(out, force=True)
+        _create_parent(out)
         # finished points go to a record beside the output (rerunning resumes from it);
         # the tidy table is written to --out at the end and the record removed
         record = out.with_name(out.name + ".partial.csv")
         mdp = _make_mdp(args)
         basis = _basis(args, mdp)
-        df = coupling_sweep(mdp, basis, temperatures=args.temperatures, targets=targets,
-                            density=densities if len(densities) > 1 else densities[0],
-                            workers=args.workers, results=record, overwrite=args.force,
-                            progress=not args.quiet)
+        try:
+            df = coupling_sweep(mdp, basis, temperatures=args.temperatures, targets=targets,
+                                density=densities if len(densities) > 1 else densities[0],
+                                workers=args.workers, results=record, overwrite=args.force,
+                                progress=not args.quiet)
+        except ValidationError as exc:     # the API's wording, in the command line's
+            raise ValidationError(str(exc).replace("overwrite=True (command line: --force)",
+                                                   "--force")) from None
         if out.suffix == ".csv":
             write_csv(df, out, settings)
         else:
@@ -440,7 +504,8 @@ def cmd_filter(args) -> int:
                            grid_gain=frequency_response(H, basis), closed_form=closed))
     df = df.drop_duplicates("frequency")
     if out is not None:
-        write_csv(df, out, dict(command="filter", kind=args.kind, taps=args.taps,
+        write_csv(df, _create_parent(out), dict(command="filter", kind=args.kind,
+                                                taps=args.taps,
                                 std=args.std, actions=A, grid=args.grid,
                                 normalized=not args.raw))
     print(df.to_string(index=False))
@@ -500,7 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("generate", "generate an MDP and save it as .npz")
     _add_mdp_options(p)
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (>= 0)")
     p.add_argument("--out", required=True, help="output .npz file")
     p.add_argument("--force", **force)
     p.set_defaults(func=cmd_generate)
@@ -516,7 +581,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="std of the gaussian policy")
     p.add_argument("--temperature", type=_nonnegative_float, default=0.5,
                    help="temperature (alpha)")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (>= 0)")
     p.add_argument("--out", help="result .npz (a .json summary is written beside it)")
     p.add_argument("--force", **force)
     p.set_defaults(func=cmd_solve)
@@ -528,7 +593,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--temperatures", type=_nonnegative_float, nargs="+", required=True,
                    help="temperatures T1 T2 ...")
     p.add_argument("--workers", type=_positive(int), default=None, help="worker processes")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (>= 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
     p.add_argument("--out", required=True,
                    help="results .csv or .parquet (an interrupted sweep resumes from "
@@ -540,7 +605,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("figures", "reproduce the closed-form figures")
     p.add_argument("--only", default=None, help="comma-separated figure names (default all)")
     p.add_argument("--small", action="store_true", help="a quick, small run")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (>= 0)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--out", default="figures",
                    help="output directory (its figures are regenerated)")
@@ -571,6 +636,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: API argument names that a message may start with, and the options that set them.
+_FLAGS = {"n_successors": "--successors", "n_states": "--states", "n_actions": "--actions",
+          "max_frequency": "--max-frequency", "cutoff": "--cutoff", "bandwidth": "--bandwidth",
+          "discount": "--discount", "temperature": "--temperature", "std": "--std",
+          "taps": "--taps", "grid": "--grid", "band": "--band",
+          "targets": "--targets", "density": "--density"}
+
+
+def _in_flags(message: str) -> str:
+    """A message of the API, with the argument it starts with named as its option."""
+    head, sep, rest = message.partition(" ")
+    name = head.rstrip(":")
+    if name in _FLAGS:
+        return _FLAGS[name] + head[len(name):] + sep + rest
+    return message
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fourier-sac`` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -596,7 +678,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 130
     except USER_ERRORS as exc:
-        print(f"fourier-sac {args.command}: error: {exc}", file=sys.stderr)
+        print(f"fourier-sac {args.command}: error: {_in_flags(str(exc))}", file=sys.stderr)
         return 2
     except MemoryError as exc:
         print(f"fourier-sac {args.command}: error: out of memory ({exc}); try a smaller "

@@ -191,12 +191,23 @@ def files(tmp_path):
     (tmp_path / "outdir").mkdir()
     np.savez(tmp_path / "badshape.npz", transitions=good.transitions, rewards=good.rewards,
              discount=0.9, action_shape=np.array([3, 3]))
+    np.savez(tmp_path / "objects.npz", transitions=np.array([{}], dtype=object),
+             rewards=good.rewards, discount=0.9)
+    # a finished sweep of cutoff 1, and a resumable record of a sweep, damaged
+    assert main(["sweep", *SMALL, "--temperatures", "1", "--quiet",
+                 "--out", str(tmp_path / "done.csv")]) == 0
+    record = tmp_path / "damaged.csv.partial.csv"    # what `sweep *SMALL` would resume
+    fs.coupling_sweep(fs.garnet(6, 8, 5, bandwidth=2, reward="smooth", discount=0.9, rng=0),
+                      fs.FourierBasis(8, 1, 3), temperatures=[1.0], results=record,
+                      progress=False)
+    record.write_text(record.read_text() + "garbage,x\n")
     return tmp_path
 
 
 def _snapshot(folder: Path) -> dict:
+    """Every file (with its time and bytes) and every folder under ``folder``."""
     return {p.relative_to(folder).as_posix(): (p.stat().st_mtime_ns, p.read_bytes())
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+            if p.is_file() else "folder" for p in sorted(folder.rglob("*"))}
 
 
 SMALL = ["--states", "6", "--actions", "8", "--max-frequency", "3", "--cutoff", "1"]
@@ -239,13 +250,13 @@ BAD_INPUTS = [
     (["generate", "--kind", "ring", "--actions", "4x4", "--out", "{d}/m.npz"],
      "--actions: ring has one action axis, got 4x4"),
     (["solve", "--actions", "16x4", "--max-frequency", "6"],
-     "max_frequency must be <= 2 for a dft basis on 4 actions on axis 1"),
+     "--max-frequency must be <= 2 for a dft basis on 4 actions on axis 1"),
     (["solve", "--actions", "4x4", "--band", "l1", "--max-frequency", "5"],
-     "max_frequency must be <= 4 for a l1 band of a dft basis on (4, 4) actions"),
+     "--max-frequency must be <= 4 for a l1 band of a dft basis on (4, 4) actions"),
     (["solve", *SMALL, "--band", "l3"], "invalid choice: 'l3'"),
     (["solve", "{d}/badshape.npz"], "action_shape (3, 3) holds 9 actions but the MDP has 8"),
     (["sweep", "--actions", "8x8", "--temperatures", "1", "--out", "{d}/s.csv"],
-     "max_frequency must be <= 4 for a dft basis on 8 actions on axis 0"),
+     "--max-frequency must be <= 4 for a dft basis on 8 actions on axis 0"),
     (["sweep", "--temperatures", "1", "--out", "{d}/s.txt"],
      "--out must end in .csv or .parquet"),
     (["sweep", *SMALL, "--temperatures", "1", "--density", "on-polcy", "--out", "{d}/s.csv"],
@@ -267,11 +278,25 @@ BAD_INPUTS = [
     (["frobnicate"], "invalid choice: 'frobnicate'"),
     (["sac", "--env", "Pendulm-v1", "--steps", "10"], "unknown environment 'Pendulm-v1' "
                                                       "(close matches: Pendulum-v1"),
-    (["sac", "--steps", "-5"], "steps must be an integer >= 1, got -5"),
+    (["sac", "--steps", "-5"], "--steps must be an integer >= 1, got -5"),
     (["sac", "--steps", "100", "--learning-starts", "500"], "pass --allow-no-updates"),
     (["sac", "--env", "tabular:{d}/missing.npz", "--steps", "10"], "names no MDP file"),
     (["sac", "--steps", "20", "--learning-starts", "10", "--out", "{d}/afile"],
      "exists and is not a directory"),
+    (["generate", "--seed", "-1", "--out", "{d}/m.npz"], "--seed: must be >= 0"),
+    (["generate", "--reward", "smoth", "--out", "{d}/new/m.npz"], "(did you mean 'smooth'?)"),
+    (["generate", "--successors", "99", "--states", "6", "--out", "{d}/new/m.npz"],
+     "--successors must be <= 6"),
+    (["solve", "{d}/outdir"], "is a directory, expected an MDP .npz file"),
+    (["solve", "{d}/objects.npz"], "holds Python objects"),
+    (["solve", *SMALL, "--targets", "foo", "--out", "{d}/new/x.npz"], "unknown target 'foo'"),
+    ([], "choose a command: generate, solve, sweep"),
+    (["sweep", *SMALL, "--cutoff", "2", "--temperatures", "1", "--out", "{d}/done.csv"],
+     "holds another sweep (cutoff: 1 there, 2 here)"),
+    (["sweep", *SMALL, "--temperatures", "1", "--out", "{d}/damaged.csv"],
+     "is damaged and cannot be resumed"),
+    (["sac", "--env", "tabular:{d}/notes.txt", "--steps", "20", "--learning-starts", "10",
+      "--out", "{d}/newrun"], "not a fourier_sac MDP file"),
 ]
 
 

@@ -75,6 +75,15 @@ def config_from_args(ns: argparse.Namespace) -> SACConfig:
     return preset(name, **values)
 
 
+def _in_flags(message: str) -> str:
+    """A config message starting with a field name, with the field named as its option."""
+    head, sep, rest = message.partition(" ")
+    name = head.rstrip(":")
+    if name in {f.name for f in dataclasses.fields(SACConfig)}:
+        return "--" + name.replace("_", "-") + head[len(name):] + sep + rest
+    return message
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``fourier-sac sac``; returns the exit status.
 
@@ -104,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
 
         df = train(config, out)
     except USER_ERRORS as exc:  # one line, no traceback
-        print(f"fourier-sac sac: error: {exc}", file=sys.stderr)
+        print(f"fourier-sac sac: error: {_in_flags(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("fourier-sac sac: interrupted (rerun the same command to resume from the last "
