@@ -211,3 +211,139 @@ def test_make_env_loads_a_saved_tabular_mdp(tmp_path):
 def test_make_env_rejects_discrete_actions():
     with pytest.raises(ValueError, match="must have a 1-D Box action space"):
         make_env(SACConfig(env="CartPole-v1"))
+
+
+# ------------------------------------------------- the lift on product grids
+def _mdp_nd(shape=(4, 3), S=3, seed=0, grid="periodic", sparse=False):
+    import fourier_sac as fs
+
+    mdp = fs.garnet(S, shape, min(S, 3), grid=grid, reward="rough", rng=seed)
+    return mdp.to_sparse() if sparse else mdp
+
+
+@pytest.mark.parametrize("grid", ["periodic", "interval"])
+def test_product_interpolation_is_the_one_axis_rule_per_axis(grid):
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1.2, 1.2, size=(50, 3))
+    x[:5] = [[-1, 1, 0]] * 5
+    shape = (4, 1, 5)
+    lo, hi, w = grid_interpolation(x, shape, grid)
+    assert lo.shape == hi.shape == w.shape == (50, 3)
+    for i, n in enumerate(shape):
+        for got, want in zip((lo[:, i], hi[:, i], w[:, i]), grid_interpolation(x[:, i], n, grid),
+                             strict=True):
+            np.testing.assert_array_equal(got, want)
+    # a one-axis tuple is the int rule with a trailing axis
+    for got, want in zip(grid_interpolation(x[:, :1], (4,), grid),
+                         grid_interpolation(x[:, 0], 4, grid), strict=True):
+        np.testing.assert_array_equal(got[:, 0], want)
+    with pytest.raises(ValueError, match=r"x must have a last axis of 3 .* got shape \(50, 2\)"):
+        grid_interpolation(x[:, :2], shape, grid)
+
+
+@pytest.mark.parametrize("grid", ["periodic", "interval"])
+@pytest.mark.parametrize("shape", [(4, 3), (2, 3, 2)])
+def test_product_weights_are_the_products_of_the_axis_weights(grid, shape):
+    mdp = _mdp_nd(shape, grid=grid)
+    env = TabularMDPEnv(mdp)
+    assert env.action_space.shape == (len(shape),) and env.n_action_dims == len(shape)
+    x = np.random.default_rng(1).uniform(-1, 1, size=(40, len(shape)))
+    w = env.grid_weights(x)
+    assert w.shape == (40, mdp.n_actions)
+    axis_w = [TabularMDPEnv(_mdp_nd((n,), grid=grid)).grid_weights(x[:, i])
+              for i, n in enumerate(shape)]
+    want = axis_w[0]
+    for wi in axis_w[1:]:
+        want = np.einsum("na,nb->nab", want, wi).reshape(len(x), -1)
+    np.testing.assert_allclose(w, want, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-14)
+    index, weight = env.corners(x)
+    assert index.shape == weight.shape == (40, 2 ** len(shape))
+
+
+@pytest.mark.parametrize("grid", ["periodic", "interval"])
+@pytest.mark.parametrize("sparse", [False, True])
+def test_product_lift_equals_the_tabular_model_at_grid_points(grid, sparse):
+    mdp = _mdp_nd((4, 3), S=4, grid=grid, sparse=sparse)
+    dense = mdp.to_dense()
+    env = TabularMDPEnv(mdp)
+    for a, x in enumerate(mdp.actions):
+        np.testing.assert_array_equal(env.grid_weights(x), np.eye(mdp.n_actions)[a])
+        for s in range(mdp.n_states):
+            assert env.expected_reward(s, x) == mdp.rewards[s, a]
+            np.testing.assert_array_equal(env.transition_probs(s, x), dense.transitions[s, a])
+
+
+def test_product_lift_interpolates_bilinearly():
+    mdp = _mdp_nd((4, 3), S=3, grid="interval")
+    env = TabularMDPEnv(mdp)
+    ax0, ax1 = mdp.actions[::3, 0], mdp.actions[:3, 1]
+    P = mdp.transitions.reshape(3, 4, 3, 3)
+    R = mdp.rewards.reshape(3, 4, 3)
+    for t, u in [(0.25, 0.5), (0.9, 0.1)]:
+        x = [(1 - t) * ax0[1] + t * ax0[2], (1 - u) * ax1[0] + u * ax1[1]]
+        c = np.array([[(1 - t) * (1 - u), (1 - t) * u], [t * (1 - u), t * u]])
+        for s in range(3):
+            assert env.expected_reward(s, x) == pytest.approx((c * R[s, 1:3, 0:2]).sum())
+            np.testing.assert_allclose(env.transition_probs(s, x),
+                                       np.einsum("ab,abt->t", c, P[s, 1:3, 0:2]))
+
+
+def test_product_lift_samples_the_interpolated_transition_law():
+    mdp = _mdp_nd((4, 3), S=3, seed=2)
+    env = TabularMDPEnv(mdp, episode_length=10**9)
+    env.reset(seed=0)
+    s, x, n = 1, np.array([-0.3, 0.2], dtype=np.float32), 20_000
+    counts = np.zeros(mdp.n_states)
+    rewards = set()
+    for _ in range(n):
+        env.state = s
+        obs, r, term, trunc, info = env.step(x)
+        counts[info["state"]] += 1
+        rewards.add(r)
+    p = env.transition_probs(s, x.astype(float))
+    assert np.all(np.abs(counts / n - p) < 5 * np.sqrt(p * (1 - p) / n) + 1e-12)
+    assert rewards == {env.expected_reward(s, x.astype(float))}
+    with pytest.raises(ValueError, match=r"action must have 2 coordinates .* got 3"):
+        env.step(np.zeros(3))
+
+
+def test_one_axis_action_shape_is_the_one_axis_lift():
+    mdp = _mdp()
+    same = TabularMDP(mdp.transitions, mdp.rewards, 0.9, action_shape=(mdp.n_actions,))
+    a, b = TabularMDPEnv(mdp), TabularMDPEnv(same)
+    assert a.action_space == b.action_space and b.action_space.shape == (1,)
+    a.reset(seed=3), b.reset(seed=3)
+    for x in np.linspace(-1, 1, 7):
+        act = np.array([x], dtype=np.float32)
+        (oa, *ra), (ob, *rb) = a.step(act), b.step(act)
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb
+
+
+def test_make_env_lifts_a_product_grid_mdp(tmp_path):
+    mdp = _mdp_nd((4, 4), S=5)
+    mdp.save(tmp_path / "m.npz")
+    env = make_env(SACConfig(env=f"tabular:{tmp_path / 'm.npz'}", max_episode_steps=5,
+                             reward_noise=0.5))
+    assert env.action_space.shape == (2,)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (5,)
+    _, r, *_, info = env.step(np.zeros(2, dtype=np.float32))
+    assert np.isfinite(r) and "reward_noise" in info
+
+
+def test_short_sac_run_on_a_product_grid_lift(tmp_path):
+    from fourier_sac.deep import Trainer, preset
+
+    path = tmp_path / "m.npz"
+    _mdp_nd((4, 4), S=4, seed=1).save(path)
+    for taps in (0, 2):
+        cfg = preset("fast", env=f"tabular:{path}", steps=300, learning_starts=100,
+                     batch_size=32, hidden=16, max_episode_steps=20, filter_taps=taps,
+                     discount=0.8, seed=0)
+        trainer = Trainer(cfg)
+        trainer.run()
+        assert trainer.env.action_space.shape == (2,)
+        acts = trainer.buffer.actions[:len(trainer.buffer)]
+        assert acts.shape == (300, 2) and np.abs(acts).max() <= 1.0

@@ -6,7 +6,8 @@
   process per point of a grid over the action box, correlated across the grid, advanced
   at every episode start, the nearest grid point's value added to the reward;
 * :class:`TabularMDPEnv`, the continuous-action lift of a :class:`fourier_sac.mdp.TabularMDP`:
-  one-hot state, action in ``[-1, 1]`` interpolated onto the MDP's action grid.
+  one-hot state, action in ``[-1, 1]^d`` interpolated onto the MDP's action grid (one
+  axis, or a product grid of ``d`` axes by multilinear weights).
 """
 
 from __future__ import annotations
@@ -173,22 +174,30 @@ class SelfCorrelatedRewardNoise(gym.Wrapper):
 
 
 # -------------------------------------------------------- tabular MDP lift
-def grid_interpolation(x, n_actions: int, grid: str = "periodic"):
+def grid_interpolation(x, n_actions, grid: str = "periodic"):
     """Linear interpolation of actions ``x in [-1, 1]`` onto an action grid.
+
+    On a product grid (``n_actions`` a tuple of axis sizes) each coordinate is
+    interpolated on its own axis exactly as a one-axis action is; the multilinear
+    weight of a corner of the cell is the product of its axes' weights
+    (:meth:`TabularMDPEnv.grid_weights`).
 
     Parameters
     ----------
     x : array_like
-    n_actions : int
+        ``(...)`` actions; ``(..., d)`` on a product grid of ``d`` axes.
+    n_actions : int or tuple of int
+        ``A``, or the axis sizes ``(A_1, ..., A_d)``.
     grid : {"periodic", "interval"}
-        As in :func:`fourier_sac.mdp.action_grid`. On the periodic grid ``x = 1`` is the
-        same point as ``x = -1`` and the last cell wraps around to grid point 0; on the
-        interval grid actions beyond the outer cell centres take the end point.
+        As in :func:`fourier_sac.mdp.action_grid` (every axis). On the periodic grid
+        ``x = 1`` is the same point as ``x = -1`` and the last cell wraps around to grid
+        point 0; on the interval grid actions beyond the outer cell centres take the end
+        point.
 
     Returns
     -------
     lo, hi : int ndarrays
-        The two neighbouring grid indices.
+        The two neighbouring grid indices (per axis, ``(..., d)``, on a product grid).
     w : float ndarray
         Weight of ``hi`` (``lo`` gets ``1 - w``).
 
@@ -198,7 +207,18 @@ def grid_interpolation(x, n_actions: int, grid: str = "periodic"):
     (array([0, 0, 0]), array([1, 1, 1]), array([0. , 0.5, 0. ]))
     >>> grid_interpolation([-1.0, 0.0], 4, "interval")
     (array([0, 1]), array([1, 2]), array([0. , 0.5]))
+    >>> grid_interpolation([[-0.75, 0.0]], (4, 2), "periodic")
+    (array([[0, 1]]), array([[1, 0]]), array([[0.5, 0. ]]))
     """
+    if isinstance(n_actions, (tuple, list)):
+        shape = tuple(int(n) for n in n_actions)
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 0 or x.shape[-1] != len(shape):
+            raise ValidationError(
+                f"x must have a last axis of {len(shape)} (one coordinate per axis of the "
+                f"action grid {shape}), got shape {x.shape}")
+        parts = [grid_interpolation(x[..., i], n, grid) for i, n in enumerate(shape)]
+        return tuple(np.stack([p[j] for p in parts], axis=-1) for j in range(3))
     x = np.clip(np.asarray(x, dtype=float), -1.0, 1.0)
     A = int(n_actions)
 
@@ -227,9 +247,12 @@ def grid_interpolation(x, n_actions: int, grid: str = "periodic"):
 class TabularMDPEnv(gym.Env):
     """A :class:`~fourier_sac.mdp.TabularMDP` as a continuous-action gymnasium task.
 
-    Observation: the one-hot state, ``(S,)`` float32. Action: ``(1,)`` in ``[-1, 1]``,
-    mapped onto the two nearest points of the MDP's action grid by linear interpolation
-    (see :func:`grid_interpolation`); the reward and the next-state distribution are
+    Observation: the one-hot state, ``(S,)`` float32. Action: ``(d,)`` in ``[-1, 1]^d``
+    for an MDP with ``d`` action axes (``mdp.action_shape``; ``(1,)`` on one axis),
+    mapped onto the nearest points of the MDP's action grid by linear interpolation per
+    axis (see :func:`grid_interpolation`): the two neighbours on one axis, the ``2^d``
+    corners of the grid cell with multilinear weights (products of the per-axis
+    weights) on a product grid. The reward and the next-state distribution are
     interpolated with the same weights, so that under any policy the lift is exactly the
     tabular MDP under the policy's induced distribution over grid points. Episodes are
     truncated (never terminated) after ``episode_length`` steps, so a critic bootstraps
@@ -243,6 +266,15 @@ class TabularMDPEnv(gym.Env):
     >>> obs, _ = env.reset(seed=0)
     >>> env.expected_reward(1, -0.75)  # halfway between grid points 0 and 1 of state 1
     4.5
+
+    The same 4 actions as a 2 x 2 product grid: a 2-D action, halfway along the first
+    axis (grid points -1 and 0 per axis):
+
+    >>> grid2 = TabularMDP(mdp.transitions, mdp.rewards, 0.9, action_shape=(2, 2))
+    >>> TabularMDPEnv(grid2).action_space.shape
+    (2,)
+    >>> TabularMDPEnv(grid2).expected_reward(1, [-0.5, -1.0])  # (r[1, 0] + r[1, 2]) / 2
+    5.0
     """
 
     metadata = {"render_modes": []}
@@ -253,14 +285,54 @@ class TabularMDPEnv(gym.Env):
         self.mdp = mdp
         self.episode_length = int(episode_length)
         S = mdp.n_states
+        self._shape = tuple(getattr(mdp, "action_shape", None) or (mdp.n_actions,))
         self.observation_space = gym.spaces.Box(0.0, 1.0, (S,), dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (len(self._shape),), dtype=np.float32)
         self._eye = np.eye(S, dtype=np.float32)
         self.state = 0
         self._t = 0
 
+    @property
+    def n_action_dims(self) -> int:
+        """``d``, the number of action axes (the action space's size)."""
+        return len(self._shape)
+
+    def corners(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """Grid actions and multilinear weights of action(s) ``x`` on a product grid.
+
+        Parameters
+        ----------
+        x : (..., d) array_like
+
+        Returns
+        -------
+        index : (..., 2^d) int ndarray
+            Flat (row-major) grid action of each corner of ``x``'s cell (a corner may
+            repeat where an axis has one point).
+        weight : (..., 2^d) ndarray
+            ``prod_i (w_i or 1 - w_i)``, the per-axis weights of
+            :func:`grid_interpolation`; they sum to 1.
+        """
+        lo, hi, w = grid_interpolation(x, self._shape, self.mdp.grid)
+        index = np.zeros(lo.shape[:-1] + (1,), dtype=np.int64)
+        weight = np.ones(lo.shape[:-1] + (1,))
+        for i, n in enumerate(self._shape):
+            a, b, t = lo[..., i, None], hi[..., i, None], w[..., i, None]
+            index = np.concatenate([index * n + a, index * n + b], axis=-1)
+            weight = np.concatenate([weight * (1.0 - t), weight * t], axis=-1)
+        return index, weight
+
     def grid_weights(self, x) -> np.ndarray:
-        """Interpolation weights of action(s) ``x`` on the grid, ``(...,) -> (..., A)``."""
+        """Interpolation weights of action(s) ``x`` on the grid, ``(...,) -> (..., A)``
+        (``(..., d) -> (..., A)`` on a product grid of ``d`` axes)."""
+        if self.n_action_dims > 1:
+            index, weight = self.corners(x)
+            k = index.shape[-1]
+            flat_i, flat_w = index.reshape(-1, k), weight.reshape(-1, k)
+            out = np.zeros((flat_i.shape[0], self.mdp.n_actions))
+            rows = np.broadcast_to(np.arange(flat_i.shape[0])[:, None], flat_i.shape)
+            np.add.at(out, (rows, flat_i), flat_w)  # add: corners repeat on a 1-point axis
+            return out.reshape(index.shape[:-1] + (self.mdp.n_actions,))
         shape = np.shape(x)
         lo, hi, w = (np.ravel(v) for v in grid_interpolation(x, self.mdp.n_actions,
                                                               self.mdp.grid))
@@ -272,16 +344,26 @@ class TabularMDPEnv(gym.Env):
         return out.reshape(shape + (self.mdp.n_actions,))
 
     def expected_reward(self, state: int, x) -> float:
-        """``(1 - w) r[s, lo] + w r[s, hi]``."""
+        """``(1 - w) r[s, lo] + w r[s, hi]``; on a product grid the sum over the cell's
+        corners of ``weight * r[s, corner]``."""
+        if self.n_action_dims > 1:
+            index, weight = self.corners(x)
+            return float(weight @ self.mdp.rewards[state, index])
         lo, hi, w = grid_interpolation(x, self.mdp.n_actions, self.mdp.grid)
         r = self.mdp.rewards[state]
         return float((1.0 - w) * r[lo] + w * r[hi])
 
     def transition_probs(self, state: int, x) -> np.ndarray:
-        """``(1 - w) p(.|s, lo) + w p(.|s, hi)``, ``(S,)``."""
-        lo, hi, w = grid_interpolation(x, self.mdp.n_actions, self.mdp.grid)
+        """``(1 - w) p(.|s, lo) + w p(.|s, hi)``, ``(S,)``; on a product grid the sum over
+        the cell's corners of ``weight * p(.|s, corner)``."""
         A = self.mdp.n_actions
         P = self.mdp.flat_transitions
+        if self.n_action_dims > 1:
+            index, weight = self.corners(x)
+            rows = P[state * A + index]
+            rows = rows.toarray() if hasattr(rows, "toarray") else np.asarray(rows)
+            return weight @ rows
+        lo, hi, w = grid_interpolation(x, self.mdp.n_actions, self.mdp.grid)
         rows = [P[state * A + int(lo)], P[state * A + int(hi)]]
         rows = [np.asarray(r.toarray()).ravel() if hasattr(r, "toarray") else np.asarray(r)
                 for r in rows]
@@ -295,6 +377,8 @@ class TabularMDPEnv(gym.Env):
         return self._eye[self.state].copy(), {"state": self.state}
 
     def step(self, action):
+        if self.n_action_dims > 1:
+            return self._step_product(np.asarray(action, dtype=float).reshape(-1))
         x = float(np.asarray(action, dtype=float).reshape(-1)[0])
         lo, hi, w = grid_interpolation(x, self.mdp.n_actions, self.mdp.grid)
         s = self.state
@@ -302,6 +386,24 @@ class TabularMDPEnv(gym.Env):
         # A mixture draw: s' ~ p(.|s, hi) with probability w, else p(.|s, lo), whose law
         # is the interpolated transition row.
         a = int(hi) if self.np_random.random() < w else int(lo)
+        self.state = int(self.mdp.sample_next(np.array([s]), np.array([a]),
+                                              rng=self.np_random)[0])
+        self._t += 1
+        truncated = self._t >= self.episode_length
+        return self._eye[self.state].copy(), reward, False, truncated, {"state": self.state}
+
+    def _step_product(self, x: np.ndarray):
+        d = self.n_action_dims
+        if x.size != d:
+            raise ValidationError(f"action must have {d} coordinates (one per axis of the "
+                                  f"action grid {self._shape}), got {x.size}")
+        lo, hi, w = grid_interpolation(x, self._shape, self.mdp.grid)
+        s = self.state
+        reward = self.expected_reward(s, x)
+        # One independent draw per axis (hi with probability w_i): the corner's law is
+        # the product of the per-axis weights, so s' follows the interpolated row.
+        pick = np.where(self.np_random.random(d) < w, hi, lo)
+        a = int(np.ravel_multi_index(tuple(pick), self._shape))
         self.state = int(self.mdp.sample_next(np.array([s]), np.array([a]),
                                               rng=self.np_random)[0])
         self._t += 1
