@@ -519,7 +519,8 @@ def make_error_entropy(small: bool = False, rng=None) -> pd.DataFrame:
         for T in _temperatures(sz["n_temperatures"]):
             pi = soft_value_iteration(mdp, T).policy
             ent = float(normalized_entropy(pi).mean())
-            targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"])]
+            targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"],
+                                                           action_shape=mdp.action_shape)]
             names = ["classic", "bandlimited", targets[2].name, "lowres", "best"]
             for dname in ("on-policy", "replay"):
                 base = dict(seed=seed, temperature=float(T), density=dname, entropy=ent)
@@ -585,7 +586,8 @@ def make_learning_dynamics(small: bool = False, rng=None) -> pd.DataFrame:
     pi = soft_value_iteration(mdp, T).policy
     eta = td_step_size(mdp, pi, basis)
     every = max(1, sz["n_iter"] // sz["n_records"])
-    targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"])]
+    targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"],
+                                                           action_shape=mdp.action_shape)]
     df = mean_path_td(mdp, pi, basis, T, targets, step_size=eta, n_iter=sz["n_iter"],
                       record_every=every)
     low = mean_path_td(mdp, pi, basis.low_band(), T, ["classic"], step_size=eta,
@@ -625,7 +627,8 @@ def make_noise_gain(small: bool = False, rng=None) -> pd.DataFrame:
     mdp = _garnet(sz, _seeds(rng, 1)[0])
     T = sz["temperature"]
     pi = soft_value_iteration(mdp, T).policy
-    targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"])]
+    targets = ["classic", "bandlimited", Target.sinc(pi, mdp.grid, sz["taps"],
+                                                           action_shape=mdp.action_shape)]
     lengths = np.geomspace(0.02, 2.0, sz["n_lengths"])
     df = noise_sweep(mdp, pi, basis, targets, lengths=lengths, white=0.0)
     return df.assign(temperature=T, entropy=float(normalized_entropy(pi).mean()))

@@ -478,7 +478,8 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
     check_basis(basis, mdp.n_actions, action_shape=mdp.action_shape)
-    tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
+    tgt = Target.parse(target, mdp.n_states, mdp.n_actions, policy=pi, grid=mdp.grid,
+                       action_shape=mdp.action_shape)
     n = resolve_density(mdp, pi, density)
     phi = basis.matrix
     Vt = gram_blocks_t(n, phi)
@@ -618,9 +619,13 @@ def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
         Per-state action basis ``phi``; must have ``mdp.n_actions`` actions.
     temperature : float, >= 0
         Entropy temperature (the paper's alpha); 0 gives hard evaluation.
-    target : {"classic", "bandlimited"}, (A, A) or (S, A, A) ndarray, or Target
+    target : str, (A, A) or (S, A, A) ndarray, or Target
+        ``"classic"``, ``"bandlimited"``, ``"sinc:TAPS"`` or ``"gaussian"``, a filter, or
+        a :class:`~fourier_sac.targets.Target`.
         The target critic: ``Phi omega``, the ideal low-pass ``Phi^L omega^L``, or a
-        filter ``H`` applied along the action axis to ``Phi omega``.
+        filter ``H`` applied along the action axis to ``Phi omega`` (``"sinc:TAPS"`` and
+        ``"gaussian"``: the paper's sinc filter and the Gaussian kernel at the policy's
+        own width, :meth:`~fourier_sac.targets.Target.parse_spec`).
     density : None, a name of :data:`~fourier_sac.densities.DENSITY_NAMES` or (S, A) ndarray
         The state-action weighting ``N`` (default: on-policy stationary ``d(s) pi(a|s)``);
         a name is built by :func:`~fourier_sac.densities.resolve_density` with its default

@@ -26,9 +26,9 @@ __all__ = ["Target", "TARGET_NAMES", "TARGET_SPECS", "FILTER_STD_MIN", "FILTER_S
 
 TARGET_NAMES = ("classic", "bandlimited", "filtered")
 
-#: The target specs :meth:`Target.parse_spec` reads (in ``sinc:K``, ``K`` is the sinc
+#: The target specs :meth:`Target.parse_spec` reads (in ``sinc:TAPS``, ``TAPS`` is the sinc
 #: half-length ``taps``; the spec keeps the paper's letter).
-TARGET_SPECS = ("classic", "bandlimited", "sinc:K", "gaussian")
+TARGET_SPECS = ("classic", "bandlimited", "sinc:TAPS", "gaussian")
 
 #: Smallest policy std a policy-adaptive filter uses: a (near-)deterministic policy has
 #: std 0, where the filter would collapse to the identity and the std to a division by 0.
@@ -92,13 +92,29 @@ class Target:
         return one_line(self, *parts)
 
     @classmethod
-    def parse(cls, spec, n_states: int | None = None, n_actions: int | None = None) -> Target:
+    def parse(cls, spec, n_states: int | None = None, n_actions: int | None = None, *,
+              policy: np.ndarray | None = None, grid: str = "periodic",
+              action_shape: tuple | None = None) -> Target:
         """Make a Target from ``"classic"``, ``"bandlimited"``, a filter array or a Target.
 
-        Shapes are checked against ``n_states`` and ``n_actions`` when given.
+        Shapes are checked against ``n_states`` and ``n_actions`` when given. With the
+        evaluated ``policy`` (and its grid and action shape), the policy-adaptive specs
+        ``"sinc:TAPS"`` and ``"gaussian"`` of :meth:`parse_spec` are understood too.
+
+        Examples
+        --------
+        >>> pi = np.full((2, 8), 1 / 8)
+        >>> Target.parse("sinc:2", 2, 8, policy=pi).name
+        'sinc:2'
         """
         if isinstance(spec, Target):
             t = spec
+        elif isinstance(spec, str) and policy is not None and spec not in (
+                "classic", "bandlimited"):
+            parsed = cls.parse_spec(spec, policy, grid, arg="target", action_shape=action_shape)
+            if len(parsed) != 1:
+                raise ValidationError(f"target must name one target, got {spec!r}")
+            t = parsed[0]
         elif isinstance(spec, str):
             if spec not in ("classic", "bandlimited"):
                 raise ValidationError(
@@ -255,7 +271,7 @@ class Target:
         """Targets from a comma-separated spec such as ``"classic,bandlimited,sinc:3"``.
 
         Each item is one of :data:`TARGET_SPECS`: ``classic``, ``bandlimited``,
-        ``sinc:K`` (:meth:`sinc` with ``taps = K``) or ``gaussian`` (:meth:`gaussian`);
+        ``sinc:TAPS`` (:meth:`sinc` with ``taps = TAPS``) or ``gaussian`` (:meth:`gaussian`);
         the filtered targets are labelled by their spec (``"sinc:3"``) and need the
         evaluated ``policy`` and the grid. ``arg`` names the argument in error messages
         (e.g. ``"--targets"`` on a command line). ``action_shape`` (a product grid
@@ -265,7 +281,7 @@ class Target:
         ------
         ValueError
             Naming the argument, the rule and the value, e.g. ``targets: unknown target
-            'foo'; known: classic, bandlimited, sinc:K, gaussian``.
+            'foo'; known: classic, bandlimited, sinc:TAPS, gaussian``.
 
         Examples
         --------
@@ -276,11 +292,11 @@ class Target:
         Traceback (most recent call last):
         ...
         fourier_sac.errors.ValidationError: targets: unknown target 'foo'; known: classic, \
-bandlimited, sinc:K, gaussian
+bandlimited, sinc:TAPS, gaussian
         >>> Target.parse_spec("sinc:0", pi)
         Traceback (most recent call last):
         ...
-        fourier_sac.errors.ValidationError: targets: sinc:K needs an integer K >= 1, got 'sinc:0'
+        fourier_sac.errors.ValidationError: targets: sinc:TAPS needs an integer TAPS >= 1, got 'sinc:0'
         """
         if not isinstance(text, str):
             raise ValidationTypeError(f"{arg} must be a string such as 'classic,bandlimited', "
@@ -303,7 +319,7 @@ bandlimited, sinc:K, gaussian
                 continue
             taps = name.split(":", 1)[1]
             if not (taps.isdigit() and int(taps) >= 1):
-                raise ValidationError(f"{arg}: sinc:K needs an integer K >= 1, got {name!r}")
+                raise ValidationError(f"{arg}: sinc:TAPS needs an integer TAPS >= 1, got {name!r}")
             out.append(cls.sinc(policy, grid, int(taps), label=name, action_shape=action_shape))
         if not out:
             raise ValidationError(f"{arg}: give at least one target, got {text!r}")

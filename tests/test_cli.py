@@ -224,7 +224,7 @@ BAD_INPUTS = [
     (["solve", *SMALL, "--temperature", "-1"], "--temperature: must be finite and >= 0"),
     (["solve", *SMALL, "--temperature", "abc"], "--temperature: expected a number"),
     (["solve", *SMALL, "--temperature", "0"], "A hard-greedy policy (temperature 0)"),
-    (["solve", *SMALL, "--targets", "sinc:0"], "sinc:K needs an integer K >= 1"),
+    (["solve", *SMALL, "--targets", "sinc:0"], "sinc:TAPS needs an integer TAPS >= 1"),
     (["solve", *SMALL, "--targets", "clasic"], "unknown target 'clasic'"),
     (["solve", *SMALL, "--targets", ","], "at least one target"),
     (["solve", *SMALL, "--out", "{d}/existing.npz"], "exists; pass --force to replace it"),

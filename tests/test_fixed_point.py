@@ -233,7 +233,7 @@ def test_bad_inputs_raise_clear_errors(small_mdp):
         fs.solve_fixed_point(mdp, pi, basis, -1.0)
     with pytest.raises(ValueError, match=r"temperature must be finite and >= 0, got nan"):
         fs.solve_fixed_point(mdp, pi, basis, float("nan"))
-    with pytest.raises(ValueError, match=r"target must be 'classic', 'bandlimited'.*'lowpass'"):
+    with pytest.raises(ValueError, match=r"unknown target 'lowpass'; known: classic, bandlimited"):
         fs.solve_fixed_point(mdp, pi, basis, 0.1, target="lowpass")
     with pytest.raises(ValueError, match=r"target filter must act on 12 actions"):
         fs.solve_fixed_point(mdp, pi, basis, 0.1, target=np.eye(5))
@@ -512,3 +512,14 @@ def test_one_axis_through_the_product_path_gives_the_1d_answers_bit_for_bit():
         b = fs.solve_fixed_point(tup, pi, fs.FourierBasis((12,), 2, 4), 0.3, target)
         assert np.array_equal(a.omega, b.omega) and np.array_equal(a.q, b.q)
         assert a.coupling_norm == b.coupling_norm and a.radius == b.radius
+
+
+def test_policy_adaptive_target_specs_are_understood_by_the_solver():
+    mdp = random_mdp(6, 16, rng=1)
+    pi = random_policy(6, 16, rng=2)
+    basis = fs.FourierBasis(16, 2, 5)
+    by_name = fs.solve_fixed_point(mdp, pi, basis, 0.4, "sinc:3")
+    by_filter = fs.solve_fixed_point(mdp, pi, basis, 0.4, fs.Target.sinc(pi, mdp.grid, 3))
+    assert np.array_equal(by_name.omega, by_filter.omega) and by_name.target.name == "sinc:3"
+    with pytest.raises(fs.ValidationError, match="target must name one target"):
+        fs.solve_fixed_point(mdp, pi, basis, 0.4, "sinc:3,gaussian")

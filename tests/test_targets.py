@@ -52,10 +52,10 @@ def test_parse_spec_builds_every_known_target(policies):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("foo", "targets: unknown target 'foo'; known: classic, bandlimited, sinc:K, gaussian"),
+    ("foo", "targets: unknown target 'foo'; known: classic, bandlimited, sinc:TAPS, gaussian"),
     ("classic,sinc", "targets: unknown target 'sinc'"),
-    ("sinc:x", "targets: sinc:K needs an integer K >= 1, got 'sinc:x'"),
-    ("sinc:0", "targets: sinc:K needs an integer K >= 1, got 'sinc:0'"),
+    ("sinc:x", "targets: sinc:TAPS needs an integer TAPS >= 1, got 'sinc:x'"),
+    ("sinc:0", "targets: sinc:TAPS needs an integer TAPS >= 1, got 'sinc:0'"),
     (" , ", "targets: give at least one target"),
 ])
 def test_parse_spec_errors_name_argument_rule_and_value(policies, text, message):

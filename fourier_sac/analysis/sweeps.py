@@ -283,7 +283,8 @@ def _targets_for(point: dict, targets, mdp, policy, basis):
     out = list(targets)
     if point.get("kind") == "filter_taps":
         # the policy's std, clipped to the filter's width range (Target.filter_std)
-        out.append(Target.sinc(policy, mdp.grid, int(point["value"])))
+        out.append(Target.sinc(policy, mdp.grid, int(point["value"]),
+                               action_shape=mdp.action_shape))
     return out
 
 
