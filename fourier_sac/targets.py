@@ -296,7 +296,8 @@ bandlimited, sinc:TAPS, gaussian
         >>> Target.parse_spec("sinc:0", pi)
         Traceback (most recent call last):
         ...
-        fourier_sac.errors.ValidationError: targets: sinc:TAPS needs an integer TAPS >= 1, got 'sinc:0'
+        fourier_sac.errors.ValidationError: targets: sinc:TAPS needs an integer TAPS >= 1, \
+got 'sinc:0'
         """
         if not isinstance(text, str):
             raise ValidationTypeError(f"{arg} must be a string such as 'classic,bandlimited', "
