@@ -82,3 +82,27 @@ def test_crosscheck_on_policy_density_and_bad_arguments(trained):
     assert np.isfinite(df.loc["exact_soft_q-continuous", "rmse"])
     with pytest.raises(ValueError, match="density must be 'replay' or 'on-policy', got 'x'"):
         crosscheck(trainer, density="x")
+
+
+def test_crosscheck_on_a_product_grid_lift(tmp_path):
+    """The cross-check of a 2-D lift: the grid critic is the agent's critic at the (A, 2)
+    grid actions, the grid policy is row-stochastic, and the report is finite."""
+    import fourier_sac as fs
+
+    base = _mdp(S=3, A=9, seed=1)
+    mdp = TabularMDP(base.transitions, base.rewards, 0.8, action_shape=(3, 3))
+    path = tmp_path / "mdp2.npz"
+    mdp.save(path)
+    cfg = preset("fast", env=f"tabular:{path}", steps=400, learning_starts=200, discount=0.8,
+                 max_episode_steps=25, filter_taps=2, seed=0, hidden=16)
+    trainer = Trainer(cfg)
+    trainer.run()
+    q = critic_on_grid(trainer.agent, mdp, "both")
+    with torch.no_grad():
+        direct = trainer.agent.critic(torch.eye(3)[[2]],
+                                      torch.tensor(mdp.actions[[4]], dtype=torch.float32))
+    assert np.allclose(q[:, 2, 4], torch.stack(direct).double().numpy().ravel(), atol=1e-6)
+    policy, entropy = policy_on_grid(trainer.agent, mdp, n_samples=256)
+    assert policy.shape == (3, 9) and np.allclose(policy.sum(axis=1), 1.0)
+    df = crosscheck(trainer, fs.FourierBasis((3, 3), 1, 1, "dft"), n_samples=256)
+    assert np.isfinite(df[df.critic == "learned"].rmse_exact).all()

@@ -59,7 +59,8 @@ def critic_on_grid(agent, mdp, reduce: str = "min") -> np.ndarray:
     """
     S, A = mdp.n_states, mdp.n_actions
     obs = torch.eye(S).repeat_interleave(A, dim=0)
-    act = torch.as_tensor(np.tile(mdp.actions, S)[:, None], dtype=torch.float32)
+    grid = mdp.actions.reshape(A, mdp.n_action_dims)       # (A, d) coordinates
+    act = torch.as_tensor(np.tile(grid, (S, 1)), dtype=torch.float32)
     q = agent.critic(obs, act).reshape(-1, S, A).double().numpy()
     if reduce == "min":
         return q.min(axis=0)
@@ -94,7 +95,9 @@ def policy_on_grid(agent, mdp, n_samples: int = 4096, seed: int = 0):
     obs = torch.eye(S).repeat_interleave(n_samples, dim=0)
     x, _, logp, _ = agent.actor.sample(obs, g)
     lift = TabularMDPEnv(mdp)
-    w = lift.grid_weights(x.double().numpy()[:, 0]).reshape(S, n_samples, -1)
+    actions = x.double().numpy()
+    w = lift.grid_weights(actions[:, 0] if mdp.n_action_dims == 1 else actions).reshape(
+        S, n_samples, -1)
     policy = w.mean(axis=1)
     policy /= policy.sum(axis=1, keepdims=True)
     return policy, -logp.double().numpy().reshape(S, n_samples).mean(axis=1)
@@ -111,7 +114,8 @@ def continuous_entropy_mdp(mdp, policy, entropy, temperature):
     from fourier_sac.policies import entropy as grid_entropy
 
     shift = mdp.discount * temperature * mdp.expect_next(entropy - grid_entropy(policy))
-    return TabularMDP(mdp.transitions, mdp.rewards + shift, mdp.discount, mdp.initial, mdp.grid)
+    return TabularMDP(mdp.transitions, mdp.rewards + shift, mdp.discount, mdp.initial, mdp.grid,
+                      mdp.action_shape)
 
 
 def buffer_density(trainer, mdp, floor: float = 1e-6) -> np.ndarray:
@@ -119,7 +123,8 @@ def buffer_density(trainer, mdp, floor: float = 1e-6) -> np.ndarray:
     buf = trainer.buffer
     n = len(buf)
     states = buf.obs[:n].argmax(axis=1)
-    w = TabularMDPEnv(mdp).grid_weights(buf.actions[:n, 0].astype(float))
+    actions = buf.actions[:n].astype(float)
+    w = TabularMDPEnv(mdp).grid_weights(actions[:, 0] if mdp.n_action_dims == 1 else actions)
     density = np.zeros((mdp.n_states, mdp.n_actions))
     np.add.at(density, states, w)
     # every state needs positive density (the Gram blocks V_s must be invertible)
@@ -169,8 +174,10 @@ def crosscheck(trainer, basis=None, *, temperature: float | None = None,
     agent = trainer.agent
     if basis is None:
         kind = fs.FourierBasis.kind_for(mdp.grid)
-        top = fs.FourierBasis.top_frequency(mdp.n_actions, kind)
-        basis = fs.FourierBasis.complete(mdp.n_actions, min(2, top), kind)
+        shape = mdp.action_shape if mdp.n_action_dims > 1 else mdp.n_actions
+        top = fs.FourierBasis.top_frequency(shape, kind)
+        cut = tuple(min(2, t) for t in top) if isinstance(top, tuple) else min(2, top)
+        basis = fs.FourierBasis.complete(shape, cut, kind)
     alpha = agent.alpha if temperature is None else float(temperature)
     learned = critic_on_grid(agent, mdp, reduce)
     policy, entropy = policy_on_grid(agent, mdp, n_samples, seed)
