@@ -101,7 +101,7 @@ def test_crosscheck_on_a_product_grid_lift(tmp_path):
     with torch.no_grad():
         direct = trainer.agent.critic(torch.eye(3)[[2]],
                                       torch.tensor(mdp.actions[[4]], dtype=torch.float32))
-    assert np.allclose(q[:, 2, 4], torch.stack(direct).double().numpy().ravel(), atol=1e-6)
+    assert np.allclose(q[:, 2, 4], direct.double().numpy().ravel(), atol=1e-6)
     policy, entropy = policy_on_grid(trainer.agent, mdp, n_samples=256)
     assert policy.shape == (3, 9) and np.allclose(policy.sum(axis=1), 1.0)
     df = crosscheck(trainer, fs.FourierBasis((3, 3), 1, 1, "dft"), n_samples=256)
