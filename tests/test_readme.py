@@ -27,6 +27,8 @@ def test_readme_examples_run_and_print(tmp_path, monkeypatch):
     assert printed[1] == "(200, 5) (200, 12) (200, 64)"
     assert float(printed[3]) < 1e-10                     # structured = the paper's closed form
     assert printed[4] == "True True" and printed[5] == "True"
+    # the product-grid example: shape, (K, d) frequencies, one (A, A) filter per state
+    assert printed[6] == "(8, 8) (25, 2) (100, 64, 64) True"
 
 
 def test_readme_dask_example_names_real_functions():
