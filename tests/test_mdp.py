@@ -191,3 +191,22 @@ def test_files_that_could_run_code_or_are_malformed_are_named(tmp_path):
         with pytest.raises(fs.ValidationError, match=messages[name]) as exc:
             fs.TabularMDP.load(tmp_path / name)
         assert "allow_pickle" not in str(exc.value)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_action_shape_is_validated_saved_and_loaded(tmp_path, sparse):
+    base = random_mdp(4, 12, rng=1, sparse=sparse)
+    mdp = fs.TabularMDP(base.transitions, base.rewards, 0.9, action_shape=(3, 4))
+    assert mdp.action_shape == (3, 4) and mdp.n_action_dims == 2
+    np.testing.assert_array_equal(mdp.actions, fs.action_grid((3, 4)))
+    assert mdp.actions.shape == (12, 2)
+    assert base.action_shape == (12,) and base.actions.shape == (12,)
+    mdp.save(tmp_path / "m.npz")
+    back = fs.TabularMDP.load(tmp_path / "m.npz")
+    assert back.action_shape == (3, 4)
+    assert mdp.to_sparse().action_shape == mdp.to_dense().action_shape == (3, 4)
+    with pytest.raises(fs.ValidationError, match=r"action_shape \(4, 4\) holds 16 actions but "
+                                                 r"the MDP has 12"):
+        fs.TabularMDP(base.transitions, base.rewards, 0.9, action_shape=(4, 4))
+    with pytest.raises(fs.ValidationError, match=r"action_shape\[1\] must be >= 1"):
+        fs.TabularMDP(base.transitions, base.rewards, 0.9, action_shape=(12, 0))

@@ -60,3 +60,20 @@ def test_mix_policy_floor():
     assert np.allclose(pi, [[0.85, 0.05, 0.05, 0.05]])
     with pytest.raises(ValueError, match=r"floor must lie in \[0, 1\], got 1.5"):
         fs.mix_policy(pi, 1.5)
+
+
+def test_product_gaussian_policy_and_per_axis_std():
+    pi = fs.gaussian_policy(np.array([[0.0, 0.5], [-0.5, 0.0]]), np.array([[0.1, 0.2],
+                                                                          [0.2, 0.1]]),
+                            (32, 16), grid="interval")
+    assert pi.shape == (2, 512) and np.allclose(pi.sum(axis=1), 1.0)
+    # axes are independent: the policy is the outer product of its marginals
+    grid_pi = pi.reshape(2, 32, 16)
+    outer = np.einsum("si,sj->sij", grid_pi.sum(axis=2), grid_pi.sum(axis=1))
+    np.testing.assert_allclose(grid_pi, outer, atol=1e-15)
+    std = fs.policy_std(pi, "interval", (32, 16))
+    np.testing.assert_allclose(std, [[0.1, 0.2], [0.2, 0.1]], rtol=0.05)
+    with pytest.raises(fs.ValidationError, match=r"one column per action axis, \(S, 2\)"):
+        fs.gaussian_policy(np.zeros((2, 3)), 0.1, (4, 4))
+    with pytest.raises(fs.ValidationError, match="std must be a scalar"):
+        fs.gaussian_policy(np.zeros((2, 2)), np.full((2, 3), 0.1), (4, 4))
