@@ -45,8 +45,12 @@ from .filters import (
     gaussian_response,
     ideal_lowpass,
     mode_angular_frequency,
+    separable_sinc_filter,
+    separable_sinc_response,
     sinc_filter,
     sinc_response,
+    tensor_sinc_filter,
+    tensor_sinc_response,
 )
 from .fixed_point import projected_blocks, solve_fixed_point
 from .generators import garnet, reward_shape
@@ -72,6 +76,8 @@ __all__ = [
     "make_noise_gain",
     "make_policy_iteration",
     "make_deep_crosscheck",
+    "make_coupling_dimension",
+    "make_filter_2d",
 ]
 
 #: Smallest value drawn on logarithmic axes; exact zeros are plotted there.
@@ -163,6 +169,22 @@ SIZES: dict[str, dict[str, dict]] = {
                       taps=3, episode=25),
         "full": dict(n_states=8, n_actions=16, cutoff=2, steps=10000, learning_starts=1000,
                      taps=3, episode=50),
+    },
+    # d = 1, 2, 3 on 64 actions each, the same box basis per axis (cutoff 1, max
+    # frequency 2), transitions of bandwidth 1 (inside the low band) on every axis
+    "coupling_dimension": {
+        "tiny": dict(n_states=4, shapes=((64,), (8, 8), (4, 4, 4)), cutoff=1, max_frequency=2,
+                     bandwidth=1, n_temperatures=3, n_seeds=2),
+        "small": dict(n_states=12, shapes=((64,), (8, 8), (4, 4, 4)), cutoff=1,
+                      max_frequency=2, bandwidth=1, n_temperatures=10, n_seeds=6),
+        "full": dict(n_states=20, shapes=((64,), (8, 8), (4, 4, 4)), cutoff=1,
+                     max_frequency=2, bandwidth=1, n_temperatures=14, n_seeds=12),
+    },
+    # std = taps / n_actions puts every tap shift 2 std k / taps on a grid point
+    "filter_2d": {
+        "tiny": dict(n_actions=16, std=0.25, taps=4),
+        "small": dict(n_actions=32, std=0.125, taps=4),
+        "full": dict(n_actions=64, std=0.0625, taps=4),
     },
 }
 
@@ -754,6 +776,171 @@ def make_deep_crosscheck(small: bool = False, rng=None) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
+# ------------------------------------------------------- 12. coupling vs dimension
+def _shape_name(shape: Sequence[int]) -> str:
+    return "x".join(str(int(a)) for a in shape)
+
+
+def _garnet_nd(sz: dict, shape: tuple, seed: int) -> TabularMDP:
+    S = sz["n_states"]
+    actions = shape[0] if len(shape) == 1 else tuple(shape)
+    return garnet(S, actions, min(5, S), bandwidth=sz["bandwidth"], rng=seed)
+
+
+def make_coupling_dimension(small: bool = False, rng=None) -> pd.DataFrame:
+    """``|Gamma^LH|_2`` against the policy's entropy on 1-, 2- and 3-axis action grids.
+
+    The sweep of :func:`make_coupling_entropy` (Boltzmann policies of the soft optimum
+    over :data:`T_RANGE`, on-policy and replay densities, classic and band-limited
+    targets, quantiles over random Garnet MDPs) on each action grid of the preset's
+    ``shapes`` (64, 8 x 8 and 4 x 4 x 4 actions: the same number of actions, so the
+    same normalised entropy scale). Every grid has the same basis per axis, a box band
+    (:class:`~fourier_sac.basis.FourierBasis` with ``band="max"``) with the preset's
+    ``cutoff`` and ``max_frequency`` (1 and 2: the 1-D basis has 5 columns, 3 low; the
+    8 x 8 one 25, 9 low; the 4 x 4 x 4 one is complete, 64 columns, 27 low), and
+    Garnet transitions of ``bandwidth`` 1 on every axis (inside the low band). The same
+    MDP seeds are used for every grid.
+
+    ``uniform_coupling`` is the largest coupling norm over the MDPs at the uniform
+    policy (the end of the entropy axis, where the stationary density is also the
+    replay one): every non-constant mode has zero mean there, so ``M_LH = 0`` for both
+    targets and any number of axes (paper_appendix.md, section 5).
+
+    Parameters
+    ----------
+    small : bool
+    rng : int, numpy.random.Generator or None
+        Draws the MDP seeds.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (grid, temperature, density, target): ``dimension`` (``d``),
+        ``action_shape`` (``"64"``, ``"8x8"``, ``"4x4x4"``), ``n_actions``,
+        ``n_columns``, ``n_low``, ``temperature``, ``density``, ``target``, quantiles
+        ``entropy_q10/q50/q90`` and ``coupling_norm_q10/q50/q90`` over the regular MDPs,
+        ``n_mdps``, ``n_valid``, ``n_singular`` and ``uniform_coupling``.
+    """
+    sz = _size("coupling_dimension", small)
+    seeds = _seeds(rng, sz["n_seeds"])
+    temps = _temperatures(sz["n_temperatures"])
+    densities = ["on-policy", "replay"]
+    by = ["value", "density", "target"]
+    frames = []
+    for shape in sz["shapes"]:
+        shape = tuple(int(a) for a in shape)
+        actions = shape[0] if len(shape) == 1 else shape
+        basis = FourierBasis(actions, sz["cutoff"], sz["max_frequency"])
+        make = functools.partial(_garnet_nd, sz, shape)
+        df = coupling_sweep(make, basis, temperatures=temps, seeds=seeds, density=densities,
+                            progress=False, workers=1)
+        out = _quantile_table(df, by, ["entropy", "coupling_norm"])
+        sing = df.groupby(by).singular.sum().rename("n_singular").reset_index()
+        out = out.merge(sing, on=by)
+        quantiles = [f"{c}_q{q}" for c in ("entropy", "coupling_norm") for q in ("10", "50", "90")]
+        out = out[by + quantiles + ["n_mdps", "n_valid", "n_singular"]]
+        uniform = {}
+        for seed in seeds:
+            mdp = make(seed)
+            uni = uniform_policy(mdp.n_states, mdp.n_actions)
+            n = stationary_density(mdp, uni)
+            for target in ("classic", "bandlimited"):
+                g = solve_fixed_point(mdp, uni, basis, T_RANGE[1], target, n).coupling_norm
+                uniform[target] = max(uniform.get(target, 0.0), float(g))
+        out["uniform_coupling"] = out.target.map(uniform)
+        out.insert(0, "n_low", basis.n_low)
+        out.insert(0, "n_columns", basis.n_columns)
+        out.insert(0, "n_actions", basis.n_actions)
+        out.insert(0, "action_shape", _shape_name(shape))
+        out.insert(0, "dimension", len(shape))
+        frames.append(out)
+    return pd.concat(frames, ignore_index=True).rename(columns={"value": "temperature"})
+
+
+# ------------------------------------------------------------- 13. 2-D filter
+def make_filter_2d(small: bool = False, rng=None) -> pd.DataFrame:
+    """The separable and tensor-product sinc filters on a 2-D grid against the ideal box.
+
+    On an ``n x n`` periodic action grid (``n_actions`` per axis) with the same std on
+    both axes, the gains on every tensor DFT mode of
+    :func:`~fourier_sac.filters.separable_sinc_filter` (the paper's filter as the deep
+    runner applies it: the mean over the axes of a 1-D sinc filter along each),
+    :func:`~fourier_sac.filters.tensor_sinc_filter` (the 1-D filter along both axes at
+    once) and :func:`~fourier_sac.filters.ideal_lowpass` of the complete box-band basis
+    split at the paper's cutoff :func:`~fourier_sac.basis.cutoff_from_std` (all
+    normalised to unit DC gain), with their closed forms
+    (:func:`~fourier_sac.filters.separable_sinc_response`,
+    :func:`~fourier_sac.filters.tensor_sinc_response`, the box indicator). The preset's
+    ``std = taps / n_actions`` puts every tap on a grid point, so grid and closed form
+    agree to rounding. ``rng`` is unused (nothing is random).
+
+    The separable response is ``(h(w_1) + h(w_2)) / 2`` for the 1-D response ``h``: it
+    stays near ``1/2`` along both axes however high the other frequency, so it passes
+    the cross-shaped region where *either* axis frequency is low; the box passes only
+    the square where both are. The summary columns measure it.
+
+    Parameters
+    ----------
+    small : bool
+    rng : ignored
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per frequency vector ``(f1, f2)`` with ``0 <= f1, f2 <= n / 2`` (the
+        gains are even in each frequency): ``f1``, ``f2`` (integer DFT frequencies,
+        angular ``pi f``), ``n_modes`` (basis columns at that vector: cos/sin products),
+        ``region`` (``"box"``: both ``<= cutoff``; ``"cross"``: exactly one;
+        ``"outside"``: neither), the grid gains ``separable``, ``tensor``, ``ideal`` and
+        the closed forms ``separable_closed``, ``tensor_closed``, ``ideal_closed``; and
+        constants: ``n_actions``, ``std``, ``taps``, ``cutoff``, ``column_spread``
+        (largest difference between the gains of the columns of one vector),
+        ``leakage_<filter>`` (the share of the filter's output energy outside the box,
+        ``sum_out h^2 / sum h^2`` over all columns: white input),
+        ``cross_share_<filter>`` (the share of that outside energy in the cross),
+        ``axis_nyquist_<filter>`` (the gain at ``(n/2, 0)``, where the box has 0) and
+        ``axis_min_separable`` (the smallest separable gain on the axis ``(f, 0)``
+        past the cutoff).
+    """
+    sz = _size("filter_2d", small)
+    n, std, taps = sz["n_actions"], sz["std"], sz["taps"]
+    shape = (n, n)
+    cut = cutoff_from_std(std, "dft")
+    basis = FourierBasis.complete(shape, cut)
+    omega = mode_angular_frequency(basis)
+    gains = {
+        "separable": frequency_response(separable_sinc_filter(shape, std, taps), basis),
+        "tensor": frequency_response(tensor_sinc_filter(shape, std, taps), basis),
+        "ideal": frequency_response(ideal_lowpass(basis), basis),
+    }
+    closed = {
+        "separable_closed": separable_sinc_response(omega, taps, [std, std]),
+        "tensor_closed": tensor_sinc_response(omega, taps, [std, std]),
+        "ideal_closed": (basis.frequencies.max(axis=1) <= cut).astype(float),
+    }
+    f = basis.frequencies
+    cols = pd.DataFrame(dict(f1=f[:, 0], f2=f[:, 1], **gains, **closed))
+    grouped = cols.groupby(["f1", "f2"])
+    out = grouped.mean().reset_index()
+    spread = float((grouped[list(gains)].max() - grouped[list(gains)].min()).to_numpy().max())
+    out.insert(2, "n_modes", grouped.size().to_numpy())
+    n_low = (out.f1 <= cut).astype(int) + (out.f2 <= cut).astype(int)
+    out.insert(3, "region", np.array(["outside", "cross", "box"])[n_low.to_numpy()])
+    box = f.max(axis=1) <= cut
+    cross = (f.min(axis=1) <= cut) & ~box
+    summary = dict(n_actions=n, std=std, taps=taps, cutoff=cut, column_spread=spread)
+    for name, h in gains.items():
+        total, outside = float((h**2).sum()), float((h[~box] ** 2).sum())
+        summary[f"leakage_{name}"] = outside / total
+        summary[f"cross_share_{name}"] = (float((h[cross] ** 2).sum()) / outside
+                                          if outside > 1e-24 else 0.0)
+        nyq = (f[:, 0] == n // 2) & (f[:, 1] == 0)
+        summary[f"axis_nyquist_{name}"] = float(h[nyq].mean())
+    past = (f[:, 1] == 0) & (f[:, 0] > cut)
+    summary["axis_min_separable"] = float(gains["separable"][past].min())
+    return out.assign(**summary)
+
+
 # ---------------------------------------------------------------------- registry
 @dataclass(frozen=True)
 class FigureSpec:
@@ -837,6 +1024,19 @@ _SPECS = [
         "The energy spectra along the action axis of deep SAC critics trained with and "
         "without the sinc filter, against the exact soft Q of each learned policy.",
         make_deep_crosscheck, plotting.plot_deep_crosscheck),
+    FigureSpec(
+        "coupling_dimension", "Coupling norm against entropy for d = 1, 2, 3 action axes",
+        "The spectral norm of Gamma^LH against the mean normalised policy entropy on "
+        "action grids of 64, 8 x 8 and 4 x 4 x 4 actions with the same box basis per "
+        "axis, classic and band-limited targets, on-policy and under a replay density, "
+        "median and 10-90 % band over random Garnet MDPs.",
+        make_coupling_dimension, plotting.plot_coupling_dimension),
+    FigureSpec(
+        "filter_2d", "2-D sinc filters against the ideal box low-pass",
+        "The gains of the separable sinc filter (the deep runner's, a mean over axes), "
+        "the tensor-product sinc filter and the ideal box low-pass over the 2-D DFT "
+        "frequency plane and along its axis and diagonal.",
+        make_filter_2d, plotting.plot_filter_2d),
 ]
 
 #: Every figure by name, in the order they are rendered.

@@ -43,6 +43,8 @@ __all__ = [
     "plot_noise_gain",
     "plot_policy_iteration",
     "plot_deep_crosscheck",
+    "plot_coupling_dimension",
+    "plot_filter_2d",
     "sweep_quantiles",
     "SWEEP_QUANTILES",
 ]
@@ -766,4 +768,134 @@ def plot_deep_crosscheck(df: pd.DataFrame) -> Figure:
     fig.suptitle(f"Deep SAC critics on a lifted Garnet MDP ({steps} steps), plain vs "
                  "sinc-filtered target,\nagainst the exact soft Q of each learned policy "
                  "(RMSE: learned vs exact)", fontsize=9)
+    return fig
+
+
+# ------------------------------------------------------- 12. coupling vs dimension
+_TARGET_LS = {"classic": "-", "bandlimited": "--"}
+
+
+def plot_coupling_dimension(df: pd.DataFrame) -> Figure:
+    """``|Gamma^LH|_2`` against entropy per number of action axes, one panel per density.
+
+    Colour: the action grid (``d`` = 1, 2, 3); line style: the target (classic solid,
+    band-limited dashed); median and 10-90 % band over the MDPs.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        :func:`fourier_sac.figures.make_coupling_dimension`'s table.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    densities = _densities(df)
+    fig, axes = _figure(1, len(densities), sharey=True)
+    grids = (df[["dimension", "action_shape", "n_columns", "n_low"]].drop_duplicates()
+             .sort_values("dimension"))
+    colors = {g: f"C{i}" for i, g in enumerate(grids.action_shape)}
+    for ax, dens in zip(axes[0], densities, strict=True):
+        sub = _valid(df[df.density == dens])
+        for shape in grids.action_shape:
+            for target in _ordered(sub.target):
+                g = sub[(sub.action_shape == shape) & (sub.target == target)]
+                if not len(g):
+                    continue
+                style = dict(color=colors[shape], ls=_TARGET_LS.get(target, ":"),
+                             marker="o" if target == "classic" else "s")
+                _band(ax, g.entropy_q50, g.coupling_norm_q10, g.coupling_norm_q50,
+                      g.coupling_norm_q90, style, f"{shape}, {_label(target)}", alpha=0.1)
+        ax.set_yscale("log")
+        ax.set_title(_DENSITY_TITLE.get(dens, dens))
+        _entropy_axis(ax)
+        ax.grid(True, which="major", alpha=0.3)
+    axes[0, 0].set_ylabel(r"coupling $\|\Gamma^{LH}\|_2$")
+    handles = [Line2D([], [], color=colors[r.action_shape], lw=2,
+                      label=f"d = {r.dimension}: {r.action_shape} ({r.n_low} of "
+                            f"{r.n_columns} columns low)")
+               for r in grids.itertuples()]
+    handles += [Line2D([], [], color="black", ls=_TARGET_LS.get(t, ":"), label=_label(t))
+                for t in _ordered(df.target)]
+    fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=7.5)
+    top = float(df.uniform_coupling.max())
+    axes[0, -1].text(0.03, 0.03, rf"uniform policy: $\|\Gamma^{{LH}}\|_2 \leq$ {top:.0e}",
+                     transform=axes[0, -1].transAxes, fontsize=7.5, va="bottom")
+    fig.suptitle(r"Coupling $\Gamma^{LH}$ vs entropy on 1-, 2- and 3-axis grids of "
+                 f"{int(df.n_actions.iloc[0])} actions\n(" + _quantile_note(df) + ")",
+                 fontsize=9.5)
+    return fig
+
+
+# ---------------------------------------------------------------- 13. 2-D filter
+_FILTER_2D = {"separable": ("separable sinc (mean over axes)", "C0"),
+              "tensor": ("tensor-product sinc", "C1"),
+              "ideal": ("ideal box low-pass", "grey")}
+
+
+def plot_filter_2d(df: pd.DataFrame) -> Figure:
+    """Gains of the 2-D sinc filters over the frequency plane (top) and along lines (bottom).
+
+    Top: heat maps of the separable, tensor-product and ideal box gains on the quadrant
+    ``0 <= f1, f2 <= n/2``, the box ``max(f1, f2) <= cutoff`` outlined. Bottom: the gains
+    along the axis ``(f, 0)`` and the diagonal ``(f, f)``, grid filters as markers and
+    closed forms as lines.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        :func:`fourier_sac.figures.make_filter_2d`'s table.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.patches import Rectangle
+
+    fig = Figure(figsize=(6.4, 5.6), layout="constrained")
+    axd = fig.subplot_mosaic([["separable", "separable", "tensor", "tensor", "ideal", "ideal"],
+                              ["axis", "axis", "axis", "diag", "diag", "diag"]],
+                             height_ratios=[1.0, 1.0])
+    cut, n = int(df.cutoff.iloc[0]), int(df.n_actions.iloc[0])
+    top = int(df.f1.max())
+    im = None
+    for name, (label, _) in _FILTER_2D.items():
+        ax = axd[name]
+        mat = np.full((top + 1, top + 1), np.nan)
+        mat[df.f2.to_numpy(), df.f1.to_numpy()] = df[name].to_numpy()
+        im = ax.imshow(mat, origin="lower", cmap="RdBu_r", vmin=-1, vmax=1,
+                       interpolation="nearest", extent=(-0.5, top + 0.5, -0.5, top + 0.5))
+        ax.add_patch(Rectangle((-0.5, -0.5), cut + 1, cut + 1, fill=False, ec="black", lw=0.9))
+        leak = float(df[f"leakage_{name}"].iloc[0])
+        ax.set_title(f"{label}\nleakage {leak:.1%}", fontsize=8)
+        ax.set_xlabel("$f_1$", fontsize=8)
+        ax.tick_params(labelsize=7)
+    axd["separable"].set_ylabel("$f_2$", fontsize=8)
+    cb = fig.colorbar(im, ax=[axd[k] for k in _FILTER_2D], location="right", shrink=0.9)
+    cb.ax.tick_params(labelsize=7)
+    cb.set_label("gain", fontsize=8)
+    lines = {"axis": (df[df.f2 == 0].sort_values("f1"), r"along the axis $(f, 0)$"),
+             "diag": (df[df.f1 == df.f2].sort_values("f1"), r"along the diagonal $(f, f)$")}
+    for key, (g, title) in lines.items():
+        ax = axd[key]
+        for name, (label, color) in _FILTER_2D.items():
+            ax.plot(g.f1, g[f"{name}_closed"], color=color, lw=1.3,
+                    ls="-" if name != "ideal" else "--", label=label)
+            ax.plot(g.f1, g[name], ls="none", marker="o", ms=3, mfc="none", mec=color)
+        ax.axvline(cut + 0.5, color="C3", lw=0.9)
+        ax.axhline(0.0, color="black", lw=0.5)
+        ax.set_xlabel(r"DFT frequency $f$ ($\omega = \pi f$)", fontsize=8)
+        ax.set_title(title, fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.tick_params(labelsize=7)
+    axd["axis"].set_ylabel("gain", fontsize=8)
+    nyq = float(df.axis_nyquist_separable.iloc[0])
+    axd["axis"].annotate(f"{nyq:.2f} at ({n // 2}, 0)\n(box: 0)", xy=(n // 2, nyq),
+                         xytext=(0.55, 0.72), textcoords="axes fraction", fontsize=7,
+                         arrowprops=dict(arrowstyle="->", lw=0.7))
+    axd["diag"].legend(fontsize=7, loc="center right")
+    std, taps = float(df["std"].iloc[0]), int(df.taps.iloc[0])
+    fig.suptitle(rf"2-D sinc filters on a {n} x {n} periodic grid ($\sigma$ = {std:g}, "
+                 f"K = {taps}, box cutoff {cut})\nmarkers: grid filters, lines: closed forms; "
+                 "leakage: output energy outside the box (white input)", fontsize=9)
     return fig

@@ -26,6 +26,9 @@ KEY_COLUMNS = {
     "noise_gain": ["length", "gain_low", "gain_high", "gain_q"],
     "policy_iteration": ["soft_return", "optimal_return", "rel_gap"],
     "deep_crosscheck": ["energy", "high_fraction"],
+    "coupling_dimension": ["entropy_q50", "coupling_norm_q50", "uniform_coupling"],
+    "filter_2d": ["separable", "tensor", "ideal", "separable_closed", "tensor_closed",
+                  "ideal_closed"],
 }
 
 
@@ -207,6 +210,60 @@ def test_error_entropy_on_policy_classic_is_the_projection(frames):
     best = on[on.target == "best"].set_index("temperature").error_q50
     classic = on[on.target == "classic"].set_index("temperature").error_q50
     np.testing.assert_allclose(classic, best.loc[classic.index], rtol=1e-6, atol=1e-12)
+
+
+def test_coupling_dimension_columns_and_vanishing_coupling(frames):
+    df = frames("coupling_dimension")
+    quantiles = [f"{c}_q{q}" for c in ("entropy", "coupling_norm") for q in ("10", "50", "90")]
+    assert list(df.columns) == ["dimension", "action_shape", "n_actions", "n_columns", "n_low",
+                                "temperature", "density", "target", *quantiles, "n_mdps",
+                                "n_valid", "n_singular", "uniform_coupling"]
+    assert set(df.dimension) == {1, 2, 3} and set(df.action_shape) == {"64", "8x8", "4x4x4"}
+    assert (df.n_actions == 64).all()  # one entropy scale for every d
+    assert set(df.density) == {"on-policy", "replay"}
+    assert set(df.target) == {"classic", "bandlimited"}
+    # the box basis, cutoff 1 and max frequency 2 on every axis: 3^d low columns
+    grids = df.groupby("dimension")[["n_low", "n_columns"]].first()
+    assert grids.n_low.to_dict() == {1: 3, 2: 9, 3: 27}
+    assert grids.n_columns.to_dict() == {1: 5, 2: 25, 3: 64}
+    # at the uniform policy M_LH = 0 for both targets, whatever d and the density
+    assert (df.uniform_coupling < 1e-12).all()
+    # and the coupling fades as the policy approaches it, for every d, target and density
+    for _, g in df[df.n_valid > 0].groupby(["dimension", "density", "target"]):
+        g = g.sort_values("temperature")
+        assert g.coupling_norm_q50.iloc[-1] < 0.1 * g.coupling_norm_q50.iloc[0]
+        assert g.entropy_q50.iloc[-1] > 0.999
+
+
+def test_filter_2d_responses(frames):
+    df = frames("filter_2d")
+    assert list(df.columns[:10]) == ["f1", "f2", "n_modes", "region", "separable", "tensor",
+                                     "ideal", "separable_closed", "tensor_closed",
+                                     "ideal_closed"]
+    n, cut = int(df.n_actions.iloc[0]), int(df.cutoff.iloc[0])
+    assert cut == fs.cutoff_from_std(float(df["std"].iloc[0]), "dft")
+    assert len(df) == (n // 2 + 1) ** 2 and df.n_modes.sum() == n * n  # the complete basis
+    assert df.column_spread.iloc[0] < 1e-12  # cos/sin columns of one vector: one gain
+    # every tap on a grid point: the grid gains are the closed forms
+    for name in ("separable", "tensor", "ideal"):
+        np.testing.assert_allclose(df[name], df[f"{name}_closed"], rtol=0, atol=1e-12)
+    # the box passes exactly the square max(f1, f2) <= cutoff
+    np.testing.assert_array_equal(df.ideal_closed, (np.maximum(df.f1, df.f2) <= cut) * 1.0)
+    # separable = mean of the axis responses, tensor = their product
+    h = df[df.f2 == 0].set_index("f1").tensor
+    np.testing.assert_allclose(df.separable, (h[df.f1].to_numpy() + h[df.f2].to_numpy()) / 2,
+                               atol=1e-12)
+    np.testing.assert_allclose(df.tensor, h[df.f1].to_numpy() * h[df.f2].to_numpy(),
+                               atol=1e-12)
+    # so the separable filter is no box: about 1/2 on the axis past the cutoff, where the
+    # box has 0, and most of its output energy outside the box, nearly all in the cross
+    first = df.iloc[0]
+    assert first.leakage_ideal < 1e-24 and abs(first.axis_nyquist_ideal) < 1e-12
+    assert first.axis_min_separable > 0.45 and first.axis_nyquist_separable > 0.45
+    assert abs(first.axis_nyquist_tensor) < 0.05
+    assert first.leakage_separable > 0.5 > 0.05 > first.leakage_tensor
+    assert first.cross_share_separable > 0.95
+    assert set(df.region) == {"box", "cross", "outside"}
 
 
 def test_blas_threads_limits_inside_the_block():
