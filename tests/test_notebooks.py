@@ -22,7 +22,7 @@ NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 KERNEL_NAME = "fourier-sac-test-python"
 EXPECTED = {"coupling_explorer", "uniform_orthogonality", "filters", "noise_sensitivity",
-            "deep_crosscheck"}
+            "deep_crosscheck", "point_mass_coupling"}
 
 
 @pytest.fixture(scope="module")
