@@ -446,7 +446,8 @@ def separable_sinc_filter(action_shape, std, taps: int, *, grid: str = "periodic
 
 def tensor_sinc_filter(action_shape, std, taps: int, *, grid: str = "periodic",
                        normalize: bool = True) -> np.ndarray:
-    """The tensor-product sinc filter ``H_1 kron ... kron H_d`` on a product action grid.
+    """The tensor-product sinc filter on a product action grid: the Kronecker product of the
+    per-axis 1-D sinc filters.
 
     ``H_i = sinc_filter(A_i, std_i, taps, grid=grid, normalize=normalize)``: the 1-D sinc
     filter along every axis at once, sampling the critic on the full
