@@ -19,7 +19,6 @@ import argparse
 import json
 import time
 
-import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
