@@ -229,11 +229,15 @@ class FourierBasis:
             raise ValidationError(f"cutoff must be <= max_frequency={kmax[0]}, got {cut[0]}")
         columns = [(_dft_columns if self.kind == "dft" else _dct_columns)(A, min(m, top))
                    for A, m, top in zip(shape, kmax, tops, strict=True)]
+        factors = None
         if d == 1:
             phi, freqs = columns[0]
             n_low = int(np.count_nonzero(freqs <= cut[0]))
         else:
-            phi, freqs, n_low = self._tensor_columns(columns, shape, kmax, cut)
+            phi, freqs, n_low, index = self._tensor_columns(columns, shape, kmax, cut)
+            factors = (tuple(cols for cols, _ in columns), index)
+            for a in (*factors[0], index):
+                a.setflags(write=False)
         phi.setflags(write=False)
         freqs.setflags(write=False)
         object.__setattr__(self, "n_actions", int(np.prod(shape)))
@@ -241,6 +245,7 @@ class FourierBasis:
         object.__setattr__(self, "matrix", phi)
         object.__setattr__(self, "frequencies", freqs)
         object.__setattr__(self, "_n_low", n_low)
+        object.__setattr__(self, "_factors", factors)
 
     def _tensor_columns(self, columns, shape, kmax, cut):
         """Tensor products of the per-axis columns inside the band, low ones first."""
@@ -258,7 +263,31 @@ class FourierBasis:
         phi = np.ones((coords.shape[1], len(order)))
         for i, (cols, _) in enumerate(columns):
             phi *= cols[coords[i]][:, index[:, i]]
-        return phi, freqs, int(np.count_nonzero(low))
+        return phi, freqs, int(np.count_nonzero(low)), index
+
+    def tensor_factors(self) -> tuple[tuple[np.ndarray, ...], np.ndarray] | None:
+        """The tensor-product structure of the columns: ``(columns, index)``, or None on a
+        one-axis grid.
+
+        ``columns[i]`` is the ``(A_i, k_i)`` matrix of the 1-D grid modes of axis ``i``
+        and ``index`` the ``(K, d)`` integer array with
+        ``matrix[a, c] = prod_i columns[i][a_i, index[c, i]]`` (``a`` flattened row-major
+        from ``(a_1, ..., a_d)``). The Gram blocks of a product basis are computed from
+        these (``fourier_sac._batched.gram_blocks_t``) with far fewer flops.
+
+        Examples
+        --------
+        >>> b = FourierBasis((4, 6), cutoff=1, max_frequency=(2, 1))
+        >>> columns, index = b.tensor_factors()
+        >>> [c.shape for c in columns], index.shape
+        ([(4, 4), (6, 3)], (12, 2))
+        >>> bool(np.allclose(b.matrix, (columns[0][:, None, index[:, 0]]
+        ...                             * columns[1][None, :, index[:, 1]]).reshape(24, -1)))
+        True
+        >>> FourierBasis(8, 1, 3).tensor_factors() is None
+        True
+        """
+        return getattr(self, "_factors", None)  # None too for a basis pickled before
 
     def __repr__(self) -> str:
         shape = self.action_shape if len(self.action_shape) > 1 else self.n_actions
