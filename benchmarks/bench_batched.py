@@ -10,7 +10,9 @@ solves ``V_s x_s = m_s`` with it (and, for the low-resolution system, the leadin
 ``_batched``
     :func:`~fourier_sac._batched.cholesky_t` on the state-last stack ``(K, K, S)`` (a
     loop over the ``K`` columns, vectorised over the states) and
-    :func:`~fourier_sac._batched.cho_solve_t` (two triangular sweeps over ``K``).
+    :func:`~fourier_sac._batched.cho_solve_t` (two triangular sweeps over ``K``); from
+    ``K = GRAM_STATE_MAJOR_MIN`` (64) on, the state-major stack that ``gram_blocks_t``
+    then gives, one LAPACK ``potrf`` / ``potrs`` per state.
 ``numpy``
     ``np.linalg.cholesky`` on the state-first stack ``(S, K, K)`` (one LAPACK ``potrf``
     per block), then the two triangular systems with ``np.linalg.solve`` (batched LU on

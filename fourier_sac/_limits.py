@@ -17,6 +17,7 @@ __all__ = [
     "TD_DENSE_EIG_MAX",
     "TD_DENSE_SA_MAX",
     "DENSE_FACTOR_MAX",
+    "GRAM_STATE_MAJOR_MIN",
     "MANY_RHS",
     "NOISE_DENSE_SA_MAX",
     "NOISE_CHUNK_ELEMENTS",
@@ -58,6 +59,15 @@ TD_DENSE_SA_MAX = 4000
 #: above, a sparse LU, since a random transition graph fills a sparse LU in badly and the
 #: dense one stays cheaper up to here.
 DENSE_FACTOR_MAX = 4000
+#: Gram blocks ``V_s`` (``K x K``, one per state) with at least this many basis columns
+#: are stored state-major and factorised (and solved) by one LAPACK call per state;
+#: narrower ones state-last, by loops over the ``K`` columns vectorised over the states
+#: (``_batched``). The loops move ``O(K^3 S)`` data through numpy vector operations and
+#: win while a block is small next to the ~5 us of a LAPACK call; the per-state calls
+#: win once ``K^3 / 6`` flops dominate. Gram + factor + two solves on random blocks,
+#: S = 200 .. 10^4: 0.4-0.6x at K = 17-24, 0.75x at 33, 0.9-1.1x at 48-56, 1.15-1.5x at
+#: 64 and 1.25-1.55x at 81 (state-major over state-last time).
+GRAM_STATE_MAJOR_MIN = 64
 #: A solve with more right-hand sides than this factorises a large sparse system once
 #: instead of running one Krylov solve per column: a factorisation costs about as much as
 #: a few dozen Krylov solves at the sizes where Krylov is chosen, and is then reused.

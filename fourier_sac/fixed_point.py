@@ -482,7 +482,7 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                        action_shape=mdp.action_shape)
     n = resolve_density(mdp, pi, density)
     phi = basis.matrix
-    Vt = gram_blocks_t(n, phi)
+    Vt = gram_blocks_t(n, phi, basis.tensor_factors())
     chol, pivots = cholesky_t(Vt)
     try:
         cond = _gram_condition(Vt, pivots, "the Gram block V_s = phi^T diag(n_s) phi")
