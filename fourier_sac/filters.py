@@ -746,6 +746,10 @@ def _axis_freq(omega, std):
     if omega.ndim == 0:
         raise ValidationError("omega must be (..., d), one angular frequency per action axis "
                               "on its last axis, got a scalar")
+    if omega.ndim == 1 and np.ndim(std) == 0:
+        # a one-axis grid's (K,) frequencies (mode_angular_frequency of a 1-D basis) with
+        # one std: K frequencies on one axis, as sinc_response reads them
+        omega = omega[:, None]
     std, per_state = _axis_std(std, omega.shape[-1])
     return omega, std, per_state
 

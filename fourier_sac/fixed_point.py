@@ -876,7 +876,8 @@ def projected_blocks(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
     check_basis(basis, mdp.n_actions, action_shape=mdp.action_shape)
-    tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
+    tgt = Target.parse(target, mdp.n_states, mdp.n_actions, policy=pi, grid=mdp.grid,
+                       action_shape=mdp.action_shape)
     S, A = mdp.n_states, mdp.n_actions
     need = 8.0 * (S * A) ** 2 * 2
     if need > max_bytes:

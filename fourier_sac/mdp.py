@@ -565,8 +565,8 @@ class TabularMDP:
             shape = None
             if "action_shape" in keys:
                 raw = np.atleast_1d(entry("action_shape"))
-                if not np.issubdtype(raw.dtype, np.integer):
-                    raise ValidationError(f"{os.fspath(path)}: action_shape must hold "
-                                          f"integers, got {raw!r}")
+                if raw.ndim != 1 or not np.issubdtype(raw.dtype, np.integer):
+                    raise ValidationError(f"{os.fspath(path)}: action_shape must be a 1-D "
+                                          f"array of axis sizes, got {raw.tolist()!r}")
                 shape = tuple(int(a) for a in raw)
             return cls(P, rewards, float(discount), initial, grid, shape)

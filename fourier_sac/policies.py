@@ -116,15 +116,21 @@ def gaussian_policy(mean, std, n_actions, grid: str = "periodic") -> np.ndarray:
             mean = np.asarray(mean)[:, 0]
         if np.ndim(std) == 2 and np.shape(std)[1] == 1:
             std = np.asarray(std)[:, 0]
+    for name, value in (("mean", mean), ("std", std)):
+        if np.ndim(value) > 1:
+            raise ValidationError(f"{name} must be a number or (S,) on a one-axis grid of "
+                                  f"{n_actions} actions (a product grid takes action_shape), "
+                                  f"got shape {np.shape(value)}")
     return _gaussian_1d(mean, std, n_actions, grid)
 
 
 def _product_gaussian(mean, std, shape: tuple[int, ...], grid: str) -> np.ndarray:
     d = len(shape)
+    given = np.shape(mean)
     mean = np.atleast_2d(as_float_array(mean, "mean", ndim=(1, 2)))
     if mean.shape[1] != d:
         raise ValidationError(f"mean must have one column per action axis, (S, {d}) or "
-                              f"({d},), got shape {mean.shape}")
+                              f"({d},), got shape {given}")
     std = as_float_array(std, "std", ndim=(0, 1, 2))
     try:
         std = np.broadcast_to(std, mean.shape)

@@ -774,3 +774,16 @@ def test_product_filter_bad_shape_grid_and_omega_rejected():
         tensor_sinc_filter((6, 4), 0.1, 2, grid="circle")
     with pytest.raises(ValidationError, match=r"omega must be \(\.\.\., d\).*got a scalar"):
         separable_sinc_response(1.0, 2, 0.1)
+
+
+def test_product_responses_on_one_axis_equal_the_1d_responses():
+    """A one-axis basis' (K,) frequencies with one std: the N-D closed forms are the 1-D ones."""
+    import fourier_sac as fs
+
+    w = fs.mode_angular_frequency(fs.FourierBasis(16, 1, 8))
+    np.testing.assert_array_equal(fs.separable_sinc_response(w, 3, 0.2),
+                                  fs.sinc_response(w, 3, 0.2))
+    np.testing.assert_array_equal(fs.tensor_sinc_response(w, 3, 0.2),
+                                  fs.sinc_response(w, 3, 0.2))
+    np.testing.assert_array_equal(fs.product_gaussian_response(w, 0.2),
+                                  fs.gaussian_response(w, 0.2))

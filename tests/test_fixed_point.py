@@ -523,3 +523,13 @@ def test_policy_adaptive_target_specs_are_understood_by_the_solver():
     assert np.array_equal(by_name.omega, by_filter.omega) and by_name.target.name == "sinc:3"
     with pytest.raises(fs.ValidationError, match="target must name one target"):
         fs.solve_fixed_point(mdp, pi, basis, 0.4, "sinc:3,gaussian")
+
+
+def test_dense_reference_takes_the_policy_adaptive_specs_too():
+    mdp = random_mdp(5, 8, rng=3)
+    pi = random_policy(5, 8, rng=4)
+    basis = fs.FourierBasis(8, 1, 3)
+    for spec in ("sinc:3", "gaussian"):
+        blk = fs.projected_blocks(mdp, pi, basis, 0.3, spec)
+        fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, spec)
+        assert np.abs(fs.dense_fixed_point(blk) - fp.omega).max() < TOL * np.abs(fp.omega).max()

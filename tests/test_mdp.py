@@ -210,3 +210,11 @@ def test_action_shape_is_validated_saved_and_loaded(tmp_path, sparse):
         fs.TabularMDP(base.transitions, base.rewards, 0.9, action_shape=(4, 4))
     with pytest.raises(fs.ValidationError, match=r"action_shape\[1\] must be >= 1"):
         fs.TabularMDP(base.transitions, base.rewards, 0.9, action_shape=(12, 0))
+
+
+def test_a_malformed_action_shape_entry_is_named(tmp_path):
+    good = random_mdp(2, 4)
+    np.savez(tmp_path / "m.npz", transitions=good.transitions, rewards=good.rewards,
+             discount=0.9, action_shape=np.array([[2, 2]]))
+    with pytest.raises(fs.ValidationError, match="action_shape must be a 1-D array"):
+        fs.TabularMDP.load(tmp_path / "m.npz")

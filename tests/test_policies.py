@@ -77,3 +77,8 @@ def test_product_gaussian_policy_and_per_axis_std():
         fs.gaussian_policy(np.zeros((2, 3)), 0.1, (4, 4))
     with pytest.raises(fs.ValidationError, match="std must be a scalar"):
         fs.gaussian_policy(np.zeros((2, 2)), np.full((2, 3), 0.1), (4, 4))
+
+
+def test_one_axis_gaussian_policy_refuses_multi_column_means():
+    with pytest.raises(fs.ValidationError, match=r"one-axis grid of 16 actions.*\(3, 2\)"):
+        fs.gaussian_policy(np.zeros((3, 2)), 0.1, 16)
