@@ -120,6 +120,19 @@ def _seed(text: str) -> int:
     return value
 
 
+def _frequency_limit(text: str):
+    """An argparse type: a frequency ``>= 0``, or one per action axis (``2,2,1``)."""
+    parts = text.split(",")
+    try:
+        values = [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer or one per axis such as 2,2,1, got {text!r}") from None
+    if any(v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return values[0] if len(values) == 1 else tuple(values)
+
+
 def _nonnegative_float(text: str) -> float:
     try:
         value = float(text)
@@ -267,8 +280,11 @@ def _make_mdp(args):
 # ------------------------------------------------------ basis and targets
 def _add_basis_options(p: argparse.ArgumentParser, densities) -> None:
     g = p.add_argument_group("basis and evaluation")
-    g.add_argument("--cutoff", type=int, default=2, help="highest frequency of the low band")
-    g.add_argument("--max-frequency", type=int, default=6, help="highest basis frequency")
+    g.add_argument("--cutoff", type=_frequency_limit, default=2,
+                   help="highest frequency of the low band (per axis of a product grid: "
+                        "e.g. 2,2,1)")
+    g.add_argument("--max-frequency", type=_frequency_limit, default=6,
+                   help="highest basis frequency (per axis of a product grid: e.g. 4,4,1)")
     g.add_argument("--basis", choices=("dft", "dct"), default=None,
                    help="basis kind (default: dft on a periodic grid, dct on an interval)")
     g.add_argument("--band", choices=BANDS, default="max",
@@ -312,8 +328,11 @@ def _action_dims(args) -> int:
 
 
 def _basis_settings(args) -> dict:
-    out = dict(basis=args.basis or "auto", cutoff=args.cutoff,
-               max_frequency=args.max_frequency)
+    def plain(v):   # JSON reads a tuple back as a list
+        return list(v) if isinstance(v, tuple) else v
+
+    out = dict(basis=args.basis or "auto", cutoff=plain(args.cutoff),
+               max_frequency=plain(args.max_frequency))
     # the band is recorded where it can matter (a product grid) or was asked for, so a
     # one-axis record is what it was before --band existed (absent means "max")
     if args.band != "max" or _action_dims(args) > 1:

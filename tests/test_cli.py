@@ -159,7 +159,7 @@ def test_version_help_and_module_entry_point():
         code, out, _ = run([cmd, "--help"])
         assert code == 0 and f"usage: fourier-sac {cmd}" in out
         assert "(default:" in out      # every subcommand shows its defaults
-    assert "highest frequency of the low band (default: 2)" in " ".join(
+    assert "e.g. 2,2,1) (default: 2)" in " ".join(
         run(["solve", "--help"])[1].split())
 
 
@@ -297,6 +297,9 @@ BAD_INPUTS = [
      "is damaged and cannot be resumed"),
     (["sac", "--env", "tabular:{d}/notes.txt", "--steps", "20", "--learning-starts", "10",
       "--out", "{d}/newrun"], "not a fourier_sac MDP file"),
+    (["solve", "--states", "6", "--actions", "16", "--cutoff", "1,1"],
+     "--cutoff must be an int or a tuple of 1 ints"),
+    (["solve", "--cutoff", "1;2"], "--cutoff: expected an integer or one per axis"),
 ]
 
 
@@ -405,3 +408,15 @@ def test_hard_greedy_policy_solves_with_the_suggested_density():
     code, out, err = run(["solve", *SMALL, "--temperature", "0", "--density", "mixed"])
     assert code == 0 and err == ""
     assert json.loads(out)["classic"]["residual"] < 1e-10
+
+
+def test_per_axis_frequency_limits_on_a_product_grid():
+    code, out, err = run(["solve", "--states", "8", "--actions", "4x4x2", "--max-frequency",
+                          "2,2,1", "--cutoff", "1,1,0", "--targets", "classic"])
+    assert code == 0 and err == ""
+    mdp = fs.garnet(8, (4, 4, 2), 5, bandwidth=2, reward="smooth", discount=0.9, rng=0)
+    basis = fs.FourierBasis((4, 4, 2), (1, 1, 0), (2, 2, 1))
+    pi = fs.soft_value_iteration(mdp, 0.5).policy
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, "classic")
+    assert json.loads(out)["classic"]["coupling_norm"] == pytest.approx(fp.coupling_norm,
+                                                                       rel=1e-9)
