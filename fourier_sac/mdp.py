@@ -514,7 +514,7 @@ class TabularMDP:
         try:
             archive = np.load(path, allow_pickle=False)
         except (ValueError, EOFError, zipfile.BadZipFile):
-            # numpy's text here would suggest allow_pickle=True: never relay it
+            # numpy's text here would suggest turning pickle loading on: never relay it
             raise ValidationError(f"{os.fspath(path)}: not a fourier_sac MDP file (not an "
                                   ".npz archive)") from None
         if not isinstance(archive, np.lib.npyio.NpzFile):
@@ -527,7 +527,7 @@ class TabularMDP:
                 try:
                     return f[key]
                 except ValueError:
-                    # an object array: numpy's text would suggest allow_pickle=True
+                    # an object array: numpy's text would suggest turning pickle loading on
                     raise ValidationError(
                         f"{os.fspath(path)}: not a fourier_sac MDP file: entry {key!r} holds "
                         "Python objects, which are never loaded (they could run code)"
