@@ -17,31 +17,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+from bench_core import baseline, best_of  # the same floor and timer as the core benchmark
 
 import fourier_sac as fs
 
 
-def best_of(fn, repeat=3):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
-
-
 def floor(mdp, pi):
-    """One pass over the transitions plus one Krylov policy evaluation."""
-    Ppi = mdp.state_matrix(pi)
-    r = (pi * mdp.rewards).sum(1)
-    A = sp.identity(mdp.n_states, format="csr") - mdp.discount * Ppi
-    v, info = spla.bicgstab(A, r, rtol=1e-12, atol=0.0, maxiter=2000)
-    assert info == 0
-    return v
+    """One pass over the transitions plus one BiCGSTAB policy evaluation (bench_core's)."""
+    return baseline(mdp, pi, "bicgstab")
 
 
 def main(argv=None):
