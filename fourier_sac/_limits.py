@@ -19,6 +19,7 @@ __all__ = [
     "DENSE_FACTOR_MAX",
     "GRAM_STATE_MAJOR_MIN",
     "MANY_RHS",
+    "SPARSE_FACTOR_RHS_FRACTION",
     "NOISE_DENSE_SA_MAX",
     "NOISE_CHUNK_ELEMENTS",
     "SAMPLE_CHUNK",
@@ -72,6 +73,11 @@ GRAM_STATE_MAJOR_MIN = 64
 #: instead of running one Krylov solve per column: a factorisation costs about as much as
 #: a few dozen Krylov solves at the sizes where Krylov is chosen, and is then reused.
 MANY_RHS = 8
+#: Above ``DENSE_FACTOR_MAX`` unknowns a sparse LU (with its fill-in on a random transition
+#: graph: about a minute at 10^4 states) is worth it only for at least ``n / 10`` right-hand
+#: sides; fewer (a Monte Carlo batch) are solved by Krylov one column at a time (tens of
+#: milliseconds each at 10^4 states).
+SPARSE_FACTOR_RHS_FRACTION = 10
 #: The dense route of ``noise_gain`` forms several ``SA x SA`` matrices (200 MB each at
 #: 5000); above, only the structured route.
 NOISE_DENSE_SA_MAX = 5000

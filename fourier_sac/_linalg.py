@@ -18,7 +18,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._limits import DENSE_FACTOR_MAX, DENSE_SOLVE_MAX, MANY_RHS
+from ._limits import DENSE_FACTOR_MAX, DENSE_SOLVE_MAX, MANY_RHS, SPARSE_FACTOR_RHS_FRACTION
 from ._repr import one_line
 from .errors import SingularSystemError, ValidationError
 
@@ -71,9 +71,11 @@ class LinearSystem:
       reused for every later one, either side;
     - larger sparse input: Krylov (BiCGSTAB, then restarted GMRES, each judged by its
       true residual), since a sparse LU of a random transition graph fills in badly; a
-      call with more than :data:`~fourier_sac._limits.MANY_RHS` right-hand sides, or a
-      Krylov failure, factorises instead (dense LU up to
-      :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` unknowns, sparse LU above), once.
+      call with more than :data:`~fourier_sac._limits.MANY_RHS` right-hand sides
+      factorises instead, once: a dense LU up to
+      :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` unknowns; above, a sparse LU only when
+      the columns number at least ``n / SPARSE_FACTOR_RHS_FRACTION`` (else Krylov per
+      column). A Krylov failure falls back to a sparse LU.
 
     Parameters
     ----------
@@ -178,7 +180,12 @@ class LinearSystem:
             residual of ``1e-8``.
         """
         b = np.asarray(b, dtype=float)
-        many = b.ndim == 2 and b.shape[1] > MANY_RHS
+        # many columns pay for a factorisation: a dense LU while it is cheap; above
+        # DENSE_FACTOR_MAX a sparse LU (which fills in) only for a column count that is a
+        # sizeable fraction of n, else one Krylov solve per column
+        m = b.shape[1] if b.ndim == 2 else 1
+        many = m > MANY_RHS and (self.n <= DENSE_FACTOR_MAX
+                                 or m * SPARSE_FACTOR_RHS_FRACTION >= self.n)
         if self._factor is None and (self.method == "dense"
                                      or (many and self.method in ("krylov", "gmres"))):
             self.factorise("dense" if self.method == "dense" else None)
