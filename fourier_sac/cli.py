@@ -357,15 +357,6 @@ def _policy(args, mdp):
     return gaussian_policy(means, np.full(mdp.n_states, args.std), mdp.n_actions, mdp.grid)
 
 
-def _first_difference(stored: dict, current: dict) -> str:
-    """``"cutoff: 1 there, 2 here"`` for the first setting two records disagree on."""
-    for key in list(current) + [k for k in stored if k not in current]:
-        there, here = stored.get(key, "<absent>"), current.get(key, "<absent>")
-        if there != here:
-            return f"{key}: {there!r} there, {here!r} here"
-    return "same settings"
-
-
 # --------------------------------------------------------------- commands
 def cmd_generate(args) -> int:
     out = _output_file(args.out, args.force)
@@ -434,7 +425,13 @@ def cmd_sweep(args) -> int:
     import pandas as pd
 
     from .analysis.sweeps import DENSITIES, coupling_sweep
-    from .provenance import read_csv, read_provenance, write_csv, write_parquet
+    from .provenance import (
+        first_difference,
+        read_csv,
+        read_provenance,
+        write_csv,
+        write_parquet,
+    )
 
     out = Path(args.out)
     if out.suffix not in (".csv", ".parquet", ".pq"):
@@ -460,7 +457,7 @@ def cmd_sweep(args) -> int:
             stored = None          # not a sweep of this toolkit: never replaced unasked
         if stored != settings:
             what = "holds another sweep" if stored is None else (
-                f"holds another sweep ({_first_difference(stored, settings)})")
+                f"holds another sweep ({first_difference(stored, settings)})")
             raise ValidationError(f"--out: {out} exists and {what}; pass --force to replace "
                                   "it, or give another file")
         df = read_csv(out) if out.suffix == ".csv" else pd.read_parquet(out)
@@ -663,12 +660,13 @@ _FLAGS = {"n_successors": "--successors", "n_states": "--states", "n_actions": "
           "targets": "--targets", "density": "--density"}
 
 
-def _in_flags(message: str) -> str:
-    """A message of the API, with the argument it starts with named as its option."""
+def _in_flags(message: str, flags: dict = _FLAGS) -> str:
+    """A message of the API, with the argument it starts with named as its option
+    (``flags``: argument name -> option)."""
     head, sep, rest = message.partition(" ")
     name = head.rstrip(":")
-    if name in _FLAGS:
-        return _FLAGS[name] + head[len(name):] + sep + rest
+    if name in flags:
+        return flags[name] + head[len(name):] + sep + rest
     return message
 
 

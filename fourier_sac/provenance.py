@@ -35,7 +35,7 @@ from ._version import __version__
 from .errors import ValidationError
 
 __all__ = ["provenance", "write_csv", "read_csv", "write_parquet", "read_provenance",
-           "CSV_PREFIX"]
+           "first_difference", "csv_header", "CSV_PREFIX"]
 
 #: The first line of every CSV the toolkit writes starts with this.
 CSV_PREFIX = "# fourier_sac: "
@@ -81,11 +81,37 @@ def provenance(settings: dict | None = None) -> dict:
             "settings": _jsonable(settings or {})}
 
 
+def csv_header(settings: dict | None = None) -> str:
+    """The first line of a CSV output: :data:`CSV_PREFIX` and the record as JSON."""
+    return CSV_PREFIX + json.dumps(provenance(settings), sort_keys=True) + "\n"
+
+
 def write_csv(df, path, settings: dict | None = None, **to_csv) -> None:
     """Write ``df`` to ``path`` as CSV with the provenance line first."""
     with open(path, "w", newline="") as fh:
-        fh.write(CSV_PREFIX + json.dumps(provenance(settings), sort_keys=True) + "\n")
+        fh.write(csv_header(settings))
         df.to_csv(fh, index=False, **to_csv)
+
+
+def first_difference(stored: dict, current: dict) -> str | None:
+    """``"cutoff: 1 there, 2 here"`` for the first setting two records disagree on (None
+    when they agree). Readable settings come first: a fingerprint (a value holding
+    ``sha1:``, or the key ``config``) names a difference, not what it is.
+
+    Examples
+    --------
+    >>> first_difference({"mdp": "sha1:ab", "cutoff": 1}, {"mdp": "sha1:cd", "cutoff": 2})
+    'cutoff: 1 there, 2 here'
+    >>> first_difference({"a": 1}, {"a": 1}) is None
+    True
+    """
+    keys = list(current) + [k for k in stored if k not in current]
+    keys.sort(key=lambda k: k == "config" or "sha1:" in str(current.get(k, "")))
+    for key in keys:
+        there, here = stored.get(key, "<absent>"), current.get(key, "<absent>")
+        if there != here:
+            return f"{key}: {there!r} there, {here!r} here"
+    return None
 
 
 def read_csv(path, **kwargs):

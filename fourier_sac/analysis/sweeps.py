@@ -36,7 +36,7 @@ from ..policies import (
     gaussian_policy,
     normalized_entropy,
 )
-from ..provenance import CSV_PREFIX, provenance, read_provenance
+from ..provenance import csv_header, first_difference, read_provenance
 from ..targets import Target
 from .policy_iteration import soft_policy_iteration
 
@@ -231,16 +231,12 @@ def _check_same_settings(path: Path, stored: dict | None, settings: dict) -> Non
             f"results: {path} has no fourier_sac configuration record (not written by "
             "coupling_sweep, or by an older version), so it cannot be resumed safely; give "
             "another file, or overwrite=True (command line: --force) to start it anew")
-    keys = list(settings) + [k for k in stored if k not in settings]
-    # readable settings first: a fingerprint names a difference, not what it is
-    keys.sort(key=lambda k: k == "config" or "sha1:" in str(settings.get(k, "")))
-    for key in keys:
-        there, here = stored.get(key, "<absent>"), settings.get(key, "<absent>")
-        if there != here:
-            raise ValidationError(
-                f"results: {path} holds a sweep with another configuration ({key}: "
-                f"{there!r} there, {here!r} here); resume only with the same settings, or "
-                "give another file, or overwrite=True (command line: --force) to replace it")
+    difference = first_difference(stored, settings)
+    if difference is not None:
+        raise ValidationError(
+            f"results: {path} holds a sweep with another configuration ({difference}); "
+            "resume only with the same settings, or give another file, or overwrite=True "
+            "(command line: --force) to replace it")
 
 
 def _read_results(path: Path, rows_per_point=None) -> pd.DataFrame:
@@ -499,8 +495,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
             header = not path.exists() or path.stat().st_size == 0
             with open(path, "a") as fh:
                 if header:
-                    fh.write(CSV_PREFIX + json.dumps(provenance(settings), sort_keys=True)
-                             + "\n")
+                    fh.write(csv_header(settings))
                 frame.to_csv(fh, header=header, index=False)
                 fh.flush()
                 os.fsync(fh.fileno())

@@ -22,7 +22,7 @@ import math
 import sys
 import typing
 
-from ..cli import OneLineParser, _output_dir
+from ..cli import OneLineParser, _in_flags, _output_dir
 from ..errors import USER_ERRORS, ValidationError
 from .config import PRESETS, SACConfig, preset
 
@@ -75,13 +75,8 @@ def config_from_args(ns: argparse.Namespace) -> SACConfig:
     return preset(name, **values)
 
 
-def _in_flags(message: str) -> str:
-    """A config message starting with a field name, with the field named as its option."""
-    head, sep, rest = message.partition(" ")
-    name = head.rstrip(":")
-    if name in {f.name for f in dataclasses.fields(SACConfig)}:
-        return "--" + name.replace("_", "-") + head[len(name):] + sep + rest
-    return message
+#: Every config field and its option (``filter_taps`` -> ``--filter-taps``).
+_FLAGS = {f.name: "--" + f.name.replace("_", "-") for f in dataclasses.fields(SACConfig)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
 
         df = train(config, out)
     except USER_ERRORS as exc:  # one line, no traceback
-        print(f"fourier-sac sac: error: {_in_flags(str(exc))}", file=sys.stderr)
+        print(f"fourier-sac sac: error: {_in_flags(str(exc), _FLAGS)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("fourier-sac sac: interrupted (rerun the same command to resume from the last "
