@@ -436,6 +436,17 @@ class ProjectedSystem:
         """Condition number of ``M_LL`` (:func:`fourier_sac.spectral.mll_condition`)."""
         return mll_condition(self)
 
+    def coupling(self) -> np.ndarray:
+        """Dense ``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*n_high), state-major (refused
+        above :data:`~fourier_sac._limits.DENSE_REFERENCE_MAX_BYTES`)."""
+        S, L, n_high = self.n_states, self.n_low, self.basis.n_high
+        need = 8.0 * S * L * S * (n_high + L)
+        if need > DENSE_REFERENCE_MAX_BYTES:
+            raise MemoryError(f"the dense coupling would need {need / 1e9:.1f} GB; use "
+                              "coupling_operator or coupling_norm instead")
+        M_LL, M_LH = self.dense_low_blocks()
+        return sla.solve(M_LL, M_LH)
+
     def coupling_operator(self) -> spla.LinearOperator:
         """``Gamma^LH = M_LL^{-1} M_LH`` as a LinearOperator on state-major vectors."""
         S, L = self.n_states, self.n_low
@@ -580,13 +591,7 @@ class FixedPoint:
     @cached_property
     def coupling(self) -> np.ndarray:
         """Dense ``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*(K - n_low)), state-major."""
-        S, n_high = self.system.n_states, self.system.basis.n_high
-        need = 8.0 * S * self.n_low * S * (n_high + self.n_low)
-        if need > DENSE_REFERENCE_MAX_BYTES:
-            raise MemoryError(f"the dense coupling would need {need / 1e9:.1f} GB; use "
-                              "coupling_operator or coupling_norm instead")
-        M_LL, M_LH = self.system.dense_low_blocks()
-        return sla.solve(M_LL, M_LH)
+        return self.system.coupling()
 
     @cached_property
     def coupling_norm(self) -> float:

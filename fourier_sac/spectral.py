@@ -152,21 +152,15 @@ def coupling_norm(system, dense=None) -> float:
     """Spectral norm of ``Gamma^LH = M_LL^{-1} M_LH``.
 
     A dense SVD when ``S * n_high`` is at most
-    :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX` (of ``dense()`` if given, else of the
-    dense coupling built from the system's low blocks), else ``svds`` (seeded) on
+    :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX` (of ``dense()`` if given, e.g. a
+    cached coupling, else of ``system.coupling()``), else ``svds`` (seeded) on
     ``system.coupling_operator()``.
     """
     S, n_high = system.n_states, system.basis.n_high
     if n_high == 0:
         return 0.0
     if S * n_high <= _limits.DENSE_SPECTRAL_MAX:
-        if dense is None:
-            import scipy.linalg as sla
-
-            M_LL, M_LH = system.dense_low_blocks()
-            gamma = sla.solve(M_LL, M_LH)
-        else:
-            gamma = dense()
+        gamma = system.coupling() if dense is None else dense()
         return float(np.linalg.norm(gamma, 2))
     s = spla.svds(system.coupling_operator(), k=1, return_singular_vectors=False,
                   tol=1e-7, random_state=0)
