@@ -543,6 +543,93 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def _atlas_axes_arg(items) -> dict:
+    """``--axis density=on-policy,broader`` (repeatable) -> ``{"density": (...)}``."""
+    from .atlas import AXES
+
+    axes: dict = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ValidationError(f"--axis: expected NAME=V1,V2,..., got {item!r}")
+        name, _, text = item.partition("=")
+        name = _choice("--axis", name.strip(), AXES)
+        values = []
+        for word in (w.strip() for w in text.split(",")):
+            if not word:
+                continue
+            if isinstance(AXES[name][0], str):
+                values.append(_choice(f"--axis {name}", word, AXES[name]))
+                continue
+            try:
+                number = float(word)
+            except ValueError:
+                raise ValidationError(f"--axis {name}: expected numbers, got {word!r}") from None
+            if name in ("cutoff", "action_dims"):
+                values.append(int(_choice(f"--axis {name}", word,
+                                          [str(v) for v in AXES[name]])))
+            else:
+                values.append(number)
+        if not values:
+            raise ValidationError(f"--axis {name}: give at least one value")
+        axes[name] = tuple(values)
+    return axes
+
+
+def _run_atlas(args, only) -> "object":
+    """``claims --atlas``: evaluate, merge with an atlas of the same settings in --out, and
+    write the atlas, its verdicts and its figures."""
+    import pandas as pd
+
+    from .atlas import N_SEEDS, SMALL_SEEDS, claims_atlas
+    from .claims import read_atlas
+    from .figures import render_atlas
+    from .provenance import first_difference, read_provenance
+
+    if not args.out:
+        raise ValidationError("--atlas needs --out DIR (the folder for atlas.csv and its "
+                              "figures)")
+    out = _output_dir(args.out)
+    axes = _atlas_axes_arg(args.axis)
+    n_seeds = args.seeds or (SMALL_SEEDS if args.small else N_SEEDS)
+    settings = dict(kind="claims_atlas", small=bool(args.small), n_seeds=int(n_seeds),
+                    axes={k: list(v) for k, v in sorted(axes.items())})
+    target = out / "atlas.csv"
+    old = None
+    if target.exists():
+        record = read_provenance(target)
+        stored = None if record is None else record.get("settings")
+        if stored == settings:
+            old = read_atlas(target)  # merged: claims not evaluated now are kept
+        elif not args.force:
+            diff = (first_difference(stored, settings) if isinstance(stored, dict)
+                    else "no configuration record")
+            raise ValidationError(f"--out: {target} holds another atlas ({diff}); pass "
+                                  "--force to replace it, or give another folder")
+    elif not args.force:
+        clash = sorted(p.name for p in out.glob("atlas_*.png")) if out.is_dir() else []
+        if clash:
+            raise ValidationError(f"--out: {out} already holds atlas figures ({clash[0]}, ...) "
+                                  "without their atlas.csv; pass --force to replace them")
+    out.mkdir(parents=True, exist_ok=True)
+    partial = out / "atlas.partial.csv"
+    df = claims_atlas(claims=only, small=args.small, axes=axes or None, n_seeds=n_seeds,
+                      workers=args.workers, results=partial, overwrite=args.force,
+                      progress=not args.quiet)
+    if old is not None:
+        df = pd.concat([old[~old.claim.isin(df.claim)].reindex(columns=df.columns), df],
+                       ignore_index=True)
+        order = {c: i for i, c in enumerate(pd.unique(pd.concat([old.claim, df.claim])))}
+        from .atlas import ATLAS_CLAIMS
+        rank = {c.id: i for i, c in enumerate(ATLAS_CLAIMS)}
+        df = (df.assign(_r=df.claim.map(lambda c: rank.get(c, len(order))))
+                .sort_values("_r", kind="stable").drop(columns="_r").reset_index(drop=True))
+    render_atlas(out, df, settings)
+    partial.unlink(missing_ok=True)
+    if not args.quiet:
+        print(f"atlas: {len(df)} rows -> {target}", file=sys.stderr)
+    return df
+
+
 def cmd_claims(args) -> int:
     from .claims import CLAIMS, check_appendix, claims_markdown, claims_table, update_appendix
 
@@ -552,12 +639,26 @@ def cmd_claims(args) -> int:
                 for s in args.only.split(",") if s.strip()]
         if not only:
             raise ValidationError("--only: give at least one claim id")
+    if args.atlas and args.source:
+        raise ValidationError("--from: give either --atlas (evaluate an atlas) or --from "
+                              "(read one), not both")
+    if not args.atlas:
+        for flag, given in (("--out", args.out), ("--axis", args.axis),
+                            ("--small", args.small), ("--seeds", args.seeds)):
+            if given:
+                raise ValidationError(f"{flag} applies to --atlas only")
     if args.write:
         check_appendix(args.write)
-    df = claims_table(only)
+    if args.atlas:
+        df = claims_table(only, atlas=_run_atlas(args, only))
+    elif args.source:
+        df = claims_table(only, atlas=args.source)
+    else:
+        df = claims_table(only)
     if args.write:
         update_appendix(args.write, df)   # merges: rows not evaluated are kept as they are
-    print(claims_markdown(df))
+    if not args.quiet:
+        print(claims_markdown(df))
     return 0
 
 
@@ -640,11 +741,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", **force)
     p.set_defaults(func=cmd_filter)
 
-    p = add("claims", "decide the paper's claims with numbers")
+    p = add("claims", "decide the paper's claims, in the base cell or over the atlas of "
+                      "problem families")
     p.add_argument("--only", default=None, help="comma-separated claim ids (C1,C2,...)")
+    p.add_argument("--atlas", action="store_true",
+                   help="evaluate the claims over the atlas grid; writes DIR/atlas.csv, "
+                        "atlas_verdicts.csv and the atlas_<family> figures (an atlas.csv of "
+                        "the same settings in DIR is merged; an interrupted run resumes)")
+    p.add_argument("--out", default=None, metavar="DIR", help="the atlas's folder")
+    p.add_argument("--small", action="store_true",
+                   help="the small atlas grid (3 seeds; under a minute)")
+    p.add_argument("--axis", action="append", default=None, metavar="NAME=V1,V2",
+                   help="replace the values of one atlas axis (repeatable): mdp, "
+                        "transitions, reward, density, temperature, discount, basis, cutoff, "
+                        "action_dims")
+    p.add_argument("--seeds", type=_positive(int), default=None,
+                   help="random problems per atlas cell (default 10, 3 with --small)")
+    p.add_argument("--workers", type=_positive(int), default=None,
+                   help="worker processes (default the CPU count)")
+    p.add_argument("--from", dest="source", default=None, metavar="ATLAS_CSV",
+                   help="read the verdicts from this atlas.csv instead of evaluating")
     p.add_argument("--write", default=None, metavar="APPENDIX",
-                   help="write the evaluated rows into the claims table of this "
-                        "paper_appendix.md (other rows are kept)")
+                   help="write the rows into the claims table of this paper_appendix.md "
+                        "(other rows are kept)")
+    p.add_argument("--force", **force)
+    p.add_argument("--quiet", action="store_true", help="no progress output or table")
     p.set_defaults(func=cmd_claims)
 
     sub.add_parser("sac", help="train the deep SAC (see 'fourier-sac sac --help')",

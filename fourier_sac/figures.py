@@ -64,6 +64,8 @@ __all__ = [
     "FIGURES",
     "SIZES",
     "render_figures",
+    "render_atlas",
+    "atlas_family_data",
     "blas_threads",
     "make_coupling_entropy",
     "make_attenuation",
@@ -1136,4 +1138,90 @@ def render_figures(out_dir, only: str | Iterable[str] | None = None, small: bool
     if progress:
         print(f"{len(names)} figure(s) in {time.perf_counter() - start:.1f} s",
               file=sys.stderr, flush=True)
+    return paths
+
+
+#: Axes shown for a claim that holds (or fails) everywhere, in order of preference.
+_ATLAS_DEFAULT_AXES = ("mdp", "density", "temperature", "discount", "transitions", "basis",
+                       "action_dims", "reward", "cutoff")
+
+
+def _atlas_axes(atlas: pd.DataFrame, claim: str, verdicts: pd.DataFrame) -> list[str]:
+    from .atlas import _axis_values
+
+    rows = atlas[atlas.claim == claim]
+    row = verdicts[verdicts.claim == claim]
+    chosen = [a for a in (row["axes"].iloc[0].split(", ") if len(row) and row["axes"].iloc[0]
+                          else []) if a]
+    for axis in _ATLAS_DEFAULT_AXES:
+        if len(chosen) >= 2:
+            break
+        if axis not in chosen and rows[axis].notna().all() and len(_axis_values(rows, axis)) > 1:
+            chosen.append(axis)
+    return chosen[:2]
+
+
+def atlas_family_data(atlas: pd.DataFrame, family: str,
+                      verdicts: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The data of figure ``atlas_<family>``: per claim of the family, the mean fraction of
+    holding seeds over the two axes that matter most (:func:`~fourier_sac.atlas.atlas_plane`).
+
+    Parameters
+    ----------
+    atlas : pandas.DataFrame
+        A :func:`~fourier_sac.atlas.claims_atlas` table.
+    family : str
+        A claim family (``AtlasClaim.family``).
+    verdicts : pandas.DataFrame, optional
+        :func:`~fourier_sac.atlas.atlas_verdicts` of ``atlas`` (computed if omitted).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``claim``, ``x_axis``, ``x``, ``y_axis``, ``y``, ``holds``, ``n_cells``.
+    """
+    from .atlas import atlas_plane, atlas_verdicts
+
+    verdicts = atlas_verdicts(atlas) if verdicts is None else verdicts
+    parts = []
+    for claim in pd.unique(atlas.claim[atlas.family == family]):
+        axes = _atlas_axes(atlas, claim, verdicts)
+        if not axes:
+            continue
+        parts.append(atlas_plane(atlas, claim, *axes))
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(
+        columns=["claim", "x_axis", "x", "y_axis", "y", "holds", "n_cells"])
+
+
+def render_atlas(out_dir, atlas: pd.DataFrame, settings: dict) -> list[Path]:
+    """Write an atlas and its figures: ``atlas.csv``, ``atlas_verdicts.csv`` and
+    ``atlas_<family>.png`` / ``.csv`` for every claim family in it, each with the record of
+    ``settings`` and the version.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
+    from .atlas import atlas_verdicts
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    verdicts = atlas_verdicts(atlas)
+    paths = [out / "atlas.csv", out / "atlas_verdicts.csv"]
+    write_csv(atlas, paths[0], settings, float_format="%.10g")
+    write_csv(verdicts, paths[1], settings, float_format="%.10g")
+    for family in pd.unique(atlas.family):
+        data = atlas_family_data(atlas, family, verdicts)
+        if data.empty:
+            continue
+        fig = plotting.plot_atlas(data, verdicts)
+        fig.suptitle(f"claims atlas: {family}", fontsize=9)
+        png, csv = out / f"atlas_{family}.png", out / f"atlas_{family}.csv"
+        fig_settings = dict(settings, figure=f"atlas_{family}")
+        record = json.dumps(provenance(fig_settings), sort_keys=True)
+        fig.savefig(png, dpi=120, metadata={"Software": f"fourier_sac {__version__}",
+                                            "Description": record})
+        write_csv(data, csv, fig_settings, float_format="%.10g")
+        paths += [png, csv]
     return paths

@@ -19,6 +19,8 @@ the seeds), so a sweep of one's own is plotted in one call::
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 from matplotlib.colors import LogNorm
@@ -31,6 +33,7 @@ from .analysis.sweeps import METRIC_COLUMNS, aggregate_quantiles
 
 __all__ = [
     "FIGSIZE",
+    "plot_atlas",
     "TARGET_STYLE",
     "plot_coupling_entropy",
     "plot_attenuation",
@@ -898,4 +901,55 @@ def plot_filter_2d(df: pd.DataFrame) -> Figure:
     fig.suptitle(rf"2-D sinc filters on a {n} x {n} periodic grid ($\sigma$ = {std:g}, "
                  f"K = {taps}, box cutoff {cut})\nmarkers: grid filters, lines: closed forms; "
                  "leakage: output energy outside the box (white input)", fontsize=9)
+    return fig
+
+
+def plot_atlas(df: pd.DataFrame, verdicts: pd.DataFrame | None = None) -> Figure:
+    """One heat map per claim of a family: the fraction of seeds where it holds over the two
+    axes that matter most (the mean over the atlas cells with those values).
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        :func:`fourier_sac.figures.atlas_family_data`'s table (``claim``, ``x_axis``, ``x``,
+        ``y_axis``, ``y``, ``holds``, ``n_cells``).
+    verdicts : pandas.DataFrame, optional
+        :func:`fourier_sac.atlas.atlas_verdicts`; each panel's title carries its verdict.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import textwrap
+
+    claims = list(pd.unique(df.claim))
+    ncols = min(3, len(claims))
+    nrows = math.ceil(len(claims) / ncols)
+    fig = Figure(figsize=(3.4 * ncols, 3.3 * nrows), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    verdict = {} if verdicts is None else dict(zip(verdicts.claim, verdicts.verdict))
+    im = None
+    for ax, claim in zip(axes.flat, claims):
+        g = df[df.claim == claim]
+        xs = list(dict.fromkeys(g.x))
+        ys = list(dict.fromkeys(g.y)) if g.y_axis.iloc[0] else [""]
+        mat = np.full((len(ys), len(xs)), np.nan)
+        for r in g.itertuples():
+            mat[ys.index(r.y if r.y_axis else ""), xs.index(r.x)] = r.holds
+        im = ax.imshow(mat, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto",
+                       interpolation="nearest")
+        for (i, j), v in np.ndenumerate(mat):
+            if np.isfinite(v):
+                ax.text(j, i, f"{v:.0%}", ha="center", va="center", fontsize=6)
+        ax.set_xticks(range(len(xs)), xs, rotation=35, ha="right", fontsize=7)
+        ax.set_yticks(range(len(ys)), ys, fontsize=7)
+        ax.set_xlabel(g.x_axis.iloc[0], fontsize=8)
+        ax.set_ylabel(g.y_axis.iloc[0], fontsize=8)
+        title = claim + (": " + verdict[claim] if claim in verdict else "")
+        ax.set_title("\n".join(textwrap.wrap(title, 42)[:4]), fontsize=7)
+    for ax in list(axes.flat)[len(claims):]:
+        ax.set_visible(False)
+    if im is not None:
+        cb = fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)
+        cb.set_label("fraction of seeds where the claim holds", fontsize=8)
     return fig
