@@ -97,6 +97,7 @@ from .policies import (
     policy_std,
     uniform_policy,
 )
+from .atlas import atlas_grid, atlas_problem, atlas_verdicts, claims_atlas
 from .provenance import read_csv, read_provenance
 from .targets import Target
 
@@ -128,6 +129,7 @@ __all__ = [
     "ou_covariance", "noise_gain", "noise_monte_carlo", "noise_sweep", "noise_temperature_sweep",
     "NoiseGain",
     "soft_optimal_lp", "SoftLPResult", "min_mspbe", "MSPBEResult", "ConvexSolverError",
+    "claims_atlas", "atlas_verdicts", "atlas_grid", "atlas_problem",
 ]
 
 

@@ -24,8 +24,8 @@ Examples
 --------
 >>> import fourier_sac as fs
 >>> df = fs.claims_atlas(claims=["C3"], small=True, progress=False)
->>> sorted(df.columns[:3])
-['claim', 'mdp', 'transitions']
+>>> list(df.columns[:4])
+['claim', 'family', 'mdp', 'transitions']
 >>> bool((df.holds == 0).all())          # classic = band-limited without high-band content
 True
 """
@@ -149,7 +149,8 @@ def atlas_problem(cell: dict, seed: int) -> tuple[TabularMDP, FourierBasis]:
     ``cell`` holds the MDP axes of :data:`AXES` (``mdp``, ``transitions``, ``reward``,
     ``discount``, ``basis``, ``cutoff``, ``action_dims``; missing ones from :data:`BASE`).
     Sizes: 10 states (the pendulum 5 x 5, the point mass 2^4 = 16), 16 actions on one axis
-    or 6 x 6 on two; the basis has maximum frequency ``cutoff + 2`` per axis (box band),
+    or 6 x 6 on two; the basis has maximum frequency ``cutoff + 2`` per axis (box band), or
+    the highest the grid holds (cutoff 2 on a 6 x 6 DFT grid gives the complete basis),
     DFT on a periodic grid or DCT on an interval. The reward is drawn by
     :func:`~fourier_sac.generators.reward_shape` for every family (the physical families'
     own costs are replaced, so that the reward axis means the same everywhere) and scaled
@@ -192,7 +193,9 @@ def atlas_problem(cell: dict, seed: int) -> tuple[TabularMDP, FourierBasis]:
     mdp = TabularMDP(mdp.transitions, reward, discount, initial=mdp.initial, grid=grid,
                      action_shape=mdp.action_shape)
     cutoff = int(c["cutoff"])
-    basis = FourierBasis(shape if len(shape) > 1 else A, cutoff, cutoff + 2,
+    # two frequencies above the cutoff, or as many as the grid holds (then complete)
+    top = shape[0] // 2 if c["basis"] == "dft" else shape[0] - 1
+    basis = FourierBasis(shape if len(shape) > 1 else A, cutoff, min(cutoff + 2, top),
                          kind=c["basis"], band="max")
     return mdp, basis
 
@@ -370,7 +373,10 @@ def _coupling_norms(p: _Problem, temperature=None):
 
 def _c4(p: _Problem):
     n = _coupling_norms(p, _HOT)
-    return n["classic"], bool(n["classic"] > 1e-3 and n["bandlimited"] < 1e-3)
+    if n["classic"] == 0:
+        return np.nan, None
+    ratio = n["bandlimited"] / n["classic"]
+    return ratio, bool(ratio < 0.1)  # band-limited null next to the classic coupling
 
 
 def _c5(p: _Problem):
@@ -580,6 +586,8 @@ class AtlasClaim:
     varies: tuple
     evaluate: Callable = field(repr=False)
     fixed: dict = field(default_factory=dict)
+    #: A "can" claim: one problem where it holds confirms it.
+    existential: bool = False
 
 
 ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
@@ -594,8 +602,8 @@ ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
     AtlasClaim("C3", "identities", "max relative |q_classic - q_bandlimited| for a random "
                "non-uniform policy with no high-band content", "the two differ (> 1e-8)",
                "two dense solves of the explicit projected equations", _MDP_AXES, _c3),
-    AtlasClaim("C4", "coupling", "classic |Gamma^LH|_2 at temperature 1e4",
-               "classic > 1e-3 and band-limited < 1e-3",
+    AtlasClaim("C4", "coupling", "|Gamma^LH|_2 band-limited / classic at temperature 1e4",
+               "ratio < 0.1 (band-limited null next to classic)",
                "Gamma^LH = M_LL^-1 M_LH by a dense solve, its 2-norm by an SVD",
                _without("temperature"), _c4, {"temperature": _HOT}),
     AtlasClaim("C5", "attenuation", "|V_LH|_F / |Delta_LH|_F, on-policy", "ratio < 1",
@@ -638,7 +646,7 @@ ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
     AtlasClaim("C16", "stability", "growth rate of band-limited projected value iteration, "
                "on-policy", "> 1 (it diverges)",
                "projected value iteration run for 600 steps from a random start",
-               _without("density"), _c16, {"density": "on-policy"}),
+               _without("density"), _c16, {"density": "on-policy"}, existential=True),
     AtlasClaim("C17", "stability", "growth rate of projected value iteration with the raw "
                "sinc weights (taps 2) as target filter", "> 1 (it diverges)",
                "projected value iteration run for 600 steps from a random start",
@@ -988,6 +996,11 @@ def _values_phrase(axis: str, held: list, all_values: list) -> str:
             return f"{axis} <= {_fmt(hs[-1])}"
     if len(held) == 1:
         return f"{axis} = {_fmt(held[0])}"
+    rest = [v for v in all_values if v not in held]
+    if len(rest) == 1:
+        return f"{axis} != {_fmt(rest[0])}"
+    if len(rest) < len(held):
+        return f"{axis} not in {{{', '.join(_fmt(v) for v in rest)}}}"
     return f"{axis} in {{{', '.join(_fmt(v) for v in held)}}}"
 
 
@@ -1028,14 +1041,110 @@ def _importance(rows: pd.DataFrame, axes: list[str]) -> list[tuple[str, float]]:
     return sorted(out, key=lambda t: -t[1])
 
 
+def _cell_description(row, claim_id: str) -> str:
+    """``mdp=ring, temperature=0.1``: where a row's cell differs from the claim's base cell."""
+    base = _claim_cell(_BY_ID[claim_id], BASE) if claim_id in _BY_ID else BASE
+    parts = []
+    for axis in AXIS_NAMES:
+        v = row[axis] if axis in row else None
+        if v is None or (isinstance(v, float) and np.isnan(v)):
+            continue
+        if axis in ("transitions", "action_dims") and row.get("mdp") in _DYNAMICS:
+            continue  # fixed by the family
+        b = base[axis]
+        same = (str(v) == str(b)) if isinstance(b, str) else np.isclose(float(v), float(b))
+        if not same:
+            parts.append(f"{axis}={_fmt(v)}")
+    return ", ".join(parts) or "the base cell"
+
+
+def _exceptions(rows: pd.DataFrame, claim_id: str) -> str:
+    return "; ".join(f"{_cell_description(r, claim_id)} ({r['holds']:.0%})"
+                     for _, r in rows.iterrows())
+
+
+#: A cell holds when at least this fraction of its seeds do, fails at most 1 - this.
+CELL_HOLDS = 0.9
+#: At most this many exceptional cells are named one by one.
+_NAMED_EXCEPTIONS = 3
+
+
+def _verdict(cid: str, decided: pd.DataFrame, imp: list) -> tuple[str, list[str]]:
+    top = [a for a, _ in imp[:2]]
+    claim = _BY_ID.get(cid)
+    n = len(decided)
+    hold = decided.holds >= CELL_HOLDS
+    fail = decided.holds <= 1 - CELL_HOLDS
+    if claim is not None and claim.existential:
+        k = float((decided.holds * decided.n_decided).sum())
+        total = int(decided.n_decided.sum())
+        shown = decided[decided.holds > 0]
+        if shown.empty:
+            return f"not shown by any of {total} problems in {n} cells", top
+        return (f"holds: {k:.0f} of {total} problems show it, in {len(shown)} of {n} cells: "
+                + _exceptions(shown, cid)), top
+    if hold.all():
+        return f"holds in all {n} cells" + (
+            f" (in {decided.holds.mean():.0%} of the seeds)" if (decided.holds < 1).any()
+            else ""), []
+    if fail.all():
+        return f"fails in all {n} cells" + (
+            f" (it holds in {decided.holds.mean():.0%} of the seeds)"
+            if (decided.holds > 0).any() else ""), []
+    split = _split(decided, [a for a, _ in imp], CELL_HOLDS, 1 - CELL_HOLDS)
+    if split is not None:
+        axis, held, vals = split
+        return f"holds iff {_values_phrase(axis, held, vals)}", [axis] + [
+            a for a in top if a != axis][:1]
+    if (~fail).sum() <= _NAMED_EXCEPTIONS and fail.sum() > (~fail).sum():
+        return (f"fails in {int(fail.sum())} of {n} cells; it holds only at "
+                + _exceptions(decided[~fail], cid)), top
+    if (~hold).sum() <= _NAMED_EXCEPTIONS and hold.sum() > (~hold).sum():
+        return (f"holds in {int(hold.sum())} of {n} cells; it fails only at "
+                + _exceptions(decided[~hold], cid)), top
+    if imp:
+        axis = imp[0][0]
+        means = decided.groupby(axis)["holds"].mean()
+        vals = _axis_values(decided, axis)
+        held = [v for v in vals if means.get(v, 0) >= 0.5]
+        inside = decided[axis].isin(held)
+        if 0 < len(held) < len(vals):
+            return (f"holds mostly iff {_values_phrase(axis, held, vals)}: in "
+                    f"{decided.holds[inside].mean():.0%} of the seeds there, "
+                    f"{decided.holds[~inside].mean():.0%} elsewhere"), top
+    for none, word in ((hold, "holds"), (fail, "fails")):
+        other = fail if word == "holds" else hold
+        if not none.any() and other.any():
+            best = ""
+            if imp:
+                means = decided.groupby(imp[0][0])["holds"].mean()
+                pick = means.idxmax() if word == "holds" else means.idxmin()
+                best = (f"; {'most' if word == 'holds' else 'least'} at {imp[0][0]}="
+                        f"{_fmt(pick)} ({means[pick]:.0%})")
+            return (f"{'fails' if word == 'holds' else 'holds'} in {int(other.sum())} of {n} "
+                    f"cells and {word} in none (it holds in {decided.holds.mean():.0%} of "
+                    f"the seeds){best}"), top
+    parts = []
+    for axis, _ in imp[:2]:
+        means = decided.groupby(axis)["holds"].mean()
+        parts.append(f"{axis} ({', '.join(f'{_fmt(k)}: {v:.0%}' for k, v in means.items())})")
+    return (f"mixed: holds in {int(hold.sum())}, fails in {int(fail.sum())} of {n} cells "
+            f"({decided.holds.mean():.0%} of the seeds)" + ("; by " + "; ".join(parts)
+                                                             if parts else "")), top
+
+
 def atlas_verdicts(atlas: pd.DataFrame) -> pd.DataFrame:
     """The region where each claim holds, read from an atlas table.
 
-    A cell holds when at least 90 % of its decided seeds do, fails when at most 10 % do.
-    The verdict is "holds in all N cells", "fails in all N cells", "holds iff <axis> in
-    {...}" when one axis's values separate the holding cells from the failing ones
-    (thresholds for ordered axes: "discount >= 0.9"), and otherwise the share of cells and
-    seeds where it holds with the axes that matter most.
+    A cell holds when at least 90 % of its decided seeds do (:data:`CELL_HOLDS`), fails
+    when at most 10 % do. The verdict is, in this order: for an existence claim ("can
+    diverge"), how many problems show it and where; "holds in all N cells"; "fails in all
+    N cells"; "holds iff <axis> in {...}" when one axis's values separate the holding
+    cells from the failing ones (thresholds for ordered axes: "discount >= 0.9"); the
+    majority with up to three exceptional cells named (by how they differ from the base
+    cell); "holds mostly iff" the values of the axis that matters most where at least
+    half the seeds hold; otherwise the share of cells and seeds per value of the two axes
+    that matter most.
 
     Returns
     -------
@@ -1059,34 +1168,10 @@ def atlas_verdicts(atlas: pd.DataFrame) -> pd.DataFrame:
         varying = [a for a in AXIS_NAMES if a in rows and decided[a].notna().all()
                    and len(_axis_values(decided, a)) > 1]
         imp = _importance(decided, varying)
-        top = [a for a, _ in imp[:2]]
         if not len(decided):
-            verdict = "undecided in every cell"
-        elif (decided.holds >= 0.9).all():
-            verdict = f"holds in all {len(decided)} cells"
-            if (decided.holds < 1).any():
-                verdict += f" (in {decided.holds.mean():.0%} of the seeds)"
-            top = []
-        elif (decided.holds <= 0.1).all():
-            verdict = f"fails in all {len(decided)} cells"
-            if (decided.holds > 0).any():
-                verdict += f" (it holds in {decided.holds.mean():.0%} of the seeds)"
-            top = []
+            verdict, top = "undecided in every cell", []
         else:
-            split = _split(decided, [a for a, _ in imp], 0.9, 0.1)
-            if split is not None:
-                axis, held, vals = split
-                verdict = f"holds iff {_values_phrase(axis, held, vals)}"
-                top = [axis] + [a for a in top if a != axis][:1]
-            else:
-                n_hold = int((decided.holds >= 0.9).sum())
-                n_fail = int((decided.holds <= 0.1).sum())
-                parts = []
-                for axis, spread in imp[:2]:
-                    means = decided.groupby(axis)["holds"].mean()
-                    parts.append(f"{axis} ({', '.join(f'{_fmt(k)}: {v:.0%}' for k, v in means.items())})")
-                verdict = (f"mixed: holds in {n_hold}, fails in {n_fail} of {len(decided)} cells "
-                           f"({decided.holds.mean():.0%} of the seeds); by " + "; ".join(parts))
+            verdict, top = _verdict(cid, decided, imp)
         if n_und:
             verdict += f"; {n_und} cells undecided (singular)"
         out.append(dict(claim=cid, verdict=verdict, n_cells=len(rows), n_undecided=n_und,

@@ -38,6 +38,8 @@ class Claim:
 
     id: str
     claim: str
+    #: The section of ``paper_appendix.md`` that derives what the claim is checked against.
+    section: int
 
     @property
     def atlas(self):
@@ -50,26 +52,26 @@ class Claim:
 
 CLAIMS: tuple[Claim, ...] = (
     Claim("C1", "Block closed forms (eqs. WL_1, WH_2 and classic versions) solve the projected "
-          "equation"),
-    Claim("C2", "At the uniform policy V_LH = 0 but Delta_LH is not null"),
-    Claim("C3", "The band-limited solution equals the classic one only for uniform policies"),
-    Claim("C4", "Gamma^LH becomes null at high entropy for band-limited SAC but not classic"),
-    Claim("C5", "Attenuation |V_LH| < |Delta_LH| (on-policy)"),
-    Claim("C6", "Attenuation |V_LH| < |Delta_LH| (replay density)"),
-    Claim("C7", "Delta is positive definite (on-policy)"),
-    Claim("C8", "Delta is positive definite (for any visitation density)"),
-    Claim("C9", "Band-limiting lets the critic learn the low-frequency coefficients faster"),
-    Claim("C10", "Band-limiting reduces the effect of self-correlated reward noise on omega^L"),
-    Claim("C11", "sinc(k/K) weights (eq. finitefilter) form a low-pass filter"),
-    Claim("C12", "The sinc filter's response is a perfect low pass at w_cutoff"),
-    Claim("C13", "The Gaussian policy kernel's transform has std pi/sigma (Appendix B)"),
-    Claim("C14", "On-policy, the band-limited target is never more accurate in N-norm"),
-    Claim("C15", "Band-limited coupling is smaller than classic mainly off-policy"),
-    Claim("C16", "Band-limited projected value iteration can diverge on-policy"),
+          "equation", 3),
+    Claim("C2", "At the uniform policy V_LH = 0 but Delta_LH is not null", 5),
+    Claim("C3", "The band-limited solution equals the classic one only for uniform policies", 5),
+    Claim("C4", "Gamma^LH becomes null at high entropy for band-limited SAC but not classic", 5),
+    Claim("C5", "Attenuation |V_LH| < |Delta_LH| (on-policy)", 12),
+    Claim("C6", "Attenuation |V_LH| < |Delta_LH| (replay density)", 12),
+    Claim("C7", "Delta is positive definite (on-policy)", 7),
+    Claim("C8", "Delta is positive definite (for any visitation density)", 7),
+    Claim("C9", "Band-limiting lets the critic learn the low-frequency coefficients faster", 12),
+    Claim("C10", "Band-limiting reduces the effect of self-correlated reward noise on omega^L", 11),
+    Claim("C11", "sinc(k/K) weights (eq. finitefilter) form a low-pass filter", 8),
+    Claim("C12", "The sinc filter's response is a perfect low pass at w_cutoff", 8),
+    Claim("C13", "The Gaussian policy kernel's transform has std pi/sigma (Appendix B)", 10),
+    Claim("C14", "On-policy, the band-limited target is never more accurate in N-norm", 6),
+    Claim("C15", "Band-limited coupling is smaller than classic mainly off-policy", 12),
+    Claim("C16", "Band-limited projected value iteration can diverge on-policy", 7),
     Claim("C17", "The paper's raw sinc weights as a target filter (K = 2) make projected "
-          "value iteration diverge"),
+          "value iteration diverge", 8),
     Claim("C18", "Classic Gamma^LH is densely populated (each high coefficient moves many low "
-          "ones); band-limiting localises it"),
+          "ones); band-limiting localises it", 6),
 )
 
 
@@ -133,7 +135,8 @@ def claims_table(only=None, atlas=None) -> pd.DataFrame:
     -------
     pandas.DataFrame
         ``id``, ``claim``, ``measure``, ``value`` (the median measure in the base cell),
-        ``verdict``, ``figure``, ``command``.
+        ``verdict``, ``section`` (of ``paper_appendix.md``, the derivation), ``figure``,
+        ``command``.
     """
     only = _check_only(only)
     ids = [c.id for c in CLAIMS if only is None or c.id in only]
@@ -160,7 +163,7 @@ def claims_table(only=None, atlas=None) -> pd.DataFrame:
             verdict = (f"holds {scope} ({h:.0%} of {int(base['n_decided'])} seeds)"
                        if np.isfinite(h) else f"undecided {scope}")
         rows.append(dict(id=c.id, claim=c.claim, measure=c.atlas.measure, value=value,
-                         verdict=verdict, figure=c.figure,
+                         verdict=verdict, section=c.section, figure=c.figure,
                          command=f"fourier-sac claims --atlas --only {c.id} --out DIR"))
     return pd.DataFrame(rows)
 
@@ -241,15 +244,15 @@ def read_appendix_table(path) -> pd.DataFrame:
 
 def claims_markdown(df: pd.DataFrame) -> str:
     """The claims table as Markdown (numbers to 4 significant digits)."""
-    lines = ["| id | claim | measure | value (base cell) | where it holds (atlas) | figure | "
-             "reproduce |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| id | claim | measure | value (base cell) | where it holds (atlas) | derived in | "
+             "figure | reproduce |",
+             "|---|---|---|---|---|---|---|---|"]
     def cell(text: str) -> str:
         return str(text).replace("|", "\\|")  # norms |x| must not end a table cell
 
     for r in df.itertuples():
         lines.append(f"| {r.id} | {cell(r.claim)} | {cell(r.measure)} | {r.value:.4g} | "
-                     f"{cell(r.verdict)} | {r.figure} | `{r.command}` |")
+                     f"{cell(r.verdict)} | section {r.section} | {r.figure} | `{r.command}` |")
     return "\n".join(lines)
 
 

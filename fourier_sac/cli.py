@@ -580,7 +580,7 @@ def _run_atlas(args, only) -> "object":
     write the atlas, its verdicts and its figures."""
     import pandas as pd
 
-    from .atlas import N_SEEDS, SMALL_SEEDS, claims_atlas
+    from .atlas import ATLAS_CLAIMS, N_SEEDS, SMALL_SEEDS, atlas_grid, claims_atlas
     from .claims import read_atlas
     from .figures import render_atlas
     from .provenance import first_difference, read_provenance
@@ -590,6 +590,7 @@ def _run_atlas(args, only) -> "object":
                               "figures)")
     out = _output_dir(args.out)
     axes = _atlas_axes_arg(args.axis)
+    atlas_grid(small=args.small, axes=axes)   # every value checked before anything is written
     n_seeds = args.seeds or (SMALL_SEEDS if args.small else N_SEEDS)
     settings = dict(kind="claims_atlas", small=bool(args.small), n_seeds=int(n_seeds),
                     axes={k: list(v) for k, v in sorted(axes.items())})
@@ -618,10 +619,8 @@ def _run_atlas(args, only) -> "object":
     if old is not None:
         df = pd.concat([old[~old.claim.isin(df.claim)].reindex(columns=df.columns), df],
                        ignore_index=True)
-        order = {c: i for i, c in enumerate(pd.unique(pd.concat([old.claim, df.claim])))}
-        from .atlas import ATLAS_CLAIMS
         rank = {c.id: i for i, c in enumerate(ATLAS_CLAIMS)}
-        df = (df.assign(_r=df.claim.map(lambda c: rank.get(c, len(order))))
+        df = (df.assign(_r=df.claim.map(lambda c: rank.get(c, len(rank))))
                 .sort_values("_r", kind="stable").drop(columns="_r").reset_index(drop=True))
     render_atlas(out, df, settings)
     partial.unlink(missing_ok=True)
