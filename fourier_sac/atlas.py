@@ -607,9 +607,11 @@ ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
                "Gamma^LH = M_LL^-1 M_LH by a dense solve, its 2-norm by an SVD",
                _without("temperature"), _c4, {"temperature": _HOT}),
     AtlasClaim("C5", "attenuation", "|V_LH|_F / |Delta_LH|_F, on-policy", "ratio < 1",
-               "dense blocks", _without("density"), _c5, {"density": "on-policy"}),
+               "the norms of V_LH and Delta_LH formed densely from the explicit P_pi and Phi",
+               _without("density"), _c5, {"density": "on-policy"}),
     AtlasClaim("C6", "attenuation", "|V_LH|_F / |Delta_LH|_F, replay density", "ratio < 1",
-               "dense blocks", _without("density"), _c5, {"density": "replay"}),
+               "the norms of V_LH and Delta_LH formed densely from the explicit P_pi and Phi",
+               _without("density"), _c5, {"density": "replay"}),
     AtlasClaim("C7", "definiteness", "min generalized eigenvalue of sym(Delta) vs V, "
                "on-policy", ">= 1 - discount", "scipy.linalg.eigh on the dense blocks",
                _without("density"), _c7, {"density": "on-policy"}),
@@ -621,8 +623,8 @@ ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
                "expected TD run (its exact iterates, by repeated squaring)", _MDP_AXES,
                _c9),
     AtlasClaim("C10", "learning", "noise gain of omega^L, band-limited / classic (OU length "
-               "0.2)", "ratio < 0.9", "exact trace of the linear noise map (its Monte-Carlo "
-               "agreement is tested)", _MDP_AXES, _c10),
+               "0.2)", "ratio < 0.9", "exact trace of J Sigma J^T with J formed from the dense blocks "
+               "(tests/test_noise.py checks the trace against Monte Carlo)", _MDP_AXES, _c10),
     AtlasClaim("C11", "filter", "DC gain of the raw sinc weights, measured by filtering a "
                "constant (random taps 2-6, std 0.05-0.3)", "|gain - 1| < 1e-6",
                "the filter matrix applied to a constant on a fine grid",
@@ -642,7 +644,8 @@ ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
                "dense solves against the exact soft Q of an S x S policy evaluation",
                _without("density"), _c14, {"density": "on-policy"}),
     AtlasClaim("C15", "coupling", "|Gamma^LH|_2, band-limited / classic", "ratio < 1",
-               "dense Gamma^LH and SVD", _MDP_AXES, _c15),
+               "Gamma^LH = M_LL^-1 M_LH by a dense solve, its 2-norm by an SVD", _MDP_AXES,
+               _c15),
     AtlasClaim("C16", "stability", "growth rate of band-limited projected value iteration, "
                "on-policy", "> 1 (it diverges)",
                "projected value iteration run for 600 steps from a random start",
@@ -653,7 +656,8 @@ ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
                _MDP_AXES, _c17),
     AtlasClaim("C18", "coupling", "share of the classic |Gamma^LH|_F^2 outside the per-state "
                "blocks", "classic share >= 0.5 and band-limited share below it",
-               "dense Gamma^LH", _MDP_AXES, _c18),
+               "Gamma^LH = M_LL^-1 M_LH by a dense solve on the explicit blocks", _MDP_AXES,
+               _c18),
 )
 
 _BY_ID = {c.id: c for c in ATLAS_CLAIMS}

@@ -28,7 +28,7 @@ from .errors import ValidationError
 from .provenance import read_csv
 
 __all__ = ["Claim", "CLAIMS", "claims_table", "claims_markdown", "update_appendix",
-           "read_appendix_table", "read_atlas"]
+           "read_appendix_table", "read_atlas", "routes_markdown"]
 
 
 @dataclass(frozen=True)
@@ -258,3 +258,13 @@ def claims_markdown(df: pd.DataFrame) -> str:
 
 if __name__ == "__main__":
     print(claims_markdown(claims_table()))
+
+
+def routes_markdown() -> str:
+    """How the atlas decides each claim, as Markdown: measure, rule and independent route."""
+    lines = ["| id | measure (per problem) | the claim holds when | computed by |",
+             "|---|---|---|---|"]
+    for c in ATLAS_CLAIMS:
+        lines.append(f"| {c.id} | {c.measure.replace('|', chr(92) + '|')} | "
+                     f"{c.holds.replace('|', chr(92) + '|')} | {c.route} |")
+    return "\n".join(lines)

@@ -100,3 +100,12 @@ def test_markdown_round_trip(atlas):
     df = claims_table(atlas=atlas)
     md = claims_markdown(df)
     assert md.count("\n") == len(df) + 1
+
+
+def test_appendix_routes_table_is_the_registry():
+    """The appendix's table of decision routes is exactly the atlas registry's."""
+    from fourier_sac.claims import routes_markdown
+
+    text = APPENDIX.read_text()
+    body = text.split("<!-- routes:start -->", 1)[1].split("<!-- routes:end -->", 1)[0]
+    assert body.strip() == routes_markdown()
