@@ -1147,18 +1147,25 @@ _ATLAS_DEFAULT_AXES = ("mdp", "density", "temperature", "discount", "transitions
 
 
 def _atlas_axes(atlas: pd.DataFrame, claim: str, verdicts: pd.DataFrame) -> list[str]:
+    """The figure's axes: the one that matters most, then the one that fills the most of a
+    plane with it (a crossed plane of the grid rather than two slices)."""
     from .atlas import _axis_values
 
-    rows = atlas[atlas.claim == claim]
+    rows = atlas[(atlas.claim == claim) & (atlas.n_decided > 0)]
     row = verdicts[verdicts.claim == claim]
-    chosen = [a for a in (row["axes"].iloc[0].split(", ") if len(row) and row["axes"].iloc[0]
+    ranked = [a for a in (row["axes"].iloc[0].split(", ") if len(row) and row["axes"].iloc[0]
                           else []) if a]
-    for axis in _ATLAS_DEFAULT_AXES:
-        if len(chosen) >= 2:
-            break
-        if axis not in chosen and rows[axis].notna().all() and len(_axis_values(rows, axis)) > 1:
-            chosen.append(axis)
-    return chosen[:2]
+    candidates = [a for a in _ATLAS_DEFAULT_AXES if rows[a].notna().all()
+                  and len(_axis_values(rows, a)) > 1]
+    if not candidates:
+        return []
+    first = ranked[0] if ranked else candidates[0]
+    others = [a for a in ranked[1:] + candidates if a != first]
+    if not others:
+        return [first]
+    filled = {a: len(rows[[first, a]].drop_duplicates()) for a in dict.fromkeys(others)}
+    second = max(filled, key=lambda a: (filled[a], -others.index(a)))
+    return [first, second]
 
 
 def atlas_family_data(atlas: pd.DataFrame, family: str,

@@ -166,3 +166,22 @@ def test_grid_is_a_union_of_planes_through_the_base():
 def test_bad_input_names_the_rule(kwargs, message):
     with pytest.raises(fs.ValidationError, match=message):
         at.claims_atlas(progress=False, **kwargs)
+
+
+def test_render_atlas_writes_self_describing_figures(small, tmp_path):
+    from fourier_sac.figures import atlas_family_data, render_atlas
+
+    paths = render_atlas(tmp_path, small, dict(kind="claims_atlas", small=True))
+    names = {p.name for p in paths}
+    families = {c.family for c in at.ATLAS_CLAIMS}
+    assert {"atlas.csv", "atlas_verdicts.csv"} <= names
+    assert {f"atlas_{f}.png" for f in families} <= names
+    assert fs.read_provenance(tmp_path / "atlas_coupling.csv")["settings"]["figure"] == \
+        "atlas_coupling"
+    # each heat-map value is the mean fraction over the atlas cells with those axis values
+    data = atlas_family_data(small, "definiteness")
+    for r in data.itertuples():
+        rows = small[(small.claim == r.claim) & (small.n_decided > 0)
+                     & (small[r.x_axis].astype(str) == r.x)
+                     & (small[r.y_axis].astype(str) == r.y)]
+        assert len(rows) == r.n_cells and rows.holds.mean() == pytest.approx(r.holds)

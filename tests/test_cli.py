@@ -147,7 +147,8 @@ def test_claims_write_merges_rows(tmp_path):
     changed = [i for i, (a, b) in enumerate(zip(old_lines, new_lines, strict=True)) if a != b]
     # only C3's row may differ (its number is regenerated); every other line is untouched
     assert all(new_lines[i].startswith("| C3 |") for i in changed)
-    rows = [ln for ln in new_lines if ln.startswith("| C")]
+    table = new.split("<!-- claims:start -->", 1)[1].split("<!-- claims:end -->", 1)[0]
+    rows = [ln for ln in table.splitlines() if ln.startswith("| C")]
     assert [r.split("|")[1].strip() for r in rows] == [c.id for c in fs.claims.CLAIMS]
 
 
@@ -434,3 +435,19 @@ def test_per_axis_frequency_limits_on_a_product_grid():
     fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, "classic")
     assert json.loads(out)["classic"]["coupling_norm"] == pytest.approx(fp.coupling_norm,
                                                                        rel=1e-9)
+
+
+def test_claims_atlas_merges_and_refuses_other_settings(tmp_path):
+    out = tmp_path / "atl"
+    assert run(["claims", "--atlas", "--small", "--only", "C3", "--out", str(out),
+                "--quiet"])[0] == 0
+    assert not (out / "atlas.partial.csv").exists()
+    assert run(["claims", "--atlas", "--small", "--only", "C11", "--out", str(out),
+                "--quiet"])[0] == 0
+    df = read_csv(out / "atlas.csv")
+    assert set(df.claim) == {"C3", "C11"}          # merged: C3 was kept
+    code, _, err = run(["claims", "--atlas", "--small", "--seeds", "2", "--only", "C3",
+                        "--out", str(out)])
+    assert code == 2 and "holds another atlas (n_seeds: 3 there, 2 here)" in err
+    code, table, _ = run(["claims", "--from", str(out / "atlas.csv"), "--only", "C11"])
+    assert code == 0 and "fails in all" in table
