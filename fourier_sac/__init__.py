@@ -34,6 +34,7 @@ from .analysis import (
     soft_policy_iteration,
     td_rates,
 )
+from .atlas import atlas_grid, atlas_problem, atlas_verdicts, claims_atlas
 from .basis import FourierBasis, angular_cutoff, cutoff_from_std
 from .bellman import (
     SoftValueIteration,
@@ -97,7 +98,6 @@ from .policies import (
     policy_std,
     uniform_policy,
 )
-from .atlas import atlas_grid, atlas_problem, atlas_verdicts, claims_atlas
 from .provenance import read_csv, read_provenance
 from .targets import Target
 

@@ -36,14 +36,13 @@ import itertools
 import json
 import math
 import os
-import pickle
 import time
 import warnings
+from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -53,7 +52,7 @@ from ._linalg import IllConditionedWarning
 from ._validation import check_int
 from .basis import FourierBasis
 from .bellman import exact_soft_q, soft_value_iteration
-from .densities import behaviour_policy, density_by_name
+from .densities import density_by_name
 from .errors import SingularSystemError, ValidationError
 from .filters import gaussian_kernel_filter, separable_sinc_filter, sinc_filter
 from .fixed_point import block_closed_form, dense_fixed_point, projected_blocks, solve_fixed_point
@@ -307,7 +306,7 @@ def _td_iterations(blk, step: float, tol: float = 1e-6, max_power: int = 24) -> 
     e = B @ e0
     if np.linalg.norm(e[low]) <= tol * start:
         return 1.0
-    for k in range(1, max_power + 1):
+    for k in range(1, max_power + 1):  # noqa: B007 (k, the power reached, is used below)
         powers.append(powers[-1] @ powers[-1])
         if not np.all(np.isfinite(powers[-1])):
             return np.inf
@@ -623,8 +622,9 @@ ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
                "expected TD run (its exact iterates, by repeated squaring)", _MDP_AXES,
                _c9),
     AtlasClaim("C10", "learning", "noise gain of omega^L, band-limited / classic (OU length "
-               "0.2)", "ratio < 0.9", "exact trace of J Sigma J^T with J formed from the dense blocks "
-               "(tests/test_noise.py checks the trace against Monte Carlo)", _MDP_AXES, _c10),
+               "0.2)", "ratio < 0.9", "exact trace of J Sigma J^T with J formed from the dense "
+               "blocks (tests/test_noise.py checks the trace against Monte Carlo)",
+               _MDP_AXES, _c10),
     AtlasClaim("C11", "filter", "DC gain of the raw sinc weights, measured by filtering a "
                "constant (random taps 2-6, std 0.05-0.3)", "|gain - 1| < 1e-6",
                "the filter matrix applied to a constant on a fine grid",
@@ -892,7 +892,7 @@ def claims_atlas(*, claims=None, small: bool = False, axes: dict | None = None,
             path.unlink()
         else:
             old = _read_atlas_file(path)
-            for (key, cid), grp in old.groupby(["unit_key", "claim"], sort=False):
+            for (key, _claim), grp in old.groupby(["unit_key", "claim"], sort=False):
                 done.setdefault(key, []).extend(grp.drop(columns="unit_key").to_dict("records"))
     todo = []
     for key, (cell, cids) in units.items():
@@ -946,7 +946,7 @@ def claims_atlas(*, claims=None, small: bool = False, axes: dict | None = None,
         table = _read_atlas_file(path)
         table = table[table.unit_key.isin(units)]
         rows = table.drop(columns="unit_key").to_dict("records")
-        by = {(r_key, r["claim"]): r for r_key, r in zip(table.unit_key, rows)}
+        by = {(r_key, r["claim"]): r for r_key, r in zip(table.unit_key, rows, strict=True)}
     else:
         by = {(key, r["claim"]): r for key, rs in done.items() for r in rs}
     out, emitted = [], set()

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atlas import ATLAS_CLAIMS, AXIS_NAMES, BASE, _BY_ID, _claim_cell, atlas_verdicts, claims_atlas
+from .atlas import _BY_ID, ATLAS_CLAIMS, AXIS_NAMES, BASE, _claim_cell, atlas_verdicts, claims_atlas
 from .errors import ValidationError
 from .provenance import read_csv
 

@@ -575,7 +575,7 @@ def _atlas_axes_arg(items) -> dict:
     return axes
 
 
-def _run_atlas(args, only) -> "object":
+def _run_atlas(args, only) -> object:
     """``claims --atlas``: evaluate, merge with an atlas of the same settings in --out, and
     write the atlas, its verdicts and its figures."""
     import pandas as pd

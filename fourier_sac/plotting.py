@@ -927,9 +927,9 @@ def plot_atlas(df: pd.DataFrame, verdicts: pd.DataFrame | None = None) -> Figure
     nrows = math.ceil(len(claims) / ncols)
     fig = Figure(figsize=(3.4 * ncols, 3.3 * nrows), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False)
-    verdict = {} if verdicts is None else dict(zip(verdicts.claim, verdicts.verdict))
+    verdict = {} if verdicts is None else dict(zip(verdicts.claim, verdicts.verdict, strict=True))
     im = None
-    for ax, claim in zip(axes.flat, claims):
+    for ax, claim in zip(axes.flat, claims, strict=False):  # spare panels hidden below
         g = df[df.claim == claim]
         xs = list(dict.fromkeys(g.x))
         ys = list(dict.fromkeys(g.y)) if g.y_axis.iloc[0] else [""]

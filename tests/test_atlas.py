@@ -185,3 +185,18 @@ def test_render_atlas_writes_self_describing_figures(small, tmp_path):
                      & (small[r.x_axis].astype(str) == r.x)
                      & (small[r.y_axis].astype(str) == r.y)]
         assert len(rows) == r.n_cells and rows.holds.mean() == pytest.approx(r.holds)
+
+
+def test_dask_executor_gives_the_serial_table(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    kw = dict(claims=["C8", "C12"], small=True, progress=False,
+              axes={"mdp": ["garnet", "chain"]})
+    serial = at.claims_atlas(workers=1, **kw)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        remote = at.claims_atlas(executor=client.get_executor(),
+                                 results=tmp_path / "atlas.csv", **kw)
+    cols = ["claim", "mdp", "density", "temperature", "n_decided", "holds"]
+    pd.testing.assert_frame_equal(remote[cols], serial[cols], check_dtype=False)
+    np.testing.assert_allclose(remote.value, serial.value, rtol=1e-12, equal_nan=True)
