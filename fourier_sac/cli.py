@@ -661,6 +661,60 @@ def cmd_claims(args) -> int:
     return 0
 
 
+def cmd_crosscheck(args) -> int:
+    from .provenance import write_csv
+
+    out = _output_dir(args.out)
+    csv = out / "crosscheck.csv"
+    if csv.exists() and not args.force:
+        raise ValidationError(f"--out: {csv} exists; pass --force to replace it")
+    mdp_path = Path(args.mdp)
+    from .mdp import TabularMDP
+
+    if not mdp_path.is_file():
+        raise ValidationError(f"--mdp: no such file {args.mdp!r}")
+    mdp = TabularMDP.load(mdp_path)          # a clear error before torch is imported
+    if args.seed < 0:
+        raise ValidationError(f"--seed: must be >= 0, got {args.seed}")
+    try:
+        from .deep.bridge import linear_crosscheck
+        from .deep.config import SACConfig
+    except ImportError as exc:
+        raise ValidationError(f"crosscheck needs the 'deep' extra ({exc})") from None
+    config = SACConfig(env=f"tabular:{mdp_path}", critic=args.critic, cutoff=args.cutoff,
+                       max_frequency=args.max_frequency, filter_taps=args.filter_taps,
+                       steps=args.steps, seed=args.seed, alpha=args.alpha, autotune=False,
+                       freeze_actor=True, actor_from=args.actor_from, q_lr=args.q_lr,
+                       lr_decay=True, batch_size=args.batch_size,
+                       learning_starts=args.learning_starts, discount=mdp.discount,
+                       hidden=32, checkpoint_every=args.every)
+    if config.steps <= config.learning_starts:
+        raise ValidationError(f"--steps {config.steps} does not exceed --learning-starts "
+                              f"{config.learning_starts}: no update would be made")
+    from .deep.sac import Actor, _load_actor, linear_critic_basis
+
+    linear_critic_basis(mdp, config)          # the basis must fit the lift's grid
+    if config.actor_from:                     # a matching checkpoint, before any file
+        _load_actor(Actor(mdp.n_states, mdp.n_action_dims, config.hidden, config.layers),
+                    config.actor_from)
+    out.mkdir(parents=True, exist_ok=True)
+    df = linear_crosscheck(config, every=args.every, out=out / "run",
+                           progress=not args.quiet)
+    settings = dict(command="crosscheck", mdp=str(mdp_path), mdp_sha1=_sha1(mdp_path),
+                    **{k: v for k, v in config.to_dict().items()
+                       if k in ("critic", "cutoff", "max_frequency", "filter_taps", "steps",
+                                "seed", "alpha", "q_lr", "batch_size", "learning_starts",
+                                "discount", "actor_from")}, every=args.every)
+    write_csv(df, csv, settings, float_format="%.10g")
+    if not args.quiet:
+        last = df.iloc[-1]
+        print(f"step {int(last.step)}: rel_error {last.rel_error:.4f} to the predicted "
+              f"{last.predicted} fixed point (classic {last.rel_error_classic:.4f}, "
+              f"bandlimited {last.rel_error_bandlimited:.4f}, filtered "
+              f"{last.rel_error_filtered:.4f}) -> {csv}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``fourier-sac`` (``--help`` on each subcommand)."""
     from .analysis.sweeps import DENSITIES
@@ -767,6 +821,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output or table")
     p.set_defaults(func=cmd_claims)
 
+    p = add("crosscheck", "train a linear-critic SAC with its actor frozen on a tabular "
+                          "lift and compare its critic with the predicted fixed points")
+    p.add_argument("--mdp", required=True, help="a TabularMDP .npz (fourier-sac generate)")
+    p.add_argument("--critic", choices=("fourier-linear",), default="fourier-linear",
+                   help="the critic model (the linear Fourier critic of the theory)")
+    p.add_argument("--filter-taps", type=int, default=0,
+                   help="half-length of the sinc filter on the target (0: plain target)")
+    p.add_argument("--cutoff", type=int, default=2, help="low band of the critic's basis")
+    p.add_argument("--max-frequency", type=int, default=0,
+                   help="highest frequency of the critic's basis (0: complete)")
+    p.add_argument("--steps", type=_positive(int), default=20_000, help="environment steps")
+    p.add_argument("--every", type=_positive(int), default=1000, help="steps between rows")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run")
+    p.add_argument("--alpha", type=float, default=0.2, help="the fixed temperature")
+    p.add_argument("--q-lr", type=_positive(float), default=0.02,
+                   help="Adam learning rate of the critic, decayed linearly to 0")
+    p.add_argument("--batch-size", type=_positive(int), default=256, help="minibatch size")
+    p.add_argument("--learning-starts", type=int, default=1000,
+                   help="uniformly random actions before this step (they stay in the buffer)")
+    p.add_argument("--actor-from", default="", help="the frozen actor's checkpoint "
+                   "(default: the actor as initialised)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="writes DIR/crosscheck.csv; the run (resumable) in DIR/run")
+    p.add_argument("--force", **force)
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_crosscheck)
+
     sub.add_parser("sac", help="train the deep SAC (see 'fourier-sac sac --help')",
                    add_help=False)
     return parser
@@ -777,7 +858,8 @@ _FLAGS = {"n_successors": "--successors", "n_states": "--states", "n_actions": "
           "max_frequency": "--max-frequency", "cutoff": "--cutoff", "bandwidth": "--bandwidth",
           "discount": "--discount", "temperature": "--temperature", "std": "--std",
           "taps": "--taps", "grid": "--grid", "band": "--band",
-          "targets": "--targets", "density": "--density"}
+          "targets": "--targets", "density": "--density", "actor_from": "--actor-from",
+          "filter_taps": "--filter-taps", "critic": "--critic", "steps": "--steps"}
 
 
 def _in_flags(message: str, flags: dict = _FLAGS) -> str:

@@ -17,13 +17,26 @@ SelfCorrelatedRewardNoise, TabularMDPEnv, make_env
     Environments.
 crosscheck
     The learned critic against the linear theory on a lifted tabular MDP.
+agent_target, buffer_moments, linear_fixed_point, linear_crosscheck
+    The fixed point a linear (``fourier-linear``) critic must reach on a lift, and the
+    check that it does (:mod:`fourier_sac.deep.bridge`).
 main
     The ``fourier-sac sac`` command line.
 
 Importing this package needs ``torch`` and ``gymnasium`` (the ``deep`` extra).
 """
 
+from .bridge import (
+    actor_on_grid,
+    agent_target,
+    buffer_gram,
+    buffer_moments,
+    linear_crosscheck,
+    linear_fixed_point,
+    refit_on_buffer,
+)
 from .config import PRESETS, SACConfig, paper_filter_taps, preset
+from .crosscheck import buffer_density, critic_on_grid, policy_on_grid
 from .envs import (
     CorrelatedOUField,
     SelfCorrelatedRewardNoise,
@@ -42,7 +55,7 @@ from .runner import (
     run_statistics,
     train,
 )
-from .sac import Actor, ReplayBuffer, SACAgent, TwinCritic
+from .sac import Actor, FourierLinearCritic, ReplayBuffer, SACAgent, TwinCritic
 
 __all__ = [
     "PRESETS", "SACConfig", "paper_filter_taps", "preset",
@@ -51,7 +64,10 @@ __all__ = [
     "filter_taps", "filtered_value",
     "METRIC_COLUMNS", "Trainer", "compare_variants", "evaluate", "plot_learning_curves",
     "run_experiments", "run_statistics", "train",
-    "Actor", "ReplayBuffer", "SACAgent", "TwinCritic",
+    "Actor", "ReplayBuffer", "SACAgent", "TwinCritic", "FourierLinearCritic",
+    "actor_on_grid", "agent_target", "buffer_gram", "buffer_moments", "linear_crosscheck",
+    "linear_fixed_point", "refit_on_buffer", "buffer_density", "critic_on_grid",
+    "policy_on_grid",
     "main",
 ]
 

@@ -77,6 +77,9 @@ uses 2, 3, 4), got 7
     policy_lr: float = _opt(3e-4, "Adam learning rate of the actor")
     q_lr: float = _opt(1e-3, "Adam learning rate of the twin critics")
     alpha_lr: float = _opt(1e-3, "Adam learning rate of the log-temperature")
+    lr_decay: bool = _opt(False, "decay every learning rate linearly to 0 at the last step "
+                          "(torch.optim.lr_scheduler.LambdaLR): stochastic approximation "
+                          "then converges instead of hovering at a noise floor")
     hidden: int = _opt(256, "units per hidden layer (actor and critics)")
     layers: int = _opt(2, "hidden layers (actor and critics)")
     autotune: bool = _opt(True, "tune the temperature to the target entropy -dim(A) "
@@ -84,6 +87,21 @@ uses 2, 3, 4), got 7
     alpha: float = _opt(0.2, "initial (autotune) or fixed temperature")
     actor_q: str = _opt("min", "reduction of the twin critics in the actor loss: 'min' "
                         "(standard SAC) or 'mean' (the paper)", choices=("min", "mean"))
+
+    critic: str = _opt("mlp", "critic model: 'mlp' (twin MLPs on [s, a]) or 'fourier-linear' "
+                       "(one-hot state times the Fourier action features of the tabular "
+                       "lift's grid, evaluated at a continuous action through the lift's "
+                       "interpolation weights: Q = Phi omega on the grid; tabular: "
+                       "environments only)", choices=("mlp", "fourier-linear"))
+    cutoff: int = _opt(2, "low band of the fourier-linear critic's basis (every axis)")
+    max_frequency: int = _opt(0, "highest frequency of the fourier-linear critic's basis "
+                              "(0: the highest the grid holds, a complete basis)")
+    freeze_actor: bool = _opt(False, "never update the actor or the temperature (policy "
+                              "evaluation of the actor as initialised or loaded with "
+                              "--actor-from, at temperature --alpha)")
+    actor_from: str = _opt("", "load the actor's weights from this checkpoint (a run "
+                           "directory, its checkpoint folder or a model.pt of an agent with "
+                           "the same observation, action and network sizes)")
 
     # ------------------------------------------------------------------ targets
     filter_taps: int = _opt(0, "half-length of the band-limiting sinc filter on the target "
@@ -143,6 +161,18 @@ uses 2, 3, 4), got 7
             bad("alpha", "> 0 with autotune (it initialises log alpha)", self.alpha)
         if self.actor_q not in ("min", "mean"):
             bad("actor_q", "'min' or 'mean'", self.actor_q)
+        if self.critic not in ("mlp", "fourier-linear"):
+            bad("critic", "'mlp' or 'fourier-linear'", self.critic)
+        if self.critic == "fourier-linear" and not self.env.startswith("tabular:"):
+            bad("critic", "'mlp' on a non-tabular environment ('fourier-linear' needs the "
+                "grid of a tabular: lift)", self.critic)
+        for name, lo in (("cutoff", 0), ("max_frequency", 0)):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                bad(name, f"an integer >= {lo}", v)
+        if self.max_frequency and self.max_frequency < self.cutoff:
+            bad("max_frequency", f">= cutoff {self.cutoff} (or 0: the grid's highest)",
+                self.max_frequency)
         if self.filter_taps and self.smoothing_noise:
             bad("smoothing_noise", "0 when filter_taps > 0 (one target per run)",
                 self.smoothing_noise)

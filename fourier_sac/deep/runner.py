@@ -115,7 +115,10 @@ class Trainer:
         self.eval_env = make_env(config, evaluation=True) if config.eval_episodes else None
         obs_dim = self.env.observation_space.shape[0]
         act_dim = self.env.action_space.shape[0]
-        self.agent = SACAgent(obs_dim, act_dim, config)
+        lift = self.env.unwrapped
+        self.agent = SACAgent(obs_dim, act_dim, config,
+                              mdp=getattr(lift, "mdp", None) if config.critic != "mlp"
+                              else None)
         # Separate streams: random warm-up actions, and the replay buffer's minibatches.
         self.rng = np.random.default_rng([config.seed, 1])
         self.buffer = ReplayBuffer(min(config.buffer_size, config.steps), obs_dim, act_dim,

@@ -28,7 +28,8 @@ from torch import nn
 from ..errors import ValidationError
 from .filter import filter_taps, filtered_value
 
-__all__ = ["ReplayBuffer", "Actor", "TwinCritic", "SACAgent", "LOG_STD_MIN", "LOG_STD_MAX"]
+__all__ = ["ReplayBuffer", "Actor", "TwinCritic", "FourierLinearCritic", "SACAgent",
+           "linear_critic_basis", "LOG_STD_MIN", "LOG_STD_MAX"]
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -192,6 +193,98 @@ class TwinCritic(nn.Module):
         return h.squeeze(-1)
 
 
+def _axis_corners(x: torch.Tensor, n: int, grid: str):
+    """Per-axis linear interpolation of ``x in [-1, 1]`` onto ``n`` grid points, as
+    :func:`~fourier_sac.deep.envs.grid_interpolation` (differentiable in ``x``)."""
+    x = x.clamp(-1.0, 1.0)
+    if grid == "periodic":
+        p = (x + 1.0) * (n / 2.0)
+        lo = torch.floor(p + 1e-5)   # a grid point in float32 is that point
+        w = p - lo
+        lo = lo.long() % n
+        return lo, (lo + 1) % n, w
+    if n == 1:
+        z = torch.zeros_like(x, dtype=torch.long)
+        return z, z, torch.zeros_like(x)
+    p = ((x + 1.0) * (n / 2.0) - 0.5).clamp(0.0, n - 1.0)
+    lo = torch.floor(p + 1e-5).clamp(max=n - 2)
+    return lo.long(), lo.long() + 1, p - lo
+
+
+class FourierLinearCritic(nn.Module):
+    """Twin linear critics ``Q_j(s, x) = w(x)^T phi omega_j[s]`` on a tabular lift.
+
+    ``w(x)`` are the lift's interpolation weights of the continuous action ``x`` on the
+    MDP's action grid (multilinear on a product grid) and ``phi`` the ``(A, K)`` matrix
+    of a :class:`~fourier_sac.basis.FourierBasis`, so on the grid the critic is exactly
+    ``Q = Phi omega`` of the linear theory. Both twins start at zero, so they receive the
+    same gradients and stay equal: the minimum in the target is their common value and
+    the target is linear in ``omega``, as the theory assumes.
+
+    ``forward(obs (M, S) one-hot, action (M, d)) -> (n, M)``.
+    """
+
+    def __init__(self, mdp, basis, n: int = 2):
+        super().__init__()
+        from .._validation import check_basis
+
+        check_basis(basis, mdp.n_actions, action_shape=mdp.action_shape)
+        self.register_buffer("phi", torch.tensor(np.array(basis.matrix), dtype=torch.float32))
+        self.omega = nn.Parameter(torch.zeros(n, mdp.n_states, basis.n_columns))
+        self.shape = tuple(mdp.action_shape or (mdp.n_actions,))
+        self.grid = mdp.grid
+        self.basis = basis
+        self.n = n
+
+    def table(self) -> torch.Tensor:
+        """The critics on the grid, ``(n, S, A)``."""
+        return self.omega @ self.phi.T
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        state = obs.argmax(dim=-1)
+        index = torch.zeros(action.shape[0], 1, dtype=torch.long)
+        weight = torch.ones(action.shape[0], 1)
+        for i, n in enumerate(self.shape):
+            lo, hi, w = _axis_corners(action[:, i], n, self.grid)
+            index = torch.cat([index * n + lo[:, None], index * n + hi[:, None]], dim=1)
+            weight = torch.cat([weight * (1.0 - w[:, None]), weight * w[:, None]], dim=1)
+        values = self.table()[:, state[:, None], index]        # (n, M, 2^d)
+        return (values * weight).sum(-1)
+
+
+def _load_actor(actor: nn.Module, path: str) -> None:
+    """Actor weights from a run directory, a checkpoint folder or a ``model.pt``."""
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir():
+        latest = p / "checkpoint" / "LATEST"
+        if latest.exists():
+            p = p / "checkpoint" / latest.read_text().strip()
+        p = p / "model.pt"
+    if not p.is_file():
+        raise ValidationError(f"actor_from: {path} holds no checkpoint (a run directory, a "
+                              "checkpoint folder or a model.pt)")
+    try:
+        state = torch.load(p, weights_only=True)
+    except Exception as exc:  # not a torch file, or not a weights-only one
+        raise ValidationError(f"actor_from: {p} is not a checkpoint of this runner "
+                              f"({type(exc).__name__})") from None
+    if not isinstance(state, dict) or "actor" not in state:
+        raise ValidationError(f"actor_from: {p} is not a checkpoint of this runner (no "
+                              "'actor' entry)")
+    mine = actor.state_dict()
+    theirs = state["actor"]
+    for name, tensor in mine.items():
+        other = theirs.get(name) if isinstance(theirs, dict) else None
+        if other is None or tuple(other.shape) != tuple(tensor.shape):
+            got = None if other is None else tuple(other.shape)
+            raise ValidationError(f"actor_from: {p} holds an actor of other sizes ({name}: "
+                                  f"{got} there, {tuple(tensor.shape)} here; match the "
+                                  "environment, --hidden and --layers)")
+    actor.load_state_dict(theirs)
+
+
 # ------------------------------------------------------------------- agent
 def _adam(params, lr: float) -> torch.optim.Adam:
     # The fused CPU kernel does the whole step in one call: faster for small networks.
@@ -199,6 +292,22 @@ def _adam(params, lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, fused=True)
     except (RuntimeError, TypeError):  # pragma: no cover - older torch
         return torch.optim.Adam(params, lr=lr)
+
+
+def linear_critic_basis(mdp, config):
+    """The :class:`~fourier_sac.basis.FourierBasis` of a ``fourier-linear`` critic: the
+    grid's DFT (periodic) or DCT (interval) modes, ``config.cutoff`` and
+    ``config.max_frequency`` on every axis (0: the highest the grid holds)."""
+    from ..basis import FourierBasis
+
+    shape = mdp.action_shape if mdp.n_action_dims > 1 else mdp.n_actions
+    kind = FourierBasis.kind_for(mdp.grid)
+    top = FourierBasis.top_frequency(shape, kind)
+    lowest = min(top) if isinstance(top, tuple) else top
+    if not config.max_frequency and config.cutoff > lowest:
+        raise ValidationError(f"cutoff must be <= {lowest}, the highest frequency of the "
+                              f"lift's grid {shape}, got {config.cutoff}")
+    return FourierBasis(shape, config.cutoff, config.max_frequency or top, kind=kind)
 
 
 class SACAgent:
@@ -221,14 +330,24 @@ class SACAgent:
     ['actor_loss', 'alpha_loss', 'qf_loss', 'qf_mean']
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, config):
+    def __init__(self, obs_dim: int, act_dim: int, config, mdp=None):
         self.config = config
         torch.manual_seed(config.seed)
         self.generator = torch.Generator().manual_seed(config.seed + 1)
         h, n = config.hidden, config.layers
         self.actor = Actor(obs_dim, act_dim, h, n)
-        self.critic = TwinCritic(obs_dim, act_dim, h, n)
-        self.critic_target = TwinCritic(obs_dim, act_dim, h, n)
+        if config.actor_from:
+            _load_actor(self.actor, config.actor_from)
+        if config.critic == "fourier-linear":
+            if mdp is None:
+                raise ValidationError("critic: 'fourier-linear' needs the tabular MDP of the "
+                                      "lift (mdp=...)")
+            basis = linear_critic_basis(mdp, config)
+            self.critic = FourierLinearCritic(mdp, basis)
+            self.critic_target = FourierLinearCritic(mdp, basis)
+        else:
+            self.critic = TwinCritic(obs_dim, act_dim, h, n)
+            self.critic_target = TwinCritic(obs_dim, act_dim, h, n)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.actor_opt = _adam(self.actor.parameters(), config.policy_lr)
@@ -243,6 +362,16 @@ class SACAgent:
         unit, weights = filter_taps(config.filter_taps, act_dim)
         self.unit = torch.as_tensor(unit, dtype=torch.float32)
         self.taps_weights = torch.as_tensor(weights, dtype=torch.float32)
+        self._schedulers = []
+        if config.lr_decay:
+            # linear decay to 0 at the last update (updates start after learning_starts)
+            n_updates = max(config.steps - config.learning_starts, 1)
+
+            def factor(t):
+                return max(0.0, 1.0 - t / n_updates)
+
+            self._schedulers = [torch.optim.lr_scheduler.LambdaLR(opt, factor)
+                                for opt in (self.critic_opt, self.actor_opt, self.alpha_opt)]
         self._params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
 
@@ -292,6 +421,16 @@ class SACAgent:
         qf_loss.backward()
         self.critic_opt.step()
 
+        out = {"qf_loss": qf_loss.detach() / 2, "qf_mean": q.detach().mean()}
+        if cfg.freeze_actor:
+            # policy evaluation: the actor and the temperature stay as they are
+            out.update(actor_loss=torch.zeros(()), alpha_loss=torch.zeros(()))
+            with torch.no_grad():
+                torch._foreach_lerp_(self._target_params, self._params, cfg.tau)
+            for sched in self._schedulers[:1]:  # only the critic's optimiser stepped
+                sched.step()
+            return out
+
         # The actor's gradient must not flow into the critics' weights (it would only be
         # discarded), so freeze them for this pass.
         self.critic.requires_grad_(False)
@@ -304,8 +443,7 @@ class SACAgent:
         self.actor_opt.step()
         self.critic.requires_grad_(True)
 
-        out = {"qf_loss": qf_loss.detach() / 2, "qf_mean": q.detach().mean(),
-               "actor_loss": actor_loss.detach()}
+        out["actor_loss"] = actor_loss.detach()
         if cfg.autotune:
             # CleanRL's temperature loss -exp(log a) * mean(log pi + target entropy)
             alpha_loss = -self.log_alpha.exp() * (logp.detach().double().mean()
@@ -320,6 +458,8 @@ class SACAgent:
 
         with torch.no_grad():
             torch._foreach_lerp_(self._target_params, self._params, cfg.tau)
+        for sched in self._schedulers:
+            sched.step()
         return out
 
     # ----------------------------------------------------------- checkpoints
@@ -334,6 +474,7 @@ class SACAgent:
             "log_alpha": self.log_alpha.detach().clone(),
             "alpha_opt": self.alpha_opt.state_dict(),
             "generator": self.generator.get_state(),
+            "schedulers": [sched.state_dict() for sched in self._schedulers],
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -359,3 +500,5 @@ class SACAgent:
         self.alpha = (float(self.log_alpha.detach().exp()) if self.config.autotune
                       else self.config.alpha)
         self.generator.set_state(state["generator"])
+        for sched, saved in zip(self._schedulers, state.get("schedulers", []), strict=False):
+            sched.load_state_dict(saved)
