@@ -165,12 +165,12 @@ SIZES: dict[str, dict[str, dict]] = {
                      n_seeds=8, floors=(0.0, 1e-3), taps=3, max_iter=50),
     },
     "deep_crosscheck": {
-        "tiny": dict(n_states=3, n_actions=8, cutoff=1, steps=300, learning_starts=100,
-                     taps=2, episode=20),
-        "small": dict(n_states=6, n_actions=16, cutoff=2, steps=2000, learning_starts=500,
-                      taps=3, episode=25),
-        "full": dict(n_states=8, n_actions=16, cutoff=2, steps=10000, learning_starts=1000,
-                     taps=3, episode=50),
+        "tiny": dict(n_states=3, n_actions=8, cutoff=1, steps=400, learning_starts=100,
+                     taps=2, episode=20, every=100),
+        "small": dict(n_states=6, n_actions=16, cutoff=2, steps=3000, learning_starts=500,
+                      taps=3, episode=25, every=250),
+        "full": dict(n_states=8, n_actions=16, cutoff=2, steps=20000, learning_starts=1000,
+                     taps=3, episode=50, every=1000),
     },
     # d = 1, 2, 3 on 64 actions each, the same box basis per axis (cutoff 1, max
     # frequency 2), transitions of bandwidth 1 (inside the low band) on every axis
@@ -712,15 +712,15 @@ def make_policy_iteration(small: bool = False, rng=None) -> pd.DataFrame:
 
 # ---------------------------------------------------------- 11. deep cross-check
 def make_deep_crosscheck(small: bool = False, rng=None) -> pd.DataFrame:
-    """Band spectra of deep SAC critics trained with and without the sinc filter.
+    """Deep SAC critics along training against the linear theory's prediction for them.
 
-    Plain SAC and band-limited SAC (the paper's filter, ``taps`` from :data:`SIZES`) are
-    trained on the continuous-action lift of one Garnet MDP
-    (:class:`~fourier_sac.deep.envs.TabularMDPEnv`, the ``fast`` preset). For each, the
-    learned critic on the grid (minimum of the twin critics) is compared with the exact
-    soft Q of the learned policy, computed with the actor's differential entropy as SAC
-    uses it (the ``exact_soft_q-continuous`` reference of
-    :func:`~fourier_sac.deep.crosscheck.crosscheck`).
+    Plain SAC and band-limited SAC (the paper's sinc filter, ``taps`` from :data:`SIZES`)
+    are trained on the continuous-action lift of one Garnet MDP
+    (:class:`~fourier_sac.deep.envs.TabularMDPEnv`, the ``fast`` preset, MLP critics).
+    Every few hundred steps :func:`~fourier_sac.deep.bridge.mlp_crosscheck` compares the
+    learned critic on the grid with the fixed point of the agent's *own* target (the
+    plain target, or the grid filter its sinc taps implement, with the current actor)
+    under the replay buffer's moments, and with the exact soft Q of the current actor.
 
     Parameters
     ----------
@@ -731,22 +731,17 @@ def make_deep_crosscheck(small: bool = False, rng=None) -> pd.DataFrame:
     Returns
     -------
     pandas.DataFrame
-        ``variant`` (``"plain"``, ``"bandlimited-K..."``), ``critic`` (``"learned"``,
-        ``"exact soft Q"``), ``frequency`` (integer ``k``), ``energy`` (sum over states
-        of the squared basis coefficients at frequency ``k``), ``cutoff``,
-        ``high_fraction`` (the critic's high-band energy fraction), ``rmse_exact`` (of
-        the learned critic against the reference), ``temperature`` and ``steps``.
+        :data:`~fourier_sac.deep.bridge.MLP_CROSSCHECK_COLUMNS` for both variants, plus
+        ``filter_taps`` and ``steps``.
     """
     import tempfile
 
-    from .deep import Trainer, preset
-    from .deep.crosscheck import continuous_entropy_mdp, critic_on_grid, policy_on_grid
+    from .deep import preset
+    from .deep.bridge import mlp_crosscheck
 
     sz = _size("deep_crosscheck", small)
     seed = _seeds(rng, 1)[0]
     mdp = _garnet(sz, seed, discount=0.8)
-    A = mdp.n_actions
-    basis = FourierBasis.complete(A, sz["cutoff"])
     frames = []
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "mdp.npz"
@@ -755,30 +750,12 @@ def make_deep_crosscheck(small: bool = False, rng=None) -> pd.DataFrame:
             cfg = preset("fast", env=f"tabular:{path}", filter_taps=n_taps, steps=sz["steps"],
                          seed=seed % 10_000, discount=mdp.discount,
                          max_episode_steps=sz["episode"],
-                         learning_starts=sz["learning_starts"])
-            trainer = Trainer(cfg)
-            trainer.run()
-            agent = trainer.agent
-            learned = critic_on_grid(agent, mdp)
-            pi, h_actor = policy_on_grid(agent, mdp, seed=0)
-            alpha = float(agent.alpha)
-            # SAC's soft Q uses the actor's differential entropy; shift the rewards so
-            # that the tabular soft Q does too (as crosscheck's "-continuous" rows).
-            exact = exact_soft_q(continuous_entropy_mdp(mdp, pi, h_actor, alpha), pi, alpha)
-            rmse = float(np.sqrt(np.mean((learned - exact) ** 2)))
-            for name, q in (("learned", learned), ("exact soft Q", exact)):
-                coef = basis.coefficients(q)
-                energy = np.bincount(basis.frequencies, weights=(coef**2).sum(axis=0))
-                lo, hi = basis.band_energy(q)
-                frames.append(pd.DataFrame(dict(
-                    variant=cfg.label, critic=name, frequency=np.arange(energy.size),
-                    energy=energy, cutoff=basis.cutoff,
-                    high_fraction=float(hi.sum() / (lo.sum() + hi.sum())),
-                    rmse_exact=rmse, temperature=alpha, steps=sz["steps"])))
+                         learning_starts=sz["learning_starts"], checkpoint_every=0)
+            df = mlp_crosscheck(cfg, every=sz["every"], cutoff=sz["cutoff"])
+            frames.append(df.assign(filter_taps=n_taps, steps=sz["steps"]))
     return pd.concat(frames, ignore_index=True)
 
 
-# ------------------------------------------------------- 12. coupling vs dimension
 def _shape_name(shape: Sequence[int]) -> str:
     return "x".join(str(int(a)) for a in shape)
 
@@ -1023,8 +1000,8 @@ _SPECS = [
         make_policy_iteration, plotting.plot_policy_iteration),
     FigureSpec(
         "deep_crosscheck", "Deep SAC cross-check",
-        "The energy spectra along the action axis of deep SAC critics trained with and "
-        "without the sinc filter, against the exact soft Q of each learned policy.",
+        "Deep SAC critics along training against the fixed point of their own target "
+        "under the replay buffer (the linear theory's prediction) and the exact soft Q.",
         make_deep_crosscheck, plotting.plot_deep_crosscheck),
     FigureSpec(
         "coupling_dimension", "Coupling norm against entropy for d = 1, 2, 3 action axes",

@@ -714,7 +714,8 @@ def plot_policy_iteration(df: pd.DataFrame) -> Figure:
 
 # ---------------------------------------------------------- 11. deep cross-check
 def plot_deep_crosscheck(df: pd.DataFrame) -> Figure:
-    """Energy spectra of the learned and exact critics (left), high-band fractions (right).
+    """Deep critics along training: distance to the predicted fixed point of their own
+    target and to the exact soft Q (left), high-band energy shares (right).
 
     Parameters
     ----------
@@ -725,52 +726,39 @@ def plot_deep_crosscheck(df: pd.DataFrame) -> Figure:
     -------
     matplotlib.figure.Figure
     """
-    fig, axes = _figure(1, 2, width_ratios=[1.5, 1])
+    fig, axes = _figure(1, 2)
     ax, axb = axes[0]
     variants = list(dict.fromkeys(df.variant))
-    colors = {v: f"C{i}" for i, v in enumerate(variants)}
-    cut = int(df.cutoff.iloc[0])
-    for (variant, critic), g in df.groupby(["variant", "critic"], sort=False):
-        learned = critic == "learned"
-        ref_ls = "--" if variants.index(variant) % 2 == 0 else ":"
-        ax.plot(g.frequency, np.maximum(g.energy, 1e-16), color=colors[variant],
-                ls="-" if learned else ref_ls, marker="o" if learned else None, ms=3,
-                lw=1.5 if learned else 1.1, label=f"{variant}: {critic}")
-    ax.axvline(cut + 0.5, color="C3", lw=0.9)
-    ax.text(cut + 0.7, 0.95, f"cutoff k = {cut}", transform=ax.get_xaxis_transform(),
-            color="C3", fontsize=8)
+    for i, variant in enumerate(variants):
+        g = df[df.variant == variant].sort_values("step")
+        color = f"C{i}"
+        ax.plot(g.step, g.rel_error_predicted, color=color, marker="o", ms=3, lw=1.5,
+                label=f"{variant}: to the predicted fixed point")
+        ax.plot(g.step, g.rel_error_exact, color=color, ls="--", lw=1.1,
+                label=f"{variant}: to the exact soft Q")
+        ax.plot(g.step, g.predicted_vs_exact, color=color, ls=":", lw=1.0,
+                label=f"{variant}: prediction to exact")
+        for col, ls, name in (("high_fraction_learned", "-", "learned"),
+                              ("high_fraction_predicted", ":", "predicted"),
+                              ("high_fraction_exact", "--", "exact soft Q")):
+            axb.plot(g.step, np.maximum(g[col], 1e-12), color=color, ls=ls,
+                     marker="o" if name == "learned" else None, ms=3,
+                     label=f"{variant}: {name}")
     ax.set_yscale("log")
-    ax.set_xlabel("DFT frequency $k$ along the action axis")
-    ax.set_ylabel(r"energy $\Sigma_s\, |\omega_{s,k}|^2$")
-    ax.legend(fontsize=7, loc="lower left")
+    ax.set_xlabel("training step")
+    ax.set_ylabel(r"relative $N$-norm distance on the grid")
     ax.grid(True, alpha=0.3)
-    ax.set_title("critic spectra", fontsize=10)
-    summary = df.groupby(["variant", "critic"], sort=False).agg(
-        high_fraction=("high_fraction", "first"), rmse=("rmse_exact", "first")).reset_index()
-    critics = list(dict.fromkeys(summary.critic))
-    width = 0.8 / max(len(critics), 1)
-    for j, critic in enumerate(critics):
-        s = summary[summary.critic == critic]
-        x = np.array([variants.index(v) for v in s.variant]) + (j - (len(critics) - 1) / 2) * width
-        axb.bar(x, s.high_fraction, width, color=[colors[v] for v in s.variant],
-                hatch=None if critic == "learned" else "//", edgecolor="black", lw=0.5)
+    ax.legend(fontsize=6.5)
+    ax.set_title("learned critic vs theory", fontsize=10)
     axb.set_yscale("log")
-    top = float(summary.high_fraction.max())
-    if np.isfinite(top) and top > 0:
-        axb.set_ylim(top=top * 6)
-    axb.set_ylabel("high-band energy fraction")
-    axb.set_xlabel("SAC variant")
-    axb.legend(handles=[Patch(facecolor="white", edgecolor="black", label="learned"),
-                        Patch(facecolor="white", edgecolor="black", hatch="//",
-                              label="exact soft Q")], fontsize=7.5)
-    axb.set_title("high-band share", fontsize=10)
-    rmse = summary[summary.critic == "learned"].set_index("variant").rmse
-    axb.set_xticks(range(len(variants)),
-                   [f"{v}\nRMSE {rmse.get(v, np.nan):.3f}" for v in variants], fontsize=7.5)
-    steps = int(df.steps.iloc[0])
-    fig.suptitle(f"Deep SAC critics on a lifted Garnet MDP ({steps} steps), plain vs "
-                 "sinc-filtered target,\nagainst the exact soft Q of each learned policy "
-                 "(RMSE: learned vs exact)", fontsize=9)
+    axb.set_xlabel("training step")
+    axb.set_ylabel(f"high-band energy share (cutoff {int(df.cutoff.iloc[0])})")
+    axb.grid(True, alpha=0.3)
+    axb.legend(fontsize=6.5)
+    axb.set_title("energy above the cutoff (1e-12: none)", fontsize=10)
+    fig.suptitle(f"Deep SAC (MLP critics) on a lifted Garnet MDP, {int(df.steps.iloc[0])} "
+                 "steps\nprediction: the fixed point of each agent's own target under its "
+                 "replay buffer", fontsize=9)
     return fig
 
 

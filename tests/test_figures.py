@@ -25,7 +25,7 @@ KEY_COLUMNS = {
     "learning_dynamics": ["iteration", "error_low", "error_q"],
     "noise_gain": ["length", "gain_low", "gain_high", "gain_q"],
     "policy_iteration": ["soft_return", "optimal_return", "rel_gap"],
-    "deep_crosscheck": ["energy", "high_fraction"],
+    "deep_crosscheck": ["rel_error_predicted", "rel_error_exact", "high_fraction_learned"],
     "coupling_dimension": ["entropy_q50", "coupling_norm_q50", "uniform_coupling"],
     "filter_2d": ["separable", "tensor", "ideal", "separable_closed", "tensor_closed",
                   "ideal_closed"],

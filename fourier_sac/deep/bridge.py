@@ -44,7 +44,8 @@ from .envs import TabularMDPEnv
 
 __all__ = ["actor_on_grid", "agent_target", "buffer_moments", "buffer_gram",
            "linear_fixed_point",
-           "linear_crosscheck", "refit_on_buffer", "CROSSCHECK_COLUMNS"]
+           "linear_crosscheck", "refit_on_buffer", "mlp_crosscheck", "CROSSCHECK_COLUMNS",
+           "MLP_CROSSCHECK_COLUMNS"]
 
 #: Quadrature nodes per action axis over the standard normal (a uniform grid on [-8, 8]):
 #: the integrands are piecewise linear in the action, so the trapezoid error is
@@ -406,3 +407,112 @@ def refit_on_buffer(trainer, n_updates: int, seed: int) -> np.ndarray:
     finally:
         buf.rng = saved
     return agent.critic.omega.detach().double().numpy().mean(axis=0)
+
+
+#: Columns of :func:`mlp_crosscheck`'s table.
+MLP_CROSSCHECK_COLUMNS = ("step", "variant", "rel_error_predicted", "rel_error_exact",
+                          "predicted_vs_exact", "high_fraction_learned",
+                          "high_fraction_predicted", "high_fraction_exact", "temperature",
+                          "cutoff")
+
+
+def _grid_norm(q, density) -> float:
+    return math.sqrt(float((density * q**2).sum()))
+
+
+def mlp_crosscheck(config, *, every: int = 2000, cutoff: int = 2, out=None,
+                   progress: bool = False) -> pd.DataFrame:
+    """Train a normal (MLP-critic) SAC agent on a lift and measure, along training, how far
+    its critic is from what the linear theory predicts for it.
+
+    At every ``every`` steps: the learned critic on the grid (the minimum of the twin
+    critics, as in the target), the *predicted* critic, i.e. the fixed point of the
+    agent's own target (:func:`agent_target` of the current actor: the plain target, or
+    the grid filter its sinc taps implement) under the buffer's moments
+    (:func:`buffer_moments`) with a complete basis (every critic on the grid is
+    representable, as for a large network), and the exact soft Q of the current actor
+    with its differential entropy. Distances are relative ``N``-norms on the grid with the
+    buffer's first moments ``n(s, a)``; the band energies use a DFT/DCT basis with
+    ``cutoff``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns :data:`MLP_CROSSCHECK_COLUMNS`; ``rel_error_predicted`` is
+        ``|q_learned - q_predicted|_N / |q_predicted|_N``, ``rel_error_exact`` the same
+        against the exact soft Q, ``predicted_vs_exact`` the prediction's own distance to
+        it (zero for the plain target on an infinite buffer; the sinc filter's bias
+        otherwise), ``high_fraction_*`` the share of each critic's energy above the
+        cutoff.
+    """
+    import sys
+
+    from ..basis import FourierBasis
+    from ..bellman import exact_soft_q
+    from .crosscheck import continuous_entropy_mdp, critic_on_grid
+    from .runner import Trainer
+    from .sac import linear_critic_basis
+
+    if config.critic != "mlp":
+        raise ValidationError(f"critic must be 'mlp' for this cross-check, got "
+                              f"{config.critic!r}")
+    every = int(every)
+    if every < 1:
+        raise ValidationError(f"every must be >= 1, got {every}")
+    trainer = Trainer(config, out)
+    mdp = _lift(trainer).mdp
+    agent_mdp = mdp
+    if not np.isclose(mdp.discount, config.discount):  # the agent's discount is the truth
+        from ..mdp import TabularMDP
+
+        agent_mdp = TabularMDP(mdp.transitions, mdp.rewards, config.discount, mdp.initial,
+                               mdp.grid, mdp.action_shape)
+    complete = linear_critic_basis(mdp, config.replace(cutoff=0, max_frequency=0))
+    shape = mdp.action_shape if mdp.n_action_dims > 1 else mdp.n_actions
+    bands = FourierBasis.complete(shape, cutoff, FourierBasis.kind_for(mdp.grid))
+    rows = []
+    marks = list(range(config.learning_starts + every, config.steps + 1, every))
+    if not marks or marks[-1] != config.steps:
+        marks.append(config.steps)
+    for mark in marks:
+        if mark <= trainer.step:
+            continue
+        trainer.run(until=mark)
+        agent = trainer.agent
+        alpha = float(agent.alpha)
+        grid = actor_on_grid(agent, mdp)
+        moments = buffer_moments(trainer)
+        density = np.einsum("sab->sa", moments["gram"]) * moments["counts"][:, None]
+        density = density / density.sum()
+        target = grid["filter"] if config.filter_taps else "classic"
+        try:
+            omega = linear_fixed_point(mdp, complete, moments, grid["policy"],
+                                       grid["entropy"], alpha, target,
+                                       discount=config.discount)
+            predicted = omega @ complete.matrix.T
+        except ValidationError:
+            predicted = np.full((mdp.n_states, mdp.n_actions), np.nan)
+        corrected = continuous_entropy_mdp(agent_mdp, grid["policy"], grid["entropy"], alpha)
+        exact = exact_soft_q(corrected, grid["policy"], alpha)
+        learned = critic_on_grid(agent, mdp)
+
+        def rel(a, b):
+            return _grid_norm(a - b, density) / max(_grid_norm(b, density), 1e-300)
+
+        def high(q):
+            lo, hi = bands.band_energy(q)
+            return float(hi.sum() / (lo.sum() + hi.sum()))
+
+        rows.append(dict(step=trainer.step, variant=config.label,
+                         rel_error_predicted=rel(learned, predicted),
+                         rel_error_exact=rel(learned, exact),
+                         predicted_vs_exact=rel(predicted, exact),
+                         high_fraction_learned=high(learned),
+                         high_fraction_predicted=high(predicted),
+                         high_fraction_exact=high(exact), temperature=alpha, cutoff=cutoff))
+        if progress:
+            r = rows[-1]
+            print(f"[{config.label}] step {trainer.step}: to prediction "
+                  f"{r['rel_error_predicted']:.3f}, to exact {r['rel_error_exact']:.3f}",
+                  file=sys.stderr, flush=True)
+    return pd.DataFrame(rows).reindex(columns=list(MLP_CROSSCHECK_COLUMNS))
