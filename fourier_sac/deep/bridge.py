@@ -496,7 +496,7 @@ def mlp_crosscheck(config, *, every: int = 2000, cutoff: int = 2, out=None,
         exact = exact_soft_q(corrected, grid["policy"], alpha)
         learned = critic_on_grid(agent, mdp)
 
-        def rel(a, b):
+        def rel(a, b, density=density):
             return _grid_norm(a - b, density) / max(_grid_norm(b, density), 1e-300)
 
         def high(q):
