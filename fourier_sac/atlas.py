@@ -128,7 +128,9 @@ _HOT = 1e4
 
 AXIS_NAMES = tuple(AXES)
 ATLAS_COLUMNS = ("claim", "family") + AXIS_NAMES + ("n_seeds", "n_decided", "value", "holds",
-                                                   "seconds")
+                                                   "seconds", "undecided")
+#: Bumped whenever a measure or rule changes: a results file of another version is refused.
+ATLAS_VERSION = 2
 
 
 # ----------------------------------------------------------------------------- problems
@@ -153,8 +155,10 @@ def atlas_problem(cell: dict, seed: int) -> tuple[TabularMDP, FourierBasis]:
     DFT on a periodic grid or DCT on an interval. The reward is drawn by
     :func:`~fourier_sac.generators.reward_shape` for every family (the physical families'
     own costs are replaced, so that the reward axis means the same everywhere) and scaled
-    to ``max |r| = 1``, so temperatures compare across families. The same seed gives the
-    same random draws in every cell of a family.
+    to ``max |r| = 1``, so temperatures compare across families. Transitions and reward
+    are drawn from separate streams of the seed: cells that differ only in the density,
+    temperature, discount or cutoff share the MDP, and cells that differ only in the
+    transitions share the reward's random numbers.
 
     Examples
     --------
@@ -173,7 +177,10 @@ def atlas_problem(cell: dict, seed: int) -> tuple[TabularMDP, FourierBasis]:
     grid = "periodic" if c["basis"] == "dft" else "interval"
     shape = _ACTIONS[int(c["action_dims"])]
     A = int(np.prod(shape))
-    rng = np.random.default_rng(int(seed))
+    # separate streams, so that the reward of a seed does not depend on how many numbers
+    # the transitions drew
+    rng = np.random.default_rng([int(seed), 1])
+    reward_rng = np.random.default_rng([int(seed), 2])
     discount = float(c["discount"])
     kind = c["mdp"]
     if kind == "garnet":
@@ -186,7 +193,7 @@ def atlas_problem(cell: dict, seed: int) -> tuple[TabularMDP, FourierBasis]:
         mdp = inverted_pendulum(5, 5, A, discount=discount, grid=grid)
     else:
         mdp = point_mass(2, 2, shape[0], discount=discount, grid=grid)
-    reward = reward_shape(c["reward"], mdp.n_states, A, grid=grid, rng=rng,
+    reward = reward_shape(c["reward"], mdp.n_states, A, grid=grid, rng=reward_rng,
                           action_shape=shape if len(shape) > 1 else None)
     reward = reward / max(np.abs(reward).max(), 1e-300)
     mdp = TabularMDP(mdp.transitions, reward, discount, initial=mdp.initial, grid=grid,
@@ -222,18 +229,21 @@ class _Problem:
                                    behaviour_factor=_BEHAVIOUR_FACTOR[name])
         return density_by_name(self.mdp, pi, name)
 
-    def blocks(self, target="classic", policy_key="soft", temperature=None):
-        """Dense projected blocks (explicit ``P_pi`` and ``Phi``) for a target and policy."""
-        key = (str(target), policy_key, temperature)
+    def blocks(self, target="classic", policy_key="soft", temperature=None,
+               density_policy=None):
+        """Dense projected blocks (explicit ``P_pi`` and ``Phi``) for a target and policy,
+        weighted by the cell's density of that policy (or of ``density_policy``)."""
+        key = (str(target), policy_key, temperature, density_policy)
         if key not in self._blocks:
             pi = self.policy_for(policy_key, temperature)
+            weights = pi if density_policy is None else self.policy_for(density_policy)
             tgt = target
             if target == "raw-sinc":
                 tgt = Target.sinc(pi, self.mdp.grid, 2, normalize=False,
                                   action_shape=self.mdp.action_shape
                                   if len(self.mdp.action_shape) > 1 else None)
             T = self.temperature if temperature is None else temperature
-            blk = projected_blocks(self.mdp, pi, self.basis, T, tgt, self.density(pi))
+            blk = projected_blocks(self.mdp, pi, self.basis, T, tgt, self.density(weights))
             cond = np.linalg.cond(blk.V)
             if not cond <= GRAM_CONDITION_MAX:
                 raise SingularSystemError(f"the Gram matrix V has condition {cond:.3g}")
@@ -349,8 +359,12 @@ def _c1(p: _Problem):
 
 
 def _c2(p: _Problem):
-    blk = p.blocks("classic", "uniform")
-    scale = _rel_scale(blk.Delta)
+    """The uniform policy, weighted by the cell's density: on-policy that of the uniform
+    policy, any other the density of that name for the cell's soft-optimal policy (a
+    behaviour that is not uniform), so that "for any density" is exercised."""
+    blk = p.blocks("classic", "uniform",
+                   density_policy=None if p.cell["density"] == "on-policy" else "soft")
+    scale = _rel_scale(blk.V)
     v_lh = np.abs(blk.block("V", "LH")).max() / scale
     d_lh = np.abs(blk.block("Delta", "LH")).max() / scale
     return d_lh, bool(v_lh <= 1e-12 and d_lh > 1e-9)
@@ -389,8 +403,7 @@ def _c5(p: _Problem):
 
 def _c7(p: _Problem):
     value = _gen_min_eig(p.blocks("classic"))
-    bound = 1.0 - p.mdp.discount
-    return value, bool(value >= bound - 1e-9 * max(1.0, abs(bound)))
+    return value, bool(value > 0)
 
 
 def _c8(p: _Problem):
@@ -404,12 +417,12 @@ def _c9(p: _Problem):
     # which keeps every |1 - step lambda| < 1 (the classic iteration stable with margin)
     lam = np.linalg.eigvals(c.M)
     if not (lam.real > 0).all():
-        return np.nan, None
+        raise _Undecided("no stable common step")
     step = float((1.0 / lam).real.min())
     n_c, n_b = _td_iterations(c, step), _td_iterations(b, step)
     if not np.isfinite(n_c):
-        return np.nan, None
-    ratio = n_b / n_c
+        raise _Undecided("classic TD not converged in 2^24 iterations")
+    ratio = n_b / n_c   # inf when only the band-limited run does not converge: it fails
     return float(ratio), bool(ratio < 0.9)
 
 
@@ -489,17 +502,21 @@ def _c13(p: _Problem):
         n = 1024  # the kernel sampled on a fine periodic grid of [-1, 1), then its FFT
         x = -1 + 2 * np.arange(n) / n
         kern = np.exp(-0.5 * (x / std) ** 2)
-        if d > 1:  # a product kernel: its transform along axis 0 (others at frequency 0)
-            kern = np.outer(kern, kern)
-        F = np.abs(np.fft.fft(np.fft.ifftshift(kern, axes=0), axis=0))
-        F = F if d == 1 else F[:, 0]
+        if d == 1:
+            F = np.abs(np.fft.fft(np.fft.ifftshift(kern)))
+        else:  # the 2-D product kernel, its 2-D FFT along (f, 0)
+            n = 256
+            x = -1 + 2 * np.arange(n) / n
+            k1 = np.exp(-0.5 * (x / std) ** 2)
+            F = np.abs(np.fft.fft2(np.fft.ifftshift(np.outer(k1, k1))))[:, 0]
         gains = F[: n // 2] / F[0]
         omega = np.pi * np.arange(n // 2)
     else:  # the tabular kernel on an interval grid, its gains on the DCT modes
-        A = 256
-        H = gaussian_kernel_filter(A, std, grid="interval")
-        freqs = np.arange(A // 4)
-        gains = np.array([_gain(H, (A,), "interval", np.pi * f / 2) for f in freqs])
+        A = 256 if d == 1 else 40
+        shape = (A,) * d
+        H = gaussian_kernel_filter(shape if d > 1 else A, std, grid="interval")
+        freqs = np.arange(A // 4 if d == 1 else A // 2)
+        gains = np.array([_gain(H, shape, "interval", np.pi * f / 2) for f in freqs])
         omega = np.pi * freqs / 2
     keep = (gains > 1e-3) & (gains < 0.999)
     # log gain = -omega^2 s^2 / 2 for a Gaussian of std 1/s in omega: least squares for s^2
@@ -594,10 +611,11 @@ ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
                "the structured solver from a dense solve", "deviation <= 1000 eps cond(M)",
                "numpy.linalg.solve on M formed from the explicit SA x SA P_pi and Phi",
                _MDP_AXES, _c1),
-    AtlasClaim("C2", "identities", "max |Delta_LH| / max |Delta| at the uniform policy",
-               "V_LH = 0 (<= 1e-12) and Delta_LH != 0 (> 1e-9)",
+    AtlasClaim("C2", "identities", "max |Delta_LH| / max |V| at the uniform policy (weighted "
+               "by the cell's density of the soft-optimal policy, on-policy: of the uniform "
+               "one)", "V_LH = 0 (<= 1e-12) and Delta_LH != 0 (> 1e-9)",
                "blocks formed densely from the explicit P_pi and Phi",
-               _without("reward", "temperature"), _c2),
+               _without("reward"), _c2),
     AtlasClaim("C3", "identities", "max relative |q_classic - q_bandlimited| for a random "
                "non-uniform policy with no high-band content", "the two differ (> 1e-8)",
                "two dense solves of the explicit projected equations", _MDP_AXES, _c3),
@@ -612,7 +630,7 @@ ATLAS_CLAIMS: tuple[AtlasClaim, ...] = (
                "the norms of V_LH and Delta_LH formed densely from the explicit P_pi and Phi",
                _without("density"), _c5, {"density": "replay"}),
     AtlasClaim("C7", "definiteness", "min generalized eigenvalue of sym(Delta) vs V, "
-               "on-policy", ">= 1 - discount", "scipy.linalg.eigh on the dense blocks",
+               "on-policy", "> 0 (positive definite)", "scipy.linalg.eigh on the dense blocks",
                _without("density"), _c7, {"density": "on-policy"}),
     AtlasClaim("C8", "definiteness", "min generalized eigenvalue of sym(Delta) vs V",
                "> 0 (positive definite)", "scipy.linalg.eigh on the dense blocks",
@@ -777,24 +795,37 @@ def _unit_key(cell: dict) -> str:
 _UNDECIDED = (SingularSystemError, np.linalg.LinAlgError, sla.LinAlgError, FloatingPointError)
 
 
+class _Undecided(Exception):
+    """A problem where a claim's measure does not exist for a reason other than a singular
+    system (e.g. an algorithm that does not converge in the budget); the message says why."""
+
+
 def _evaluate_unit(cell: dict, claim_ids: list[str], seeds: list[int]) -> list[dict]:
     """Every claim of ``claim_ids`` at one cell over the seeds; one aggregated row each."""
-    results = {cid: dict(values=[], holds=[], seconds=0.0) for cid in claim_ids}
+    results = {cid: dict(values=[], holds=[], seconds=0.0, why={}) for cid in claim_ids}
     for seed in seeds:
         try:
             problem = _Problem(cell, seed)
         except _UNDECIDED:
+            for cid in claim_ids:
+                results[cid]["why"]["singular"] = results[cid]["why"].get("singular", 0) + 1
             continue
         for cid in claim_ids:
             t0 = time.perf_counter()
+            reason = None
             try:
                 with np.errstate(all="ignore"), warnings.catch_warnings():
                     warnings.simplefilter("ignore", IllConditionedWarning)
                     value, holds = _BY_ID[cid].evaluate(problem)
             except _UNDECIDED:
-                value, holds = np.nan, None
+                value, holds, reason = np.nan, None, "singular"
+            except _Undecided as exc:
+                value, holds, reason = np.nan, None, str(exc)
             results[cid]["seconds"] += time.perf_counter() - t0
-            if holds is not None and np.isfinite(value):
+            if holds is None or np.isnan(value):
+                reason = reason or "undefined"
+                results[cid]["why"][reason] = results[cid]["why"].get(reason, 0) + 1
+            else:
                 results[cid]["values"].append(float(value))
                 results[cid]["holds"].append(bool(holds))
     rows = []
@@ -805,7 +836,8 @@ def _evaluate_unit(cell: dict, claim_ids: list[str], seeds: list[int]) -> list[d
                          n_seeds=len(seeds), n_decided=len(r["holds"]),
                          value=float(np.median(r["values"])) if r["values"] else np.nan,
                          holds=float(np.mean(r["holds"])) if r["holds"] else np.nan,
-                         seconds=round(r["seconds"], 4)))
+                         seconds=round(r["seconds"], 4),
+                         undecided="; ".join(f"{k}: {v}" for k, v in sorted(r["why"].items()))))
     return rows
 
 
@@ -877,7 +909,7 @@ def claims_atlas(*, claims=None, small: bool = False, axes: dict | None = None,
             entry = units.setdefault(key, (cc, []))
             if cid not in entry[1]:
                 entry[1].append(cid)
-    settings = dict(kind="claims_atlas", seeds=seeds)
+    settings = dict(kind="claims_atlas", seeds=seeds, version=ATLAS_VERSION)
     path = Path(results) if results is not None else None
     done: dict[str, list[dict]] = {}
     if path is not None and path.exists() and path.stat().st_size > 0:
@@ -1077,8 +1109,8 @@ def _verdict(cid: str, decided: pd.DataFrame, imp: list) -> tuple[str, list[str]
     top = [a for a, _ in imp[:2]]
     claim = _BY_ID.get(cid)
     n = len(decided)
-    hold = decided.holds >= CELL_HOLDS
-    fail = decided.holds <= 1 - CELL_HOLDS
+    hold = decided.holds >= CELL_HOLDS - 1e-9      # fractions of whole seeds: compare
+    fail = decided.holds <= 1 - CELL_HOLDS + 1e-9  # with a margin, 0.1 is "at most 10 %"
     if claim is not None and claim.existential:
         k = float((decided.holds * decided.n_decided).sum())
         total = int(decided.n_decided.sum())
@@ -1095,7 +1127,7 @@ def _verdict(cid: str, decided: pd.DataFrame, imp: list) -> tuple[str, list[str]
         return f"fails in all {n} cells" + (
             f" (it holds in {decided.holds.mean():.0%} of the seeds)"
             if (decided.holds > 0).any() else ""), []
-    split = _split(decided, [a for a, _ in imp], CELL_HOLDS, 1 - CELL_HOLDS)
+    split = _split(decided, [a for a, _ in imp], CELL_HOLDS - 1e-9, 1 - CELL_HOLDS + 1e-9)
     if split is not None:
         axis, held, vals = split
         return f"holds iff {_values_phrase(axis, held, vals)}", [axis] + [
@@ -1177,7 +1209,11 @@ def atlas_verdicts(atlas: pd.DataFrame) -> pd.DataFrame:
         else:
             verdict, top = _verdict(cid, decided, imp)
         if n_und:
-            verdict += f"; {n_und} cells undecided (singular)"
+            reasons = sorted({part.split(":")[0] for text in rows.loc[rows.n_decided == 0,
+                                                                   "undecided"].fillna("")
+                              .astype(str) for part in text.split("; ") if part}) \
+                if "undecided" in rows else []
+            verdict += f"; {n_und} cells undecided ({', '.join(reasons) or 'singular'})"
         out.append(dict(claim=cid, verdict=verdict, n_cells=len(rows), n_undecided=n_und,
                         holds_fraction=float(decided.holds.mean()) if len(decided) else np.nan,
                         axes=", ".join(top)))

@@ -160,9 +160,11 @@ def test_residual_is_sgd_noise(garnet_file):
     ref = linear_fixed_point(mdp, basis, moments, grid["policy"], grid["entropy"], 0.2,
                              discount=trainer.config.discount)
     fits = [refit_on_buffer(trainer, 5000, seed) for seed in (0, 1, 2)]
-    errors = [_distance(f, ref, basis.matrix, moments["gram"], basis.n_low)[0] for f in fits]
+    share = moments["counts"] / moments["counts"].sum()
+    errors = [_distance(f, ref, basis.matrix, moments["gram"], basis.n_low, share)[0]
+              for f in fits]
     mean_error = _distance(np.mean(fits, axis=0), ref, basis.matrix, moments["gram"],
-                           basis.n_low)[0]
+                           basis.n_low, share)[0]
     assert max(errors) < 0.05
     assert mean_error < 0.8 * np.sqrt(np.mean(np.square(errors)))
 
@@ -185,6 +187,11 @@ def test_bad_inputs(garnet_file, tmp_path):
     same = Trainer(_config(garnet_file, actor_from=str(tmp_path / "small"), hidden=16,
                            steps=2000))
     for a, b in zip(same.agent.actor.parameters(), other.agent.actor.parameters(),
+                    strict=True):
+        assert torch.equal(a, b)
+    again = Trainer(_config(garnet_file, actor_from=str(tmp_path / "small" / "checkpoint"),
+                            hidden=16, steps=2000))                # the checkpoint folder
+    for a, b in zip(again.agent.actor.parameters(), other.agent.actor.parameters(),
                     strict=True):
         assert torch.equal(a, b)
     gram, counts = buffer_gram(other)

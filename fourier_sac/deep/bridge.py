@@ -7,18 +7,20 @@ update samples ``(s, x, r, s')`` from the replay buffer and regresses on the tar
 ``r + gamma (E_{x'}[(h * Q')(s', x')] - alpha log pi(x'|s'))``. In expectation over the
 buffer and the next action the update vanishes where, for every state ``s``,
 
-    phi^T W_s (r_s + gamma alpha P_s H + gamma P_s v - phi omega_s) = 0,
+    phi^T (R_s + gamma alpha C_s H + gamma C_s v - W_s phi omega_s) = 0,
     v(s') = g_{s'} . omega_{s'},
 
-with ``W_s = E_buffer[w(x) w(x)^T | s]`` the ``(A, A)`` second moment of the buffer's
-interpolation weights at ``s`` (not diagonal: an action between two grid points weights
-both), ``P_s`` the ``(A, S)`` transition rows, ``H(s')`` the actor's differential entropy
-and ``g_{s'} = m_{s'}^T G_{s'}`` the target's next-state feature map: ``m = pi`` (the actor
-on the grid, ``E[w(x')]``) and ``G = phi`` for the plain target, ``G = [phi^L | 0]`` for the
-ideal low pass, ``G = H_{s'} phi`` for the agent's sinc filter (:func:`agent_target`). With
-``W_s = diag(n_s)`` this is :func:`fourier_sac.solve_fixed_point`'s equation; the
-``fourier-linear`` critic's buffer is continuous, so :func:`linear_fixed_point` solves it
-with the buffer's second moments (a dense solve; the lift is small).
+with the buffer's moments at ``s`` (:func:`buffer_moments`): ``W_s = E[w(x) w(x)^T | s]``
+``(A, A)`` (not diagonal: an action between two grid points weights both),
+``C_s = E[w(x) e_{s'}^T | s]`` ``(A, S)`` (its next states) and ``R_s = E[w(x) r | s]``;
+``H(s')`` the actor's differential entropy and ``g_{s'} = m_{s'}^T G_{s'}`` the target's
+next-state feature map: ``m = pi`` (the actor on the grid, ``E[w(x')]``) and ``G = phi`` for
+the plain target, ``G = [phi^L | 0]`` for the ideal low pass, ``G = H_{s'} phi`` for the
+agent's sinc filter (:func:`agent_target`). On an infinite buffer ``C_s = W_s P_s`` and
+``R_s = W_s r_s`` (``population=True``); with ``W_s = diag(n_s)`` it is then
+:func:`fourier_sac.solve_fixed_point`'s equation. :func:`linear_fixed_point` solves it
+densely (the lift is small). For twin MLP critics the minimum in the target is not linear;
+the prediction ignores that bias.
 
 The actor's grid policy, its entropy and the filter are computed by quadrature over the
 pre-squash Gaussian (2001 nodes per axis), not by sampling, so the prediction carries no
@@ -272,12 +274,15 @@ def linear_fixed_point(mdp, basis, moments, policy: np.ndarray, entropy: np.ndar
     return omega.reshape(S, K)
 
 
-def _distance(omega, ref, phi, gram, low: int) -> tuple[float, float, float]:
+def _distance(omega, ref, phi, gram, low: int, weights=None) -> tuple[float, float, float]:
     """Relative buffer-norm distance ``|| q - q* ||_W / || q* ||_W`` (``q = phi omega``,
-    ``||q||_W^2 = sum_s q_s^T W_s q_s``), and its low- and high-band parts."""
+    ``||q||_W^2 = sum_s c_s q_s^T W_s q_s`` with ``c_s`` the buffer's share of state ``s``,
+    ``weights``; equal shares if omitted), and its low- and high-band parts."""
+    c = np.ones(gram.shape[0]) if weights is None else np.asarray(weights, dtype=float)
+
     def norm2(x):
         q = x @ phi.T
-        return float(np.einsum("sa,sab,sb->", q, gram, q))
+        return float(np.einsum("s,sa,sab,sb->", c, q, gram, q))
 
     scale = math.sqrt(max(norm2(ref), 1e-300))
     diff = omega - ref
@@ -358,12 +363,13 @@ def linear_crosscheck(config, *, every: int = 1000, out: str | os.PathLike | Non
         trainer.run(until=mark)
         moments = buffer_moments(trainer)
         gram = moments["gram"]
+        share = moments["counts"] / moments["counts"].sum()
         omega = trainer.agent.critic.omega.detach().double().numpy().mean(axis=0)
         row = dict(step=trainer.step, predicted=own, buffer_size=len(trainer.buffer))
         for name, tgt in targets.items():
             ref = linear_fixed_point(mdp, basis, moments, grid["policy"], grid["entropy"],
                                      config.alpha, tgt, discount=config.discount)
-            total, low, high = _distance(omega, ref, basis.matrix, gram, basis.n_low)
+            total, low, high = _distance(omega, ref, basis.matrix, gram, basis.n_low, share)
             row[f"rel_error_{name}"] = total
             if name == own:
                 row.update(rel_error=total, rel_error_low=low, rel_error_high=high)
@@ -371,9 +377,9 @@ def linear_crosscheck(config, *, every: int = 1000, out: str | os.PathLike | Non
                                          grid["entropy"], config.alpha, tgt,
                                          discount=config.discount, population=True)
                 row["rel_error_population"] = _distance(omega, pop, basis.matrix, gram,
-                                                        basis.n_low)[0]
+                                                        basis.n_low, share)[0]
                 row["buffer_vs_population"] = _distance(ref, pop, basis.matrix, gram,
-                                                        basis.n_low)[0]
+                                                        basis.n_low, share)[0]
         rows.append(row)
         if progress:
             print(f"[crosscheck] step {trainer.step}: rel_error {row['rel_error']:.4f}",

@@ -258,9 +258,10 @@ def _load_actor(actor: nn.Module, path: str) -> None:
 
     p = Path(path)
     if p.is_dir():
-        latest = p / "checkpoint" / "LATEST"
-        if latest.exists():
-            p = p / "checkpoint" / latest.read_text().strip()
+        for latest in (p / "checkpoint" / "LATEST", p / "LATEST"):  # run dir, or its
+            if latest.exists():                                      # checkpoint/ folder
+                p = latest.parent / latest.read_text().strip()
+                break
         p = p / "model.pt"
     if not p.is_file():
         raise ValidationError(f"actor_from: {path} holds no checkpoint (a run directory, a "
