@@ -22,6 +22,7 @@ __all__ = [
     "SPARSE_FACTOR_RHS_FRACTION",
     "NOISE_DENSE_SA_MAX",
     "NOISE_CHUNK_ELEMENTS",
+    "NOISE_SOLVE_COLUMNS",
     "SAMPLE_CHUNK",
     "GENERATOR_DENSE_MAX_BYTES",
     "TO_DENSE_MAX_BYTES",
@@ -84,6 +85,9 @@ NOISE_DENSE_SA_MAX = 5000
 #: Elements per chunk of ``B @ R[:, chunk]`` in the noise analysis: 32 MB of float64, so
 #: a chunk and its square stay far below memory while the products stay BLAS-sized.
 NOISE_CHUNK_ELEMENTS = 2**22
+#: Columns of ``(I - discount P_G)^{-1}`` solved for at once by the exact noise gains: one
+#: block BiCGSTAB (or one factorisation) per block; 512 columns of ``S = 10^4`` hold 41 MB.
+NOISE_SOLVE_COLUMNS = 512
 #: Sampled TD draws the transitions of this many samples at once (steps * batch): 32 KB of
 #: indices, large enough to amortise the vectorised inverse-CDF draw, small enough that a
 #: short run draws nothing it does not use.

@@ -74,8 +74,9 @@ class LinearSystem:
       call with more than :data:`~fourier_sac._limits.MANY_RHS` right-hand sides
       factorises instead, once: a dense LU up to
       :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` unknowns; above, a sparse LU only when
-      the columns number at least ``n / SPARSE_FACTOR_RHS_FRACTION`` (else Krylov per
-      column). A Krylov failure falls back to a sparse LU.
+      the columns number at least ``n / SPARSE_FACTOR_RHS_FRACTION`` (else BiCGSTAB on all
+      the columns at once, then the one-column route for any that did not converge). A
+      Krylov failure falls back to a sparse LU.
 
     Parameters
     ----------
@@ -194,11 +195,29 @@ class LinearSystem:
         if self._factor is not None:
             return self._solve_factored(b, transpose)
         if b.ndim == 2:
-            cols = [self._krylov(b[:, j], transpose,
-                                 None if x0 is None else np.asarray(x0)[:, j])
-                    for j in range(b.shape[1])]
-            return np.column_stack(cols) if cols else np.zeros_like(b)
+            if b.shape[1] == 0:
+                return np.zeros_like(b)
+            return self._krylov_columns(b, transpose, x0)
         return self._krylov(b, transpose, x0)
+
+    def _krylov_columns(self, B, transpose, X0):
+        """Many right-hand sides by Krylov: BiCGSTAB on all columns at once (each column
+        with its own scalars, one sparse product per step for the whole block), then the
+        one-column route (BiCGSTAB, GMRES, sparse LU) for any column whose true residual
+        is not below ``1e-8``."""
+        A = self._matrix(transpose)
+        X, iters = _block_bicgstab(A, B, None if X0 is None else np.asarray(X0, dtype=float),
+                                   self.tol, 2000)
+        norms = np.linalg.norm(B, axis=0)
+        norms[norms == 0] = 1.0
+        res = np.linalg.norm(A @ X - B, axis=0) / norms
+        bad = ~(np.isfinite(res) & (res < 1e-8))
+        for j in np.flatnonzero(bad):
+            X[:, j] = self._krylov(B[:, j], transpose,
+                                   None if X0 is None else np.asarray(X0)[:, j])
+        if not bad.any():
+            self.info = SolveInfo("bicgstab", float(res.max()), None, iters)
+        return X
 
     def _matrix(self, transpose: bool):
         if not transpose:
@@ -253,6 +272,58 @@ class LinearSystem:
         # the fallback factorises once; later solves reuse it
         self.factorise("splu")
         return self._solve_factored(b, transpose)
+
+
+def _block_bicgstab(A, B: np.ndarray, X0, tol: float, maxiter: int):
+    """Unpreconditioned BiCGSTAB on every column of ``B`` (n, m) at once.
+
+    The same recurrence as for one column, with the scalars ``rho, alpha, omega`` per
+    column and one sparse product per half-step for the whole block; a column is frozen
+    once its recursive residual is below ``tol`` times its right-hand side's norm or its
+    recurrence breaks down, so the caller must judge the result by the true residual.
+    Returns ``(X, iterations)``.
+    """
+    X = np.zeros_like(B) if X0 is None else X0.copy()
+    R = B - A @ X if X0 is not None else B.copy()
+    bnorm = np.linalg.norm(B, axis=0)
+    bnorm[bnorm == 0] = 1.0
+    active = np.linalg.norm(R, axis=0) > tol * bnorm
+    # a random shadow residual: with the usual r_hat = r_0 a sparse right-hand side (a
+    # unit vector, e.g. a column of the inverse) makes rho = r_hat . r vanish and the
+    # recurrence break down
+    Rhat = np.random.default_rng(0).standard_normal(B.shape)
+    P = np.zeros_like(B)
+    V = np.zeros_like(B)
+    m = B.shape[1]
+    rho_old, alpha, omega = np.ones(m), np.ones(m), np.ones(m)
+    tiny = np.finfo(float).tiny
+
+    def safe(x, ok):
+        return np.where(ok, x, 1.0)
+
+    it = 0
+    while active.any() and it < maxiter:
+        it += 1
+        rho = np.einsum("ij,ij->j", Rhat, R)
+        ok = active & (np.abs(rho) > tiny)
+        beta = rho / safe(rho_old, ok) * alpha / safe(omega, np.abs(omega) > tiny)
+        P = R + beta * (P - omega * V)
+        V = A @ P
+        denom = np.einsum("ij,ij->j", Rhat, V)
+        ok &= np.abs(denom) > tiny
+        a = rho / safe(denom, ok)
+        S_ = R - a * V
+        T = A @ S_
+        tt = np.einsum("ij,ij->j", T, T)
+        ok &= tt > tiny
+        w = np.einsum("ij,ij->j", T, S_) / safe(tt, ok)
+        a, w = np.where(ok, a, 0.0), np.where(ok, w, 0.0)   # frozen columns do not move
+        X += a * P + w * S_
+        R = np.where(ok, S_ - w * T, R)
+        rho_old = np.where(ok, rho, rho_old)
+        alpha, omega = np.where(ok, a, alpha), np.where(ok, w, omega)
+        active &= ok & (np.linalg.norm(R, axis=0) > tol * bnorm)
+    return X, it
 
 
 def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto",

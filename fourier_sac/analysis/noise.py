@@ -55,7 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from .._limits import NOISE_CHUNK_ELEMENTS, NOISE_DENSE_SA_MAX
+from .._limits import NOISE_CHUNK_ELEMENTS, NOISE_DENSE_SA_MAX, NOISE_SOLVE_COLUMNS
 from .._linalg import SingularSystemError
 from .._repr import number, one_line
 from .._validation import (
@@ -330,15 +330,21 @@ class _NoiseMap:
         B = self.mdp.state_matrix(np.transpose(ed, (1, 0, 2)))
         y = np.empty((R_out, S))
         Z = np.empty((R_out, S))
-        chunk = max(1, min(S, NOISE_CHUNK_ELEMENTS // (R_out * S)))
-        for lo in range(0, S, chunk):
-            hi = min(S, lo + chunk)
-            E = np.zeros((S, hi - lo))
-            E[np.arange(lo, hi), np.arange(hi - lo)] = 1.0
-            Rc = self._solve(E)  # columns lo..hi of (I - discount P_G)^{-1}
-            BR = np.asarray(B @ Rc).reshape(R_out, S, hi - lo)
-            Z[:, lo:hi] = (BR**2).sum(axis=1)
-            y[:, lo:hi] = BR[:, np.arange(lo, hi), np.arange(hi - lo)]
+        # columns of (I - discount P_G)^{-1} are solved for in blocks of NOISE_SOLVE_COLUMNS
+        # (one block Krylov or one factorisation serves the block), the products B R in
+        # sub-blocks of at most NOISE_CHUNK_ELEMENTS entries
+        solve_chunk = max(1, min(S, NOISE_SOLVE_COLUMNS))
+        chunk = max(1, min(solve_chunk, NOISE_CHUNK_ELEMENTS // (R_out * S)))
+        for lo_s in range(0, S, solve_chunk):
+            hi_s = min(S, lo_s + solve_chunk)
+            E = np.zeros((S, hi_s - lo_s))
+            E[np.arange(lo_s, hi_s), np.arange(hi_s - lo_s)] = 1.0
+            Rs = self._solve(E)  # columns lo_s..hi_s of (I - discount P_G)^{-1}
+            for lo in range(lo_s, hi_s, chunk):
+                hi = min(hi_s, lo + chunk)
+                BR = np.asarray(B @ Rs[:, lo - lo_s:hi - lo_s]).reshape(R_out, S, hi - lo)
+                Z[:, lo:hi] = (BR**2).sum(axis=1)
+                y[:, lo:hi] = BR[:, np.arange(lo, hi), np.arange(hi - lo)]
         self.ed, self.y, self.Z = ed, y, Z
 
     def gains(self, cov: np.ndarray) -> np.ndarray:
