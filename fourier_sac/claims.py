@@ -81,7 +81,13 @@ def read_atlas(path) -> pd.DataFrame:
     if not p.is_file():
         raise ValidationError(f"--from: {path} does not exist (an atlas.csv written by "
                               "fourier-sac claims --atlas)")
-    df = read_csv(p)
+    try:
+        df = read_csv(p)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise ValidationError(f"--from: {path} is not an atlas ({type(exc).__name__})") from None
+    if "unit_key" in df.columns:
+        raise ValidationError(f"--from: {path} is the record of an unfinished atlas; rerun "
+                              "the fourier-sac claims --atlas command that wrote it to finish it")
     missing = [c for c in ("claim", "holds", "value", "n_decided") + AXIS_NAMES
                if c not in df.columns]
     if missing:
@@ -147,6 +153,10 @@ def claims_table(only=None, atlas=None) -> pd.DataFrame:
     else:
         table = read_atlas(atlas) if not isinstance(atlas, pd.DataFrame) else atlas
         scope = None
+    absent = [c for c in ids if c not in set(table.claim)]
+    if absent:
+        raise ValidationError(f"atlas: no rows for claim(s) {', '.join(absent)} (it holds "
+                              f"{', '.join(pd.unique(table.claim)) or 'none'})")
     verdicts = atlas_verdicts(table[table.claim.isin(ids)]).set_index("claim")
     rows = []
     for c in CLAIMS:
@@ -160,7 +170,8 @@ def claims_table(only=None, atlas=None) -> pd.DataFrame:
             verdict = verdicts.loc[c.id, "verdict"]
         else:
             h = np.nan if base is None else float(base["holds"])
-            verdict = (f"holds {scope} ({h:.0%} of {int(base['n_decided'])} seeds)"
+            word = ("holds" if h >= 0.9 - 1e-9 else "fails" if h <= 0.1 + 1e-9 else "mixed")
+            verdict = (f"{word} {scope} (holds in {h:.0%} of {int(base['n_decided'])} seeds)"
                        if np.isfinite(h) else f"undecided {scope}")
         rows.append(dict(id=c.id, claim=c.claim, measure=c.atlas.measure, value=value,
                          verdict=verdict, section=c.section, figure=c.figure,

@@ -592,8 +592,11 @@ def _run_atlas(args, only) -> object:
     axes = _atlas_axes_arg(args.axis)
     atlas_grid(small=args.small, axes=axes)   # every value checked before anything is written
     n_seeds = args.seeds or (SMALL_SEEDS if args.small else N_SEEDS)
+    from .atlas import ATLAS_VERSION
+
     settings = dict(kind="claims_atlas", small=bool(args.small), n_seeds=int(n_seeds),
-                    axes={k: list(v) for k, v in sorted(axes.items())})
+                    axes={k: list(v) for k, v in sorted(axes.items())},
+                    version=ATLAS_VERSION)
     target = out / "atlas.csv"
     old = None
     if target.exists():
@@ -647,6 +650,9 @@ def cmd_claims(args) -> int:
             if given:
                 raise ValidationError(f"{flag} applies to --atlas only")
     if args.write:
+        if not (args.atlas or args.source):
+            raise ValidationError("--write: the appendix's verdicts are regions of an atlas; "
+                                  "give --atlas --out DIR or --from ATLAS_CSV with it")
         check_appendix(args.write)
     if args.atlas:
         df = claims_table(only, atlas=_run_atlas(args, only))
@@ -687,7 +693,7 @@ def cmd_crosscheck(args) -> int:
                        freeze_actor=True, actor_from=args.actor_from, q_lr=args.q_lr,
                        lr_decay=True, batch_size=args.batch_size,
                        learning_starts=args.learning_starts, discount=mdp.discount,
-                       hidden=32, checkpoint_every=args.every)
+                       hidden=32, checkpoint_every=min(args.every, 2000))
     if config.steps <= config.learning_starts:
         raise ValidationError(f"--steps {config.steps} does not exceed --learning-starts "
                               f"{config.learning_starts}: no update would be made")
@@ -697,9 +703,13 @@ def cmd_crosscheck(args) -> int:
     if config.actor_from:                     # a matching checkpoint, before any file
         _load_actor(Actor(mdp.n_states, mdp.n_action_dims, config.hidden, config.layers),
                     config.actor_from)
+    run_dir = out / "run"
+    if args.force and run_dir.exists():
+        import shutil
+
+        shutil.rmtree(run_dir)            # --force: the run is replaced, not resumed
     out.mkdir(parents=True, exist_ok=True)
-    df = linear_crosscheck(config, every=args.every, out=out / "run",
-                           progress=not args.quiet)
+    df = linear_crosscheck(config, every=args.every, out=run_dir, progress=not args.quiet)
     settings = dict(command="crosscheck", mdp=str(mdp_path), mdp_sha1=_sha1(mdp_path),
                     **{k: v for k, v in config.to_dict().items()
                        if k in ("critic", "cutoff", "max_frequency", "filter_taps", "steps",

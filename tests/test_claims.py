@@ -58,7 +58,7 @@ def test_base_cell_numbers_do_not_drift(atlas):
         if abs(old.value) < 1e-9 and abs(row.value) < 1e-9:
             continue  # rounding-level quantities (identities)
         assert row.value == pytest.approx(old.value, rel=1e-6, abs=1e-12), row.id
-        assert row.verdict.startswith(f"holds in the base cell ({old.holds:.0%}"), row.id
+        assert f"in the base cell (holds in {old.holds:.0%}" in row.verdict, row.id
 
 
 @pytest.mark.parametrize("claim, cell", [

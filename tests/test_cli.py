@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -139,14 +140,17 @@ def test_filter_response_matches_closed_form_on_grid(tmp_path):
 def test_claims_write_merges_rows(tmp_path):
     copy = tmp_path / "appendix.md"
     original = (ROOT / "paper_appendix.md").read_text()
-    copy.write_text(original)
-    assert run(["claims", "--only", "C3", "--write", str(copy)])[0] == 0
+    stale = [ln if not ln.startswith("| C3 |") else ln.replace("fails in all", "STALE")
+             for ln in original.splitlines()]
+    copy.write_text("\n".join(stale) + "\n")
+    assert run(["claims", "--only", "C3", "--from", str(ROOT / "figures" / "atlas.csv"),
+                "--write", str(copy), "--quiet"])[0] == 0
     new = copy.read_text()
     old_lines, new_lines = original.splitlines(), new.splitlines()
     assert len(old_lines) == len(new_lines)
-    changed = [i for i, (a, b) in enumerate(zip(old_lines, new_lines, strict=True)) if a != b]
-    # only C3's row may differ (its number is regenerated); every other line is untouched
-    assert all(new_lines[i].startswith("| C3 |") for i in changed)
+    # C3's row is rewritten from the atlas (the stale edit is gone); every other line,
+    # the other claims' rows included, is untouched
+    assert new_lines == old_lines
     table = new.split("<!-- claims:start -->", 1)[1].split("<!-- claims:end -->", 1)[0]
     rows = [ln for ln in table.splitlines() if ln.startswith("| C")]
     assert [r.split("|")[1].strip() for r in rows] == [c.id for c in fs.claims.CLAIMS]
@@ -188,6 +192,7 @@ def files(tmp_path):
     (tmp_path / "existing.npz").write_bytes(b"user data")
     (tmp_path / "existing.csv").write_text("a,b\n1,2\n")
     (tmp_path / "plain.md").write_text("# no claims table here\n")
+    shutil.copy(ROOT / "figures" / "atlas.csv", tmp_path / "atlas.csv")
     (tmp_path / "afile").write_text("x")
     (tmp_path / "outdir").mkdir()
     np.savez(tmp_path / "badshape.npz", transitions=good.transitions, rewards=good.rewards,
@@ -271,8 +276,12 @@ BAD_INPUTS = [
     (["figures", "--only", "heatmap", "--out", "{d}/figs"], "(did you mean 'heatmaps'?)"),
     (["figures", "--only", "heatmaps", "--out", "{d}/afile"], "exists and is not a directory"),
     (["claims", "--only", "C99"], "--only: unknown value 'C99'"),
-    (["claims", "--only", "C1", "--write", "{d}/missing.md"], "does not exist"),
-    (["claims", "--only", "C1", "--write", "{d}/plain.md"], "no claims table"),
+    (["claims", "--only", "C1", "--from", "{d}/atlas.csv", "--write", "{d}/missing.md"],
+     "does not exist"),
+    (["claims", "--only", "C1", "--from", "{d}/atlas.csv", "--write", "{d}/plain.md"],
+     "no claims table"),
+    (["claims", "--only", "C1", "--write", "{d}/plain.md"],
+     "--write: the appendix's verdicts are regions of an atlas"),
     (["claims", "--atlas", "--out", "{d}/atl", "--axis", "densty=on-policy"],
      "--axis: unknown value 'densty' (did you mean 'density'?)"),
     (["claims", "--atlas", "--out", "{d}/atl", "--axis", "density=onpolicy"],
@@ -462,3 +471,28 @@ def test_claims_atlas_merges_and_refuses_other_settings(tmp_path):
     assert code == 2 and "holds another atlas (n_seeds: 3 there, 2 here)" in err
     code, table, _ = run(["claims", "--from", str(out / "atlas.csv"), "--only", "C11"])
     assert code == 0 and "fails in all" in table
+
+
+def test_crosscheck_rerun_force_and_changed_mdp(tmp_path):
+    pytest.importorskip("torch")
+    mdp_file = tmp_path / "g.npz"
+    fs.garnet(4, 8, 3, discount=0.8, rng=0).save(mdp_file)
+    cmd = ["crosscheck", "--mdp", str(mdp_file), "--steps", "1400", "--every", "200",
+           "--learning-starts", "600", "--out", str(tmp_path / "cc"), "--quiet"]
+    assert run(cmd)[0] == 0
+    first = read_csv(tmp_path / "cc" / "crosscheck.csv")
+    assert list(first.step) == [800, 1000, 1200, 1400]
+    # the table deleted: the same command rebuilds every row from the run
+    (tmp_path / "cc" / "crosscheck.csv").unlink()
+    assert run(cmd)[0] == 0
+    again = read_csv(tmp_path / "cc" / "crosscheck.csv")
+    pd.testing.assert_frame_equal(again, first)
+    # --force replaces the run and its table (not an empty table)
+    assert run(cmd + ["--force"])[0] == 0
+    forced = read_csv(tmp_path / "cc" / "crosscheck.csv")
+    np.testing.assert_allclose(forced.rel_error, first.rel_error, rtol=1e-9)
+    # another MDP at the same path: the run is refused, not resumed onto it
+    fs.garnet(4, 8, 3, discount=0.8, rng=7).save(mdp_file)
+    (tmp_path / "cc" / "crosscheck.csv").unlink()
+    code, _, err = run(cmd)
+    assert code == 2 and "holds a run on another MDP file" in err

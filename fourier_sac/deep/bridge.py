@@ -34,8 +34,10 @@ its own target and to the classic and band-limited ones along training;
 
 from __future__ import annotations
 
+import json
 import math
 import os
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -354,6 +356,12 @@ def linear_crosscheck(config, *, every: int = 1000, out: str | os.PathLike | Non
         filt = actor_on_grid(shadow, mdp)["filter"]
     targets = {"classic": "classic", "bandlimited": "bandlimited", "filtered": filt}
     rows = []
+    rows_file = None if out is None else Path(out) / "crosscheck_rows.json"
+    if rows_file is not None and rows_file.exists():
+        # a resumed run: the rows up to its checkpoint were computed before; the trainer
+        # restarts from that checkpoint and recomputes the later ones exactly
+        saved = json.loads(rows_file.read_text())
+        rows = [r for r in saved if r["step"] <= trainer.step]
     marks = list(range(config.learning_starts + every, config.steps + 1, every))
     if not marks or marks[-1] != config.steps:
         marks.append(config.steps)
@@ -381,6 +389,10 @@ def linear_crosscheck(config, *, every: int = 1000, out: str | os.PathLike | Non
                 row["buffer_vs_population"] = _distance(ref, pop, basis.matrix, gram,
                                                         basis.n_low, share)[0]
         rows.append(row)
+        if rows_file is not None:
+            tmp = rows_file.with_suffix(".tmp")
+            tmp.write_text(json.dumps(rows))
+            os.replace(tmp, rows_file)
         if progress:
             print(f"[crosscheck] step {trainer.step}: rel_error {row['rel_error']:.4f}",
                   file=sys.stderr, flush=True)

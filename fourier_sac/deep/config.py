@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 from dataclasses import dataclass, field
 
@@ -150,13 +151,15 @@ uses 2, 3, 4), got 7
             bad("discount", "in [0, 1)", self.discount)
         if not 0.0 < self.tau <= 1.0:
             bad("tau", "in (0, 1]", self.tau)
-        for name in ("policy_lr", "q_lr", "alpha_lr", "noise_length"):
-            if not getattr(self, name) > 0:
-                bad(name, "> 0", getattr(self, name))
+        for name in ("policy_lr", "q_lr", "alpha_lr"):
+            if not 0 < getattr(self, name) < math.inf:
+                bad(name, "finite and > 0", getattr(self, name))
+        if not self.noise_length > 0:
+            bad("noise_length", "> 0", self.noise_length)
         for name in ("alpha", "smoothing_noise", "smoothing_clip", "reward_noise",
                      "noise_theta"):
-            if not getattr(self, name) >= 0:
-                bad(name, ">= 0", getattr(self, name))
+            if not 0 <= getattr(self, name) < math.inf:
+                bad(name, "finite and >= 0", getattr(self, name))
         if self.autotune and not self.alpha > 0:
             bad("alpha", "> 0 with autotune (it initialises log alpha)", self.alpha)
         if self.actor_q not in ("min", "mean"):

@@ -141,6 +141,17 @@ class Trainer:
             if saved.exists() and not SACConfig.load(saved).same_as(config):
                 raise ValidationError(f"out {self.out} holds a run of a different config; "
                                  "use a new directory")
+            if saved.exists() and config.env.startswith("tabular:"):
+                # the same path may now hold another MDP: compare the recorded checksum
+                import hashlib
+
+                stored = json.loads(saved.read_text()).get("provenance", {}).get("mdp_sha1")
+                with open(config.env.split(":", 1)[1], "rb") as fh:
+                    now = hashlib.sha1(fh.read()).hexdigest()[:16]
+                if stored is not None and stored != now:
+                    raise ValidationError(f"out {self.out} holds a run on another MDP file "
+                                          f"(sha1 {stored} there, {now} here); use a new "
+                                          "directory")
             config.save(saved)
             self._maybe_resume()
 
