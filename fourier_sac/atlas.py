@@ -59,7 +59,7 @@ from .fixed_point import block_closed_form, dense_fixed_point, projected_blocks,
 from .generators import chain_world, garnet, inverted_pendulum, point_mass, reward_shape
 from .mdp import TabularMDP
 from .policies import uniform_policy
-from .provenance import csv_header, first_difference, read_provenance
+from .provenance import append_csv_rows, first_difference, read_provenance
 from .targets import Target
 
 __all__ = ["AXES", "BASE", "PLANES", "SMALL_AXES", "AtlasClaim", "ATLAS_CLAIMS", "atlas_grid",
@@ -943,13 +943,7 @@ def claims_atlas(*, claims=None, small: bool = False, axes: dict | None = None,
         if path is not None:
             frame = pd.DataFrame(rows).reindex(columns=list(ATLAS_COLUMNS))
             frame.insert(0, "unit_key", key)
-            header = not path.exists() or path.stat().st_size == 0
-            with open(path, "a") as fh:
-                if header:
-                    fh.write(csv_header(settings))
-                frame.to_csv(fh, header=header, index=False)
-                fh.flush()
-                os.fsync(fh.fileno())
+            append_csv_rows(path, frame, settings)
         if bar is not None:
             bar.update(1)
 

@@ -178,3 +178,18 @@ def _read_record(path: Path):
     if suffix == ".json":
         return json.loads(path.read_text()).get("provenance")
     return _csv_record(path)
+
+
+def append_csv_rows(path, frame, settings: dict | None = None) -> None:
+    """Append ``frame`` to the results file ``path`` and flush it to disk (a resumable
+    record: the provenance line and the column names are written with the first rows)."""
+    import os
+
+    header = not path.exists() or path.stat().st_size == 0
+    with open(path, "a") as fh:
+        if header:
+            fh.write(csv_header(settings))
+        frame.to_csv(fh, header=header, index=False)
+        fh.flush()
+        os.fsync(fh.fileno())
+

@@ -36,7 +36,7 @@ from ..policies import (
     gaussian_policy,
     normalized_entropy,
 )
-from ..provenance import csv_header, first_difference, read_provenance
+from ..provenance import append_csv_rows, first_difference, read_provenance
 from ..targets import Target
 from .policy_iteration import soft_policy_iteration
 
@@ -492,13 +492,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         if path is not None:
             frame = pd.DataFrame(rows).reindex(columns=list(ROW_COLUMNS))
             frame.insert(0, "point_key", key)
-            header = not path.exists() or path.stat().st_size == 0
-            with open(path, "a") as fh:
-                if header:
-                    fh.write(csv_header(settings))
-                frame.to_csv(fh, header=header, index=False)
-                fh.flush()
-                os.fsync(fh.fileno())
+            append_csv_rows(path, frame, settings)
         if bar is not None:
             bar.update(1)
 

@@ -362,13 +362,7 @@ def linear_crosscheck(config, *, every: int = 1000, out: str | os.PathLike | Non
         # restarts from that checkpoint and recomputes the later ones exactly
         saved = json.loads(rows_file.read_text())
         rows = [r for r in saved if r["step"] <= trainer.step]
-    marks = list(range(config.learning_starts + every, config.steps + 1, every))
-    if not marks or marks[-1] != config.steps:
-        marks.append(config.steps)
-    for mark in marks:
-        if mark <= trainer.step:
-            continue
-        trainer.run(until=mark)
+    for _ in _train_in_stretches(trainer, config, every):
         moments = buffer_moments(trainer)
         gram = moments["gram"]
         share = moments["counts"] / moments["counts"].sum()
@@ -434,6 +428,18 @@ MLP_CROSSCHECK_COLUMNS = ("step", "variant", "rel_error_predicted", "rel_error_e
                           "cutoff")
 
 
+def _train_in_stretches(trainer, config, every: int):
+    """Train to every ``every``-th step after ``learning_starts`` (and the last), yielding
+    after each stretch; the steps a resumed trainer has already passed are skipped."""
+    marks = list(range(config.learning_starts + every, config.steps + 1, every))
+    if not marks or marks[-1] != config.steps:
+        marks.append(config.steps)
+    for mark in marks:
+        if mark > trainer.step:
+            trainer.run(until=mark)
+            yield mark
+
+
 def _grid_norm(q, density) -> float:
     return math.sqrt(float((density * q**2).sum()))
 
@@ -489,13 +495,7 @@ def mlp_crosscheck(config, *, every: int = 2000, cutoff: int = 2, out=None,
     shape = mdp.action_shape if mdp.n_action_dims > 1 else mdp.n_actions
     bands = FourierBasis.complete(shape, cutoff, FourierBasis.kind_for(mdp.grid))
     rows = []
-    marks = list(range(config.learning_starts + every, config.steps + 1, every))
-    if not marks or marks[-1] != config.steps:
-        marks.append(config.steps)
-    for mark in marks:
-        if mark <= trainer.step:
-            continue
-        trainer.run(until=mark)
+    for _ in _train_in_stretches(trainer, config, every):
         agent = trainer.agent
         alpha = float(agent.alpha)
         grid = actor_on_grid(agent, mdp)
