@@ -869,7 +869,9 @@ _FLAGS = {"n_successors": "--successors", "n_states": "--states", "n_actions": "
           "discount": "--discount", "temperature": "--temperature", "std": "--std",
           "taps": "--taps", "grid": "--grid", "band": "--band",
           "targets": "--targets", "density": "--density", "actor_from": "--actor-from",
-          "filter_taps": "--filter-taps", "critic": "--critic", "steps": "--steps"}
+          "filter_taps": "--filter-taps", "critic": "--critic", "steps": "--steps",
+          "alpha": "--alpha", "q_lr": "--q-lr", "batch_size": "--batch-size",
+          "learning_starts": "--learning-starts", "axes": "--axis"}
 
 
 def _in_flags(message: str, flags: dict = _FLAGS) -> str:
