@@ -81,7 +81,8 @@ def _nodes(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @torch.no_grad()
-def actor_on_grid(agent, mdp, *, n_nodes: int = QUADRATURE_NODES) -> dict:
+def actor_on_grid(agent, mdp, *, n_nodes: int = QUADRATURE_NODES,
+                  taps: int | None = None) -> dict:
     """The actor's distribution on the lift's grid, its entropy and its sinc filter.
 
     Parameters
@@ -91,6 +92,9 @@ def actor_on_grid(agent, mdp, *, n_nodes: int = QUADRATURE_NODES) -> dict:
         The lift's MDP.
     n_nodes : int
         Quadrature nodes per action axis.
+    taps : int, optional
+        The sinc half-length of the filter to compute (default the agent's own
+        ``filter_taps``; 0: none).
 
     Returns
     -------
@@ -122,7 +126,7 @@ def actor_on_grid(agent, mdp, *, n_nodes: int = QUADRATURE_NODES) -> dict:
     weight = np.prod(wz[idx], axis=1)                                 # (N,)
     keep = weight > 1e-18 * weight.max()
     idx, weight = idx[keep], weight[keep] / weight[keep].sum()
-    taps = getattr(agent.config, "filter_taps", 0)
+    taps = getattr(agent.config, "filter_taps", 0) if taps is None else int(taps)
     unit, coef = filter_taps(taps, d) if taps else (np.zeros((1, d)), np.ones(1))
     out = dict(policy=np.empty((S, mdp.n_actions)), entropy=entropy)
     if taps:
@@ -342,19 +346,12 @@ def linear_crosscheck(config, *, every: int = 1000, out: str | os.PathLike | Non
     lift = _lift(trainer)
     mdp = lift.mdp
     basis = trainer.agent.critic.basis
-    grid = actor_on_grid(trainer.agent, mdp)         # the actor never changes
+    # the actor never changes: one quadrature, with the agent's filter (what agent_target
+    # returns) or, for a plain agent, the K = 3 filter it would apply (rel_error_filtered)
+    grid = actor_on_grid(trainer.agent, mdp, taps=config.filter_taps or 3)
     own = "filtered" if config.filter_taps else "classic"
-    filt = agent_target(trainer) if config.filter_taps else None
-    if filt is None:  # a plain agent: the filter it would apply, for rel_error_filtered
-        from .config import SACConfig
-
-        probe = SACConfig(**{**config.to_dict(), "filter_taps": 3})
-        from .sac import SACAgent
-
-        shadow = SACAgent(mdp.n_states, mdp.n_action_dims, probe, mdp=mdp)
-        shadow.actor.load_state_dict(trainer.agent.actor.state_dict())
-        filt = actor_on_grid(shadow, mdp)["filter"]
-    targets = {"classic": "classic", "bandlimited": "bandlimited", "filtered": filt}
+    targets = {"classic": "classic", "bandlimited": "bandlimited",
+               "filtered": grid["filter"]}
     rows = []
     rows_file = None if out is None else Path(out) / "crosscheck_rows.json"
     if rows_file is not None and rows_file.exists():
