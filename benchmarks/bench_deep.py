@@ -2,7 +2,8 @@
 
 Speed: environment steps per second during training (after the warm-up), plain SAC
 against the band-limited target with K = 2, 3, 4, on one thread, with the overhead ratio
-filtered / plain. The issue asks for K = 3 to cost at most 1.6x plain on Pendulum-v1.
+filtered / plain. The target: K = 3 costs at most 1.3x plain on Pendulum-v1 with the
+standard 256x2 network.
 
     OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 python benchmarks/bench_deep.py speed
 

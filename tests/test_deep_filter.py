@@ -171,3 +171,32 @@ def test_filter_taps_rejects_bad_arguments(bad, pattern):
 
     with pytest.raises(ValidationError, match=pattern):
         filter_taps(*bad)
+
+
+@pytest.mark.parametrize("n_dims", [1, 3])
+@pytest.mark.parametrize("layers", [1, 2])
+def test_twin_critic_taps_pass_equals_the_repeated_forward(n_dims, layers):
+    """``TwinCritic.forward_taps`` (first layer's state part shared by the taps, later
+    layers in place) is ``forward`` on the states repeated once per tap."""
+    from fourier_sac.deep.sac import TwinCritic
+
+    torch.manual_seed(n_dims + layers)
+    critic = TwinCritic(4, n_dims, hidden=16, layers=layers).double()
+    B, T = 6, 5
+    obs = torch.randn(B, 4, dtype=torch.float64)
+    actions = torch.rand(B, T, n_dims, dtype=torch.float64) * 2 - 1
+    got = critic.forward_taps(obs, actions)
+    ref = critic(obs[:, None].expand(B, T, 4).reshape(B * T, 4),
+                 actions.reshape(B * T, n_dims)).reshape(2, B, T)
+    assert got.shape == (2, B, T)
+    torch.testing.assert_close(got, ref, rtol=1e-12, atol=1e-12)
+    # the filter takes that path without gradients, and still equals the paper's loop
+    u = torch.randn(B, n_dims, dtype=torch.float64)
+    std = torch.rand(B, n_dims, dtype=torch.float64) + 0.1
+    unit, w = (torch.as_tensor(x) for x in filter_taps(3, n_dims))
+    with torch.no_grad():
+        fast = filtered_value(critic, obs, u, std, unit, w)
+    ref = filtered_value_loop(lambda o, a: critic(torch.as_tensor(o)[None],
+                                                  torch.as_tensor(a)[None])[:, 0].detach(),
+                              obs.numpy(), u.numpy(), std.numpy(), 3)
+    np.testing.assert_allclose(fast.numpy(), ref, rtol=1e-10, atol=1e-10)

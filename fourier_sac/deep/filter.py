@@ -77,6 +77,10 @@ def filtered_value(q_fn, obs: torch.Tensor, pre_action: torch.Tensor, std: torch
     if T == 1:
         return q_fn(obs, torch.tanh(pre_action))
     shifted = pre_action[:, None, :] + std[:, None, :] * unit[None, :, :]  # (B, T, N_A)
+    taps_fn = getattr(q_fn, "forward_taps", None)
+    if taps_fn is not None and not torch.is_grad_enabled():
+        # a critic that shares the state part of its first layer among the taps
+        return taps_fn(obs, torch.tanh(shifted)) @ weights
     actions = torch.tanh(shifted).reshape(B * T, n)
     obs_rep = obs[:, None, :].expand(B, T, obs.shape[1]).reshape(B * T, obs.shape[1])
     q = q_fn(obs_rep, actions)  # (C, B*T)

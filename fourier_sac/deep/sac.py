@@ -192,6 +192,34 @@ class TwinCritic(nn.Module):
                 h = torch.relu(h)
         return h.squeeze(-1)
 
+    @torch.no_grad()
+    def forward_taps(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Values at ``T`` actions per state, ``(B, obs_dim), (B, T, d) -> (n, B, T)``, no
+        gradient (the target critics of the band-limiting filter).
+
+        Equal to ``forward`` on the repeated states, but the first layer's state part
+        ``obs @ W[:obs_dim]`` is computed once per state and shared by its ``T`` actions,
+        and every later layer works in place (bias added into the product, ReLU in place):
+        the filter's ``T``-fold larger batch is memory-bound, so the copies that
+        ``baddbmm``'s broadcast bias and an out-of-place ReLU make cost about as much as the
+        products.
+        """
+        B, T, d = actions.shape
+        W0, b0 = self.weights[0], self.biases[0]
+        n_obs = obs.shape[1]
+        state_part = torch.baddbmm(b0, obs.unsqueeze(0).expand(self.n, B, n_obs),
+                                   W0[:, :n_obs])                        # (n, B, H)
+        h = torch.bmm(actions.reshape(1, B * T, d).expand(self.n, B * T, d),
+                      W0[:, n_obs:])                                     # (n, B*T, H)
+        h = h.view(self.n, B, T, -1).add_(state_part.unsqueeze(2)).relu_()
+        h = h.view(self.n, B * T, -1)
+        last = len(self.weights) - 1
+        for i in range(1, last + 1):
+            h = torch.bmm(h, self.weights[i]).add_(self.biases[i])
+            if i < last:
+                h.relu_()
+        return h.view(self.n, B, T)
+
 
 def _axis_corners(x: torch.Tensor, n: int, grid: str):
     """Per-axis linear interpolation of ``x in [-1, 1]`` onto ``n`` grid points, as
