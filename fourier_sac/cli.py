@@ -725,6 +725,44 @@ def cmd_crosscheck(args) -> int:
     return 0
 
 
+def cmd_control(args) -> int:
+    if args.source:
+        from .provenance import read_csv
+
+        if not Path(args.source).is_file():
+            raise ValidationError(f"--from: {args.source} does not exist (a "
+                                  "continuous_control.csv written by fourier-sac control)")
+        table = read_csv(args.source)
+    else:
+        if not args.out:
+            raise ValidationError("--out: required (the experiment's folder), or --from CSV")
+        out = _output_dir(args.out)
+        try:
+            from .deep.control import control_experiment
+        except ImportError as exc:
+            raise ValidationError(f"control needs the 'deep' extra ({exc})") from None
+        executor = None
+        if args.scheduler:
+            from dask.distributed import Client
+
+            executor = Client(args.scheduler).get_executor()
+        from .deep.control import CONTROL_ENVS
+
+        table = control_experiment(out, envs=args.env or CONTROL_ENVS, budget=args.budget,
+                                   seeds=args.seeds, steps=args.steps,
+                                   preset_name=args.preset, executor=executor,
+                                   max_workers=args.workers, force=args.force,
+                                   progress=not args.quiet)
+    from .deep.control import control_verdicts
+
+    verdicts = control_verdicts(table)
+    if not args.quiet:
+        cols = ["env", "noise", "statistic", "n_plain", "n_bandlimited", "plain_mean",
+                "bandlimited_mean", "delta", "t_stat", "p_value", "detectable", "verdict"]
+        print(verdicts[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``fourier-sac`` (``--help`` on each subcommand)."""
     from .analysis.sweeps import DENSITIES
@@ -857,6 +895,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", **force)
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_crosscheck)
+
+    p = add("control", "plain against band-limited SAC on continuous control (MuJoCo), reward "
+                       "noise off and on, with the paper's statistics")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="the experiment's folder: one resumable run folder per task, variant "
+                        "and seed, and DIR/continuous_control.csv (one row per finished run)")
+    p.add_argument("--env", action="append", default=None, metavar="ID",
+                   help="a gymnasium task (repeatable; default Hopper-v5 and HalfCheetah-v5)")
+    p.add_argument("--budget", choices=("small", "paper"), default="small",
+                   help="small: 5 seeds x 30000 steps; paper: the paper's 30 seeds x 1M steps "
+                        "(for a cluster: --scheduler)")
+    p.add_argument("--seeds", type=_positive(int), default=None,
+                   help="seeds per cell (default the budget's)")
+    p.add_argument("--steps", type=_positive(int), default=None,
+                   help="steps per run (default the budget's)")
+    p.add_argument("--preset", choices=("paper", "standard", "fast"), default="paper",
+                   help="hyper-parameters: the paper's Appendix A (its filter length per task), "
+                        "CleanRL's standard, or the small fast network")
+    p.add_argument("--workers", type=_positive(int), default=2,
+                   help="parallel run processes (one thread each)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on this dask.distributed scheduler instead of local processes")
+    p.add_argument("--from", dest="source", default=None, metavar="CSV",
+                   help="print the statistics of this continuous_control.csv, run nothing")
+    p.add_argument("--force", **force)
+    p.add_argument("--quiet", action="store_true", help="no progress output or table")
+    p.set_defaults(func=cmd_control)
 
     sub.add_parser("sac", help="train the deep SAC (see 'fourier-sac sac --help')",
                    add_help=False)
