@@ -45,6 +45,7 @@ from .bellman import (
     soft_reward,
     soft_value_iteration,
 )
+from .continuous_control import control_verdicts, detectable_effect, read_control_table
 from .densities import (
     DENSITY_NAMES,
     behaviour_density,
@@ -130,6 +131,7 @@ __all__ = [
     "NoiseGain",
     "soft_optimal_lp", "SoftLPResult", "min_mspbe", "MSPBEResult", "ConvexSolverError",
     "claims_atlas", "atlas_verdicts", "atlas_grid", "atlas_problem",
+    "control_verdicts", "detectable_effect", "read_control_table",
 ]
 
 

@@ -33,13 +33,19 @@ __all__ = ["Claim", "CLAIMS", "claims_table", "claims_markdown", "update_appendi
 
 @dataclass(frozen=True)
 class Claim:
-    """One claim of the paper: its id and statement; how it is measured is its
-    :class:`~fourier_sac.atlas.AtlasClaim`."""
+    """One claim of the paper: its id and statement. An ``atlas`` claim is measured by its
+    :class:`~fourier_sac.atlas.AtlasClaim` over the problem families; a ``control`` claim
+    by the deep continuous-control experiment's per-run table
+    (:mod:`fourier_sac.continuous_control`)."""
 
     id: str
     claim: str
     #: The section of ``paper_appendix.md`` that derives what the claim is checked against.
     section: int
+    #: ``"atlas"`` or ``"control"``.
+    source: str = "atlas"
+    #: For a control claim: the reward noise setting it is about (``"off"`` / ``"on"``).
+    noise: str = ""
 
     @property
     def atlas(self):
@@ -47,7 +53,20 @@ class Claim:
 
     @property
     def figure(self) -> str:
-        return f"atlas_{self.atlas.family}"
+        return "continuous_control" if self.source == "control" else f"atlas_{self.atlas.family}"
+
+    @property
+    def measure(self) -> str:
+        if self.source == "control":
+            return ("share of the Welch tests (task x {mean, max return} per run) with "
+                    "band-limited significantly higher, p < 0.05")
+        return self.atlas.measure
+
+    @property
+    def command(self) -> str:
+        if self.source == "control":
+            return "fourier-sac control --out DIR"
+        return f"fourier-sac claims --atlas --only {self.id} --out DIR"
 
 
 CLAIMS: tuple[Claim, ...] = (
@@ -72,6 +91,10 @@ CLAIMS: tuple[Claim, ...] = (
           "value iteration diverge", 8),
     Claim("C18", "Classic Gamma^LH is densely populated (each high coefficient moves many low "
           "ones); band-limiting localises it", 6),
+    Claim("C19", "Band-limited SAC returns more than SAC on continuous control (Tables 1-2)", 15,
+          source="control", noise="off"),
+    Claim("C20", "With self-correlated reward noise, band-limited SAC returns more than SAC "
+          "(Table 3)", 15, source="control", noise="on"),
 )
 
 
@@ -117,14 +140,14 @@ def _check_only(only) -> list[str] | None:
         only = [t.strip() for t in only.split(",") if t.strip()]
     if only is None:
         return None
-    unknown = [c for c in only if c not in _BY_ID]
+    unknown = [c for c in only if c not in {c.id for c in CLAIMS}]
     if unknown:
         raise ValidationError(f"only: unknown claim id(s) {', '.join(unknown)} "
                               f"(known: {', '.join(c.id for c in CLAIMS)})")
     return list(only)
 
 
-def claims_table(only=None, atlas=None) -> pd.DataFrame:
+def claims_table(only=None, atlas=None, control=None) -> pd.DataFrame:
     """One row per claim (or those in ``only``): its measure and where it holds.
 
     Parameters
@@ -134,49 +157,71 @@ def claims_table(only=None, atlas=None) -> pd.DataFrame:
     atlas : pandas.DataFrame or path, optional
         A :func:`~fourier_sac.atlas.claims_atlas` table (or its CSV). The verdicts are the
         regions :func:`~fourier_sac.atlas.atlas_verdicts` reads from it. Without one, the
-        claims are evaluated in the base cell alone (10 seeds, a few seconds) and each
-        verdict says so.
+        atlas claims are evaluated in the base cell alone (10 seeds, a few seconds) and
+        each verdict says so.
+    control : pandas.DataFrame or path, optional
+        The continuous-control experiment's per-run table (``continuous_control.csv`` of
+        ``fourier-sac control``), which decides the ``control`` claims (C19, C20). Without
+        one those rows are left out, unless ``only`` names them (an error).
 
     Returns
     -------
     pandas.DataFrame
-        ``id``, ``claim``, ``measure``, ``value`` (the median measure in the base cell),
-        ``verdict``, ``section`` (of ``paper_appendix.md``, the derivation), ``figure``,
-        ``command``.
+        ``id``, ``claim``, ``measure``, ``value`` (the median measure in the base cell; for
+        a control claim the share of significant tests), ``verdict``, ``section`` (of
+        ``paper_appendix.md``, the derivation), ``figure``, ``command``.
     """
+    from .continuous_control import claim_verdict, control_verdicts, read_control_table
+
     only = _check_only(only)
-    ids = [c.id for c in CLAIMS if only is None or c.id in only]
-    if atlas is None:
-        cells = {k: [v] for k, v in BASE.items()}
-        table = claims_atlas(claims=ids, axes=cells, planes=[], progress=False, workers=1)
-        scope = "in the base cell"
-    else:
-        table = read_atlas(atlas) if not isinstance(atlas, pd.DataFrame) else atlas
-        scope = None
-    absent = [c for c in ids if c not in set(table.claim)]
-    if absent:
-        raise ValidationError(f"atlas: no rows for claim(s) {', '.join(absent)} (it holds "
-                              f"{', '.join(pd.unique(table.claim)) or 'none'})")
-    verdicts = atlas_verdicts(table[table.claim.isin(ids)]).set_index("claim")
-    rows = []
-    for c in CLAIMS:
-        if c.id not in ids:
-            continue
-        if c.id not in verdicts.index:
-            raise ValidationError(f"atlas: it has no rows for claim {c.id}")
-        base = base_row(table, c.id)
-        value = np.nan if base is None else float(base["value"])
-        if scope is None:
-            verdict = verdicts.loc[c.id, "verdict"]
+    wanted = [c for c in CLAIMS if only is None or c.id in only]
+    if control is None:
+        named = [c.id for c in wanted if c.source == "control" and only is not None]
+        if named:
+            raise ValidationError(f"only: {', '.join(named)} are decided by the "
+                                  "continuous-control table; pass control= (--control CSV)")
+        wanted = [c for c in wanted if c.source == "atlas"]
+    ids = [c.id for c in wanted if c.source == "atlas"]
+    verdicts, table = None, None
+    if ids:
+        if atlas is None:
+            cells = {k: [v] for k, v in BASE.items()}
+            table = claims_atlas(claims=ids, axes=cells, planes=[], progress=False, workers=1)
+            scope = "in the base cell"
         else:
-            h = np.nan if base is None else float(base["holds"])
-            word = ("holds" if h >= 0.9 - 1e-9 else "fails" if h <= 0.1 + 1e-9 else "mixed")
-            verdict = (f"{word} {scope} (holds in {h:.0%} of {int(base['n_decided'])} seeds)"
-                       if np.isfinite(h) else f"undecided {scope}")
-        rows.append(dict(id=c.id, claim=c.claim, measure=c.atlas.measure, value=value,
+            table = read_atlas(atlas) if not isinstance(atlas, pd.DataFrame) else atlas
+            scope = None
+        absent = [c for c in ids if c not in set(table.claim)]
+        if absent:
+            raise ValidationError(f"atlas: no rows for claim(s) {', '.join(absent)} (it holds "
+                                  f"{', '.join(pd.unique(table.claim)) or 'none'})")
+        verdicts = atlas_verdicts(table[table.claim.isin(ids)]).set_index("claim")
+    runs = None
+    if control is not None and any(c.source == "control" for c in wanted):
+        runs = control if isinstance(control, pd.DataFrame) else read_control_table(control)
+        runs = control_verdicts(runs)
+    rows = []
+    for c in wanted:
+        if c.source == "control":
+            value, verdict = claim_verdict(runs, c.noise)
+        else:
+            if c.id not in verdicts.index:
+                raise ValidationError(f"atlas: it has no rows for claim {c.id}")
+            base = base_row(table, c.id)
+            value = np.nan if base is None else float(base["value"])
+            if scope is None:
+                verdict = verdicts.loc[c.id, "verdict"]
+            else:
+                h = np.nan if base is None else float(base["holds"])
+                word = ("holds" if h >= 0.9 - 1e-9 else "fails" if h <= 0.1 + 1e-9
+                        else "mixed")
+                verdict = (f"{word} {scope} (holds in {h:.0%} of {int(base['n_decided'])} "
+                           "seeds)" if np.isfinite(h) else f"undecided {scope}")
+        rows.append(dict(id=c.id, claim=c.claim, measure=c.measure, value=value,
                          verdict=verdict, section=c.section, figure=c.figure,
-                         command=f"fourier-sac claims --atlas --only {c.id} --out DIR"))
-    return pd.DataFrame(rows)
+                         command=c.command))
+    return pd.DataFrame(rows, columns=["id", "claim", "measure", "value", "verdict", "section",
+                                       "figure", "command"])
 
 
 START, END = "<!-- claims:start -->", "<!-- claims:end -->"

@@ -649,17 +649,29 @@ def cmd_claims(args) -> int:
                             ("--small", args.small), ("--seeds", args.seeds)):
             if given:
                 raise ValidationError(f"{flag} applies to --atlas only")
+    control_ids = {c.id for c in CLAIMS if c.source == "control"}
+    if only is not None and set(only) & control_ids and not args.control:
+        raise ValidationError(f"--only: {', '.join(sorted(set(only) & control_ids))} are "
+                              "decided by the continuous-control table; give --control CSV")
+    if args.control:
+        from .continuous_control import read_control_table
+
+        read_control_table(args.control)    # a clear error before any atlas work
+    atlas_wanted = only is None or bool(set(only) - control_ids)
     if args.write:
-        if not (args.atlas or args.source):
+        if atlas_wanted and not (args.atlas or args.source):
             raise ValidationError("--write: the appendix's verdicts are regions of an atlas; "
                                   "give --atlas --out DIR or --from ATLAS_CSV with it")
         check_appendix(args.write)
-    if args.atlas:
-        df = claims_table(only, atlas=_run_atlas(args, only))
+    if not atlas_wanted:
+        df = claims_table(only, control=args.control)
+    elif args.atlas:
+        atlas_only = None if only is None else [c for c in only if c not in control_ids]
+        df = claims_table(only, atlas=_run_atlas(args, atlas_only), control=args.control)
     elif args.source:
-        df = claims_table(only, atlas=args.source)
+        df = claims_table(only, atlas=args.source, control=args.control)
     else:
-        df = claims_table(only)
+        df = claims_table(only, control=args.control)
     if args.write:
         update_appendix(args.write, df)   # merges: rows not evaluated are kept as they are
     if not args.quiet:
@@ -726,19 +738,32 @@ def cmd_crosscheck(args) -> int:
 
 
 def cmd_control(args) -> int:
-    if args.source:
-        from .provenance import read_csv
+    from .continuous_control import control_markdown, control_verdicts, read_control_table
 
+    if args.write:
+        from .claims import check_appendix
+
+        check_appendix(args.write)
+        _check_control_markers(args.write)
+    if args.figure:
+        _output_file(args.figure, args.force, "--figure")
+    if args.source:
+        if args.out:
+            raise ValidationError("--from: give either --out (run the experiment) or --from "
+                                  "(read its table), not both")
         if not Path(args.source).is_file():
             raise ValidationError(f"--from: {args.source} does not exist (a "
                                   "continuous_control.csv written by fourier-sac control)")
-        table = read_csv(args.source)
+        try:
+            table = read_control_table(args.source)
+        except ValidationError as exc:
+            raise ValidationError("--from: " + str(exc).split(": ", 1)[1]) from None
     else:
         if not args.out:
             raise ValidationError("--out: required (the experiment's folder), or --from CSV")
         out = _output_dir(args.out)
         try:
-            from .deep.control import control_experiment
+            from .deep.control import CONTROL_ENVS, control_experiment
         except ImportError as exc:
             raise ValidationError(f"control needs the 'deep' extra ({exc})") from None
         executor = None
@@ -746,21 +771,51 @@ def cmd_control(args) -> int:
             from dask.distributed import Client
 
             executor = Client(args.scheduler).get_executor()
-        from .deep.control import CONTROL_ENVS
+        control_experiment(out, envs=args.env or CONTROL_ENVS, budget=args.budget,
+                           seeds=args.seeds, steps=args.steps, preset_name=args.preset,
+                           executor=executor, max_workers=args.workers, force=args.force,
+                           progress=not args.quiet)
+        table = read_control_table(out / "continuous_control.csv")
+    from .figures import render_continuous_control
 
-        table = control_experiment(out, envs=args.env or CONTROL_ENVS, budget=args.budget,
-                                   seeds=args.seeds, steps=args.steps,
-                                   preset_name=args.preset, executor=executor,
-                                   max_workers=args.workers, force=args.force,
-                                   progress=not args.quiet)
-    from .deep.control import control_verdicts
-
+    if args.figure or not args.source:
+        png = render_continuous_control(
+            table, _create_parent(Path(args.figure)) if args.figure
+            else Path(args.out) / "continuous_control.png")
+        if not args.quiet:
+            print(f"figure -> {png}", file=sys.stderr)
     verdicts = control_verdicts(table)
+    if args.write:
+        from .claims import CLAIMS, claims_table, update_appendix
+
+        ids = [c.id for c in CLAIMS if c.source == "control"]
+        update_appendix(args.write, claims_table(ids, control=table))
+        _write_control_section(args.write, control_markdown(verdicts))
     if not args.quiet:
         cols = ["env", "noise", "statistic", "n_plain", "n_bandlimited", "plain_mean",
                 "bandlimited_mean", "delta", "t_stat", "p_value", "detectable", "verdict"]
         print(verdicts[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
     return 0
+
+
+CONTROL_START, CONTROL_END = "<!-- control:start -->", "<!-- control:end -->"
+
+
+def _check_control_markers(path) -> None:
+    text = Path(path).read_text()
+    if CONTROL_START not in text or CONTROL_END not in text:
+        raise ValidationError(f"--write: {path} has no continuous-control table (the markers "
+                              f"{CONTROL_START} and {CONTROL_END} are missing)")
+
+
+def _write_control_section(path, table_md: str) -> None:
+    """Replace the per-cell table between the control markers (atomically)."""
+    text = Path(path).read_text()
+    head, rest = text.split(CONTROL_START, 1)
+    tail = rest.split(CONTROL_END, 1)[1]
+    tmp = Path(path).with_name(Path(path).name + ".tmp")
+    tmp.write_text(head + CONTROL_START + "\n" + table_md + "\n" + CONTROL_END + tail)
+    os.replace(tmp, path)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -862,6 +917,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="worker processes (default the CPU count)")
     p.add_argument("--from", dest="source", default=None, metavar="ATLAS_CSV",
                    help="read the verdicts from this atlas.csv instead of evaluating")
+    p.add_argument("--control", default=None, metavar="CSV",
+                   help="decide the continuous-control claims (C19, C20) from this per-run "
+                        "table (continuous_control.csv of fourier-sac control)")
     p.add_argument("--write", default=None, metavar="APPENDIX",
                    help="write the rows into the claims table of this paper_appendix.md "
                         "(other rows are kept)")
@@ -919,6 +977,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run on this dask.distributed scheduler instead of local processes")
     p.add_argument("--from", dest="source", default=None, metavar="CSV",
                    help="print the statistics of this continuous_control.csv, run nothing")
+    p.add_argument("--figure", default=None, metavar="PNG",
+                   help="draw the runs here (default with --out: DIR/continuous_control.png)")
+    p.add_argument("--write", default=None, metavar="APPENDIX",
+                   help="write the verdicts of C19 and C20 into the claims table of this "
+                        "paper_appendix.md and the per-cell statistics between its "
+                        "control markers (other rows are kept)")
     p.add_argument("--force", **force)
     p.add_argument("--quiet", action="store_true", help="no progress output or table")
     p.set_defaults(func=cmd_control)
@@ -936,7 +1000,7 @@ _FLAGS = {"n_successors": "--successors", "n_states": "--states", "n_actions": "
           "targets": "--targets", "density": "--density", "actor_from": "--actor-from",
           "filter_taps": "--filter-taps", "critic": "--critic", "steps": "--steps",
           "alpha": "--alpha", "q_lr": "--q-lr", "batch_size": "--batch-size",
-          "learning_starts": "--learning-starts", "axes": "--axis"}
+          "learning_starts": "--learning-starts", "axes": "--axis", "control": "--control"}
 
 
 def _in_flags(message: str, flags: dict = _FLAGS) -> str:

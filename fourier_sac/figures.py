@@ -1209,3 +1209,16 @@ def render_atlas(out_dir, atlas: pd.DataFrame, settings: dict) -> list[Path]:
         write_csv(data, csv, fig_settings, float_format="%.10g")
         paths += [png, csv]
     return paths
+
+
+def render_continuous_control(table: pd.DataFrame, png) -> Path:
+    """Draw the continuous-control per-run table into ``png``, with the record of the
+    table it was drawn from (its provenance, when read from a file) and the version."""
+    record = dict(figure="continuous_control",
+                  table=table.attrs.get("provenance", {}).get("settings", {}))
+    fig = plotting.plot_continuous_control(table)
+    png = Path(png)
+    fig.savefig(png, dpi=120, metadata={"Software": f"fourier_sac {__version__}",
+                                        "Description": json.dumps(provenance(record),
+                                                                  sort_keys=True)})
+    return png

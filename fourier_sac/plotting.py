@@ -33,6 +33,7 @@ from .analysis.sweeps import METRIC_COLUMNS, aggregate_quantiles
 __all__ = [
     "FIGSIZE",
     "plot_atlas",
+    "plot_continuous_control",
     "TARGET_STYLE",
     "plot_coupling_entropy",
     "plot_attenuation",
@@ -939,4 +940,63 @@ def plot_atlas(df: pd.DataFrame, verdicts: pd.DataFrame | None = None) -> Figure
     if im is not None:
         cb = fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)
         cb.set_label("fraction of seeds where the claim holds", fontsize=8)
+    return fig
+
+
+def plot_continuous_control(table: pd.DataFrame) -> Figure:
+    """The continuous-control comparison: every run's mean and max return, plain against
+    band-limited, reward noise off and on, one column per task.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        The per-run table (``continuous_control.csv``: ``env``, ``variant``, ``noise``,
+        ``seed``, ``mean_return``, ``max_return``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Dots are runs, bars the mean +- std over seeds; each panel's title gives the
+        Welch t (p) of band-limited against plain at each noise setting.
+    """
+    from .continuous_control import control_verdicts
+
+    verdicts = control_verdicts(table)
+    envs = list(pd.unique(table.env))
+    stats = ("mean_return", "max_return")
+    fig = Figure(figsize=(3.3 * len(envs), 5.6), layout="constrained")
+    axes = fig.subplots(2, len(envs), squeeze=False)
+    style = {"plain": TARGET_STYLE["classic"]["color"],
+             "bandlimited": TARGET_STYLE["bandlimited"]["color"]}
+    rng = np.random.default_rng(0)          # horizontal jitter of the dots only
+    for j, env in enumerate(envs):
+        for i, stat in enumerate(stats):
+            ax = axes[i, j]
+            titles = []
+            for k, noise in enumerate(("off", "on")):
+                for m, variant in enumerate(("plain", "bandlimited")):
+                    v = table.loc[(table.env == env) & (table.noise == noise)
+                                  & (table.variant == variant), stat].to_numpy(dtype=float)
+                    if not v.size:
+                        continue
+                    x = 3 * k + m
+                    ax.scatter(x + rng.uniform(-0.15, 0.15, v.size), v, s=12,
+                               color=style[variant], alpha=0.7, lw=0)
+                    sd = v.std(ddof=1) if v.size > 1 else 0.0
+                    ax.errorbar(x + 0.3, v.mean(), yerr=sd, fmt="_", color=style[variant],
+                                ms=12, capsize=3)
+                row = verdicts[(verdicts.env == env) & (verdicts.noise == noise)
+                               & (verdicts.statistic == stat)]
+                if len(row) and np.isfinite(row.t_stat.iloc[0]):
+                    titles.append(f"noise {noise}: t {row.t_stat.iloc[0]:+.2f} "
+                                  f"(p {row.p_value.iloc[0]:.2f})")
+            ax.set_xticks([0.5, 3.5], ["noise off", "noise on"])
+            ax.set_xlim(-0.6, 4.9)
+            ax.set_ylabel(stat.replace("_", " ") + " per run")
+            steps = int(table.loc[table.env == env, "steps"].min())
+            head = f"{env}, {steps} steps" if i == 0 else ""
+            ax.set_title("\n".join([head] * bool(head) + titles), fontsize=7)
+            ax.grid(alpha=0.3, axis="y")
+    handles = [Line2D([], [], color=c, marker="o", ls="", label=v) for v, c in style.items()]
+    fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize=8)
     return fig

@@ -145,7 +145,8 @@ def write_parquet(df, path, settings: dict | None = None) -> None:
 
 
 def read_provenance(path) -> dict | None:
-    """The record stored in a CSV, parquet, ``.npz`` or JSON output (``None`` if absent).
+    """The record stored in a CSV, parquet, ``.npz``, JSON or PNG output (``None`` if
+    absent; a PNG keeps it in its ``Description`` text chunk).
 
     Raises
     ------
@@ -177,6 +178,15 @@ def _read_record(path: Path):
             return json.loads(str(f["provenance"])) if "provenance" in f.files else None
     if suffix == ".json":
         return json.loads(path.read_text()).get("provenance")
+    if suffix == ".png":
+        from PIL import Image, UnidentifiedImageError
+
+        try:
+            with Image.open(path) as im:
+                raw = getattr(im, "text", {}).get("Description")
+        except UnidentifiedImageError as exc:
+            raise ValueError(str(exc)) from None
+        return json.loads(raw) if raw is not None else None
     return _csv_record(path)
 
 

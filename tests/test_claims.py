@@ -19,6 +19,7 @@ from fourier_sac.claims import (
 ROOT = Path(__file__).resolve().parents[1]
 APPENDIX = ROOT / "paper_appendix.md"
 ATLAS = ROOT / "figures" / "atlas.csv"
+CONTROL = ROOT / "figures" / "continuous_control.csv"
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +28,10 @@ def atlas():
 
 
 def test_one_registry_of_claim_ids():
-    assert [c.id for c in CLAIMS] == [c.id for c in at.ATLAS_CLAIMS]
+    atlas_ids = [c.id for c in CLAIMS if c.source == "atlas"]
+    assert atlas_ids == [c.id for c in at.ATLAS_CLAIMS]
+    assert [c.id for c in CLAIMS if c.source == "control"] == ["C19", "C20"]
+    assert [c.id for c in CLAIMS] == atlas_ids + ["C19", "C20"]
 
 
 def test_appendix_table_is_the_committed_atlas(atlas):
@@ -35,7 +39,7 @@ def test_appendix_table_is_the_committed_atlas(atlas):
     base-cell values): regenerate it with
     ``fourier-sac claims --from figures/atlas.csv --write paper_appendix.md``."""
     stored = read_appendix_table(APPENDIX)
-    fresh = claims_table(atlas=atlas)
+    fresh = claims_table(atlas=atlas, control=CONTROL)
     assert list(stored.id) == [c.id for c in CLAIMS] == list(fresh.id)
     text = APPENDIX.read_text()
     for line in claims_markdown(fresh).splitlines():
@@ -43,7 +47,7 @@ def test_appendix_table_is_the_committed_atlas(atlas):
 
 
 def test_atlas_is_complete(atlas):
-    assert set(atlas.claim) == {c.id for c in CLAIMS}
+    assert set(atlas.claim) == {c.id for c in CLAIMS if c.source == "atlas"}
     assert (atlas.n_seeds == at.N_SEEDS).all()
     record = atlas.attrs["provenance"]["settings"]
     assert record["kind"] == "claims_atlas" and not record["small"]

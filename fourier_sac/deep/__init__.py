@@ -20,6 +20,9 @@ crosscheck
 agent_target, buffer_moments, linear_fixed_point, linear_crosscheck
     The fixed point a linear (``fourier-linear``) critic must reach on a lift, and the
     check that it does (:mod:`fourier_sac.deep.bridge`).
+control_experiment, control_configs, control_table
+    The paper's continuous-control comparison, plain against band-limited SAC with
+    reward noise off and on, resumable (:mod:`fourier_sac.deep.control`).
 main
     The ``fourier-sac sac`` command line.
 
@@ -36,6 +39,7 @@ from .bridge import (
     refit_on_buffer,
 )
 from .config import PRESETS, SACConfig, paper_filter_taps, preset
+from .control import CONTROL_ENVS, control_configs, control_experiment, control_table
 from .crosscheck import buffer_density, critic_on_grid, policy_on_grid
 from .envs import (
     CorrelatedOUField,
@@ -68,6 +72,7 @@ __all__ = [
     "actor_on_grid", "agent_target", "buffer_gram", "buffer_moments", "linear_crosscheck",
     "linear_fixed_point", "refit_on_buffer", "buffer_density", "critic_on_grid",
     "policy_on_grid",
+    "CONTROL_ENVS", "control_configs", "control_experiment", "control_table",
     "main",
 ]
 

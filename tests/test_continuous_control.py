@@ -1,0 +1,138 @@
+"""The continuous-control verdicts (fourier_sac.continuous_control) and the committed table."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats as st
+
+from fourier_sac.continuous_control import (
+    CONTROL_COLUMNS,
+    claim_verdict,
+    control_markdown,
+    control_verdicts,
+    detectable_effect,
+    read_control_table,
+)
+from fourier_sac.errors import ValidationError
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE = ROOT / "figures" / "continuous_control.csv"
+
+
+def _table(plain, band, *, env="E", noise="off", steps=100, budget="small"):
+    """A per-run table with these mean returns (max return = mean + 1)."""
+    plain, band = np.asarray(plain, float), np.asarray(band, float)
+    return pd.DataFrame(dict(
+        env=env, noise=noise, variant=["plain"] * plain.size + ["bandlimited"] * band.size,
+        seed=list(range(plain.size)) + list(range(band.size)), steps=steps, budget=budget,
+        mean_return=np.r_[plain, band], max_return=np.r_[plain, band] + 1.0))
+
+
+@pytest.mark.parametrize("n_a, std_a, n_b, std_b", [(5, 1.0, 5, 1.0), (5, 1.0, 5, 3.0),
+                                                    (10, 2.0, 10, 1.0), (6, 1.0, 12, 2.0)])
+def test_detectable_effect_has_the_stated_power(n_a, std_a, n_b, std_b):
+    """At the quoted shift a Welch test at 5 % rejects in about 80 % of normal samples
+    (20 000 Monte Carlo trials: standard error 0.003; the t-quantile formula is an
+    approximation that runs 1-3 points under 0.8 at these sizes)."""
+    delta = detectable_effect(std_a, n_a, std_b, n_b)
+    rng = np.random.default_rng(n_a + 7 * n_b)
+    a = rng.normal(0.0, std_a, (20_000, n_a))
+    b = rng.normal(delta, std_b, (20_000, n_b))
+    _, p = st.ttest_ind(b, a, axis=1, equal_var=False)
+    assert 0.75 <= (p < 0.05).mean() <= 0.83
+    # a quarter of the shift is rarely detected
+    b = rng.normal(delta / 4, std_b, (20_000, n_b))
+    _, p = st.ttest_ind(b, a, axis=1, equal_var=False)
+    assert (p < 0.05).mean() < 0.2
+
+
+def test_detectable_effect_edge_cases():
+    assert math.isnan(detectable_effect(1.0, 1, 1.0, 5))
+    assert detectable_effect(0.0, 5, 0.0, 5) == 0.0
+    # more seeds detect smaller effects, about as 1/sqrt(n)
+    ratio = detectable_effect(1.0, 20, 1.0, 20) / detectable_effect(1.0, 80, 1.0, 80)
+    assert ratio == pytest.approx(2.0, rel=0.05)
+
+
+def test_verdicts_are_welch_t_computed_by_hand():
+    rng = np.random.default_rng(3)
+    plain, band = rng.normal(10, 2, 5), rng.normal(12, 4, 7)
+    v = control_verdicts(_table(plain, band), seeds=5).set_index("statistic")
+    va, vb = plain.var(ddof=1) / 5, band.var(ddof=1) / 7
+    t = (band.mean() - plain.mean()) / math.sqrt(va + vb)
+    nu = (va + vb) ** 2 / (va**2 / 4 + vb**2 / 6)
+    p = 2 * st.t.sf(abs(t), nu)
+    for stat in ("mean_return", "max_return"):   # max = mean + 1: the same test
+        assert v.t_stat[stat] == pytest.approx(t, rel=1e-12)
+        assert v.p_value[stat] == pytest.approx(p, rel=1e-10)
+        assert v.delta[stat] == pytest.approx(band.mean() - plain.mean(), rel=1e-12)
+        assert (v.n_plain[stat], v.n_bandlimited[stat]) == (5, 7)
+
+
+def test_verdict_words_follow_the_test():
+    plain = [0.0, 1.0, 2.0, 1.0, 0.5]
+    higher = control_verdicts(_table(plain, np.add(plain, 10)), seeds=5)
+    assert set(higher.verdict) == {"band-limited higher"}
+    lower = control_verdicts(_table(plain, np.subtract(plain, 10)), seeds=5)
+    assert set(lower.verdict) == {"plain higher"}
+    same = control_verdicts(_table(plain, plain[::-1]), seeds=5)
+    assert set(same.verdict) == {"no difference detected"}
+    few = control_verdicts(_table(plain[:3], plain[:2]), seeds=5)
+    assert few.verdict.str.startswith("undecided (2 of 5").all()
+    assert few.t_stat.isna().all()
+    # the budget's seeds are the default requirement
+    assert control_verdicts(_table(plain[:4], plain[:4])).verdict.str.startswith(
+        "undecided (4 of 5").all()
+
+
+def test_claim_verdict_over_tasks():
+    plain = [0.0, 1.0, 2.0, 1.0, 0.5]
+    up = _table(plain, np.add(plain, 10), env="A")
+    flat = _table(plain, plain[::-1], env="B")
+    down = _table(plain, np.subtract(plain, 10), env="C")
+    value, text = claim_verdict(control_verdicts(up, seeds=5), "off")
+    assert (value, text.split(":")[0]) == (1.0, "holds")
+    value, text = claim_verdict(control_verdicts(pd.concat([up, flat]), seeds=5), "off")
+    assert (value, text.split(":")[0]) == (0.5, "mixed")
+    assert "B (5 seeds x 100 steps)" in text and "at 80 % power" in text
+    value, text = claim_verdict(control_verdicts(pd.concat([up, down]), seeds=5), "off")
+    assert text.startswith("contradicted")
+    value, text = claim_verdict(control_verdicts(_table(plain[:2], plain[:2]), seeds=5), "off")
+    assert math.isnan(value) and text.startswith("undecided")
+    # a noise setting without runs is undecided, not an error
+    value, text = claim_verdict(control_verdicts(up, seeds=5), "on")
+    assert math.isnan(value) and text == "undecided (no runs)"
+
+
+def test_read_control_table_rejects_other_files(tmp_path):
+    with pytest.raises(ValidationError, match="does not exist"):
+        read_control_table(tmp_path / "missing.csv")
+    other = tmp_path / "other.csv"
+    other.write_text("a,b\n1,2\n")
+    with pytest.raises(ValidationError, match="missing columns env"):
+        read_control_table(other)
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    with pytest.raises(ValidationError, match="not a per-run table"):
+        read_control_table(empty)
+
+
+def test_committed_table_is_whole_and_is_the_appendix():
+    """figures/continuous_control.csv: one row per finished run, the same seeds in the
+    cells of a task, and the appendix's per-cell table is what the file gives."""
+    table = read_control_table(TABLE)
+    assert list(table.columns) == CONTROL_COLUMNS
+    assert (table.mean_return <= table.max_return + 1e-9).all()
+    assert not table.duplicated(["env", "variant", "noise", "seed"]).any()
+    assert set(table.variant) <= {"plain", "bandlimited"} and set(table.noise) <= {"off", "on"}
+    record = table.attrs["provenance"]["settings"]
+    assert record["what"] == "continuous_control"
+    assert set(record["experiments"]) == set(table.env)
+    pendulum = table[table.env == "Pendulum-v1"]
+    assert len(pendulum) == 40 and (pendulum.steps == 10_000).all()   # the 10-seed row
+    text = (ROOT / "paper_appendix.md").read_text()
+    section = text.split("<!-- control:start -->", 1)[1].split("<!-- control:end -->", 1)[0]
+    assert section.strip() == control_markdown(control_verdicts(table))

@@ -1,0 +1,168 @@
+"""The continuous-control experiment (fourier_sac.deep.control, fourier-sac control)."""
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+pytest.importorskip("torch")
+
+from fourier_sac.cli import main  # noqa: E402
+from fourier_sac.continuous_control import CONTROL_COLUMNS, read_control_table  # noqa: E402
+from fourier_sac.deep.control import (  # noqa: E402
+    control_configs,
+    control_experiment,
+    control_table,
+    reward_noise_std,
+)
+from fourier_sac.errors import ValidationError  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+# the small network from step 1000: 60 updates per run, a few seconds for the 8 runs
+TINY = dict(envs=["Pendulum-v1"], seeds=2, steps=1060, preset_name="fast", max_workers=2,
+            progress=False)
+
+
+def run(argv):
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:
+            code = exc.code
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_configs_are_the_papers_cells():
+    for env, taps in (("Hopper-v5", 3), ("HalfCheetah-v5", 4), ("Pendulum-v1", 2)):
+        cfgs = control_configs(env)
+        assert list(cfgs) == ["plain", f"bandlimited-K{taps}", "plain+noise",
+                              f"bandlimited-K{taps}+noise"]
+        plain, band = cfgs["plain"], cfgs[f"bandlimited-K{taps}"]
+        assert (plain.filter_taps, band.filter_taps) == (0, taps)
+        assert cfgs["plain+noise"].reward_noise == reward_noise_std(env) > 0
+        assert plain.reward_noise == 0
+        # the paper's Appendix A in every cell, differing only in filter and noise
+        for c in cfgs.values():
+            assert (c.q_lr, c.batch_size, c.learning_starts, c.actor_q, c.steps) == (
+                0.003, 256, 5000, "mean", 30_000)
+        assert band.replace(filter_taps=0) == plain
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory):
+    out = tmp_path_factory.mktemp("control")
+    table = control_experiment(out, **TINY)
+    return out, table
+
+
+def test_table_has_one_row_per_run_with_noise_free_returns(experiment):
+    out, table = experiment
+    assert list(table.columns) == CONTROL_COLUMNS
+    assert len(table) == 8
+    assert (table.groupby(["variant", "noise"]).seed.apply(sorted).map(tuple)
+            == (0, 1)).all()
+    assert (table.steps == 1060).all() and (table.preset == "fast").all()
+    for r in table.itertuples():
+        label = ("plain" if r.variant == "plain" else "bandlimited-K2") + (
+            "+noise" if r.noise == "on" else "")
+        m = pd.read_csv(out / "Pendulum-v1" / label / f"seed-{r.seed}" / "metrics.csv")
+        train = m[m.event == "train"]
+        # recomputed from the run's own metrics: the environment's reward, not the noisy one
+        assert r.mean_return == pytest.approx(train.episode_return_noiseless.mean())
+        assert r.max_return == pytest.approx(train.episode_return_noiseless.max())
+        assert r.final_eval_return == pytest.approx(
+            m[m.event == "eval"].eval_return.iloc[-1])
+        if r.noise == "on":
+            assert not np.allclose(train.episode_return, train.episode_return_noiseless)
+    written = read_control_table(out / "continuous_control.csv")
+    pd.testing.assert_frame_equal(written.reset_index(drop=True), table, check_dtype=False)
+    assert written.attrs["provenance"]["settings"]["experiments"]["Pendulum-v1"] == dict(
+        budget="small", steps=1060, preset="fast")
+
+
+def test_rerun_keeps_finished_runs_and_finishes_the_rest(experiment, tmp_path):
+    src, table = experiment
+    out = tmp_path / "copy"
+    shutil.copytree(src, out)
+    lost = out / "Pendulum-v1" / "plain+noise" / "seed-1"
+    shutil.rmtree(lost)                       # a run that never finished
+    kept = out / "Pendulum-v1" / "plain" / "seed-0" / "metrics.csv"
+    before = kept.stat().st_mtime_ns
+    again = control_experiment(out, **TINY)
+    assert kept.stat().st_mtime_ns == before  # finished runs are not trained again
+    assert (lost / "done.json").exists()
+    # the same seed gives the same run
+    pd.testing.assert_frame_equal(again.drop(columns="steps_per_s"),
+                                  table.drop(columns="steps_per_s"))
+
+
+def test_another_experiment_in_the_folder_is_refused_then_replaced_on_request(experiment,
+                                                                            tmp_path):
+    src, _ = experiment
+    out = tmp_path / "copy"
+    shutil.copytree(src, out)
+    with pytest.raises(ValidationError, match=r"another experiment \(steps: 1060 there, "
+                                              r"1070 here\)"):
+        control_experiment(out, **dict(TINY, steps=1070))
+    assert len(control_table(out)) == 8       # nothing was touched
+    table = control_experiment(out, **dict(TINY, steps=1070, seeds=1, force=True))
+    assert len(table) == 4 and (table.steps == 1070).all()
+
+
+def test_cli_runs_draws_and_writes_the_appendix(experiment, tmp_path):
+    src, _ = experiment
+    out = tmp_path / "run"
+    shutil.copytree(src, out)
+    code, stdout, _ = run(["control", "--env", "Pendulum-v1", "--preset", "fast", "--steps",
+                           "1060", "--seeds", "2", "--out", str(out), "--quiet"])
+    assert code == 0 and stdout == ""
+    png = out / "continuous_control.png"
+    from fourier_sac.provenance import read_provenance
+
+    assert read_provenance(png)["settings"]["figure"] == "continuous_control"
+    # --write replaces the control section and rows C19-C20 only
+    appendix = tmp_path / "appendix.md"
+    original = (ROOT / "paper_appendix.md").read_text()
+    appendix.write_text(original)
+    code, stdout, _ = run(["control", "--from", str(out / "continuous_control.csv"),
+                           "--write", str(appendix)])
+    assert code == 0 and "Pendulum-v1" in stdout
+    new = appendix.read_text()
+    changed = {i for i, (a, b) in enumerate(zip(original.splitlines(), new.splitlines(),
+                                                strict=False)) if a != b}
+    lines = new.splitlines()
+    assert changed and all(lines[i].startswith(("| C19 ", "| C20 ", "| Pendulum-v1"))
+                           for i in changed)
+    c19 = next(ln for ln in lines if ln.startswith("| C19 "))
+    assert "undecided (Pendulum-v1: undecided (2 of 5 runs per variant finished))" in c19
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["control"], "--out: required"),
+    (["control", "--from", "nope.csv"], "--from: nope.csv does not exist"),
+    (["control", "--env", "Hoper-v5", "--out", "OUT"], "unknown environment 'Hoper-v5'"),
+    (["control", "--from", "BAD", "--out", "OUT"], "--from: give either --out"),
+    (["control", "--from", "BAD"], "is not a per-run table (missing columns env"),
+    (["control", "--seeds", "0", "--out", "OUT"], "--seeds: must be > 0"),
+])
+def test_cli_bad_input_is_one_line(tmp_path, argv, message):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    argv = [str(tmp_path / "out") if a == "OUT" else str(bad) if a == "BAD" else a
+            for a in argv]
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        code, _, err = run(argv)
+    finally:
+        os.chdir(cwd)
+    assert code == 2 and message in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
