@@ -14,7 +14,7 @@ next-state map ``P_G``) and uses its operators, so large problems never form a d
   :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX` rows, else a reproducible 1-norm
   estimate from the operator and its inverse.
 - :func:`coupling_norm`, the spectral norm of ``Gamma^LH = M_LL^{-1} M_LH``: a dense SVD
-  when small, else ``svds`` on the operator.
+  when small, else :func:`top_singular_value` (Golub-Kahan-Lanczos) on the operator.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ import scipy.sparse.linalg as spla
 
 from . import _limits
 
-__all__ = ["chain_radius", "mll_condition", "coupling_norm", "growth_rate"]
+__all__ = ["chain_radius", "mll_condition", "coupling_norm", "growth_rate",
+           "top_singular_value"]
 
 #: Row sums within this of each other count as equal in the Perron-Frobenius shortcut.
 _ROW_SUM_TOL = 1e-12
@@ -162,6 +163,98 @@ def coupling_norm(system, dense=None) -> float:
     if S * n_high <= _limits.DENSE_SPECTRAL_MAX:
         gamma = system.coupling() if dense is None else dense()
         return float(np.linalg.norm(gamma, 2))
-    s = spla.svds(system.coupling_operator(), k=1, return_singular_vectors=False,
-                  tol=1e-7, random_state=0)
-    return float(s[0])
+    return top_singular_value(system.coupling_operator(), tol=1e-7)
+
+
+def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int = 0
+                       ) -> float:
+    """The largest singular value of a linear operator by Golub-Kahan-Lanczos
+    bidiagonalisation with full reorthogonalisation.
+
+    Each step applies ``op`` and its adjoint once. After ``k`` steps the bidiagonal
+    ``B_k`` has the Ritz values of ``op``; the top one is returned once its residual
+    ``||op^T u - sigma v|| = beta_k |e_k^T x|`` (``x`` the top left singular vector of
+    ``B_k``; ``op v = sigma u`` holds exactly) is at most ``tol * sigma``. Its error in ``sigma`` is then at most
+    ``tol * sigma`` and, with a gap ``delta`` to the next singular value, about
+    ``(tol sigma)^2 / delta`` (the quadratic bound of Lanczos Ritz values). For
+    ``Gamma^LH`` this takes a few tens of operator applications, about half of what
+    ARPACK's ``svds`` needs for the same accuracy, since each one is a Krylov solve of the
+    low system.
+
+    Parameters
+    ----------
+    op : scipy.sparse.linalg.LinearOperator or array, (m, n)
+    tol : float
+        Relative residual at which to stop.
+    max_steps : int
+        At most this many bidiagonalisation steps (then the current estimate, whose
+        residual is above ``tol``, with a warning).
+    seed : int
+        Seed of the random start (the result is reproducible).
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> A = np.random.default_rng(1).standard_normal((300, 200))
+    >>> bool(abs(top_singular_value(A) - np.linalg.norm(A, 2)) < 1e-10 * np.linalg.norm(A, 2))
+    True
+    """
+    import warnings
+
+    op = spla.aslinearoperator(op)
+    m, n = op.shape
+    if min(m, n) == 0:
+        return 0.0
+    v = np.random.default_rng(seed).standard_normal(n)
+    v /= np.linalg.norm(v)
+    V, U = [v], []
+    alphas, betas = [], []
+    u = np.asarray(op.matvec(v), dtype=float).ravel()
+    sigma, scale = 0.0, 0.0
+    breakdown = 1e-13           # a new direction this small (relative): the space is exhausted
+    for _ in range(max_steps):
+        for _twice in range(2):              # reorthogonalise twice (Kahan's rule)
+            if U:
+                Q = np.array(U)
+                u -= Q.T @ (Q @ u)
+        alpha = float(np.linalg.norm(u))
+        scale = max(scale, alpha)
+        if alpha <= breakdown * scale:
+            # op's range is exhausted: the k x (k+1) bidiagonal [B_k | beta_k e_k] holds
+            # op's singular values on the Krylov space exactly
+            k = len(alphas)
+            if k == 0:
+                return 0.0
+            B = np.zeros((k, k + 1))
+            B[np.arange(k), np.arange(k)] = alphas
+            B[np.arange(k), np.arange(1, k + 1)] = betas
+            return float(np.linalg.svd(B, compute_uv=False)[0])
+        alphas.append(alpha)
+        u /= alpha
+        U.append(u)
+        w = np.asarray(op.rmatvec(u), dtype=float).ravel() - alpha * V[-1]
+        for _twice in range(2):
+            Q = np.array(V)
+            w -= Q.T @ (Q @ w)
+        beta = float(np.linalg.norm(w))
+        scale = max(scale, beta)
+        # the upper bidiagonal of alphas (diagonal) and the betas so far (above it)
+        Bk = np.diag(alphas) + np.diag(betas, 1)
+        # B_k = X diag(s) Y^T: op V_k y = sigma U_k x exactly, and
+        # op^T U_k x = sigma V_k y + beta_k (e_k^T x) v_{k+1}
+        x, svals, _ = np.linalg.svd(Bk)
+        sigma = float(svals[0])
+        residual = beta * abs(x[-1, 0])
+        if beta <= breakdown * scale or residual <= tol * sigma:
+            return sigma
+        betas.append(beta)
+        v = w / beta
+        V.append(v)
+        u = np.asarray(op.matvec(v), dtype=float).ravel() - beta * u
+    warnings.warn(f"top_singular_value: no convergence in {max_steps} steps (relative "
+                  f"residual above {tol:g}); returning the estimate", RuntimeWarning,
+                  stacklevel=2)
+    return sigma

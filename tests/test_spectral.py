@@ -1,0 +1,51 @@
+"""fourier_sac.spectral: the operator estimates against dense linear algebra."""
+
+import numpy as np
+import pytest
+from conftest import random_mdp, random_policy
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import fourier_sac as fs
+from fourier_sac import _limits
+from fourier_sac.spectral import top_singular_value
+
+
+@settings(max_examples=40, deadline=None)
+@given(m=st.integers(1, 60), n=st.integers(1, 60), seed=st.integers(0, 2**16),
+       kind=st.sampled_from(["gaussian", "cluster", "rank1", "repeated"]))
+def test_top_singular_value_is_the_2_norm(m, n, seed, kind):
+    """Golub-Kahan-Lanczos against the dense SVD: the stopping rule bounds the relative
+    error by its tolerance (1e-8) to first order, and far below it in practice."""
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((m, n))
+    if kind != "gaussian":
+        U, _, Vt = np.linalg.svd(A, full_matrices=False)
+        s = {"cluster": 1.0 + 1e-6 * rng.random(U.shape[1]),     # no gap at the top
+             "rank1": np.r_[3.0, np.zeros(U.shape[1] - 1)],
+             "repeated": np.r_[2.0, 2.0, rng.random(max(U.shape[1] - 2, 0))][:U.shape[1]]}[kind]
+        A = (U * s) @ Vt
+    want = np.linalg.norm(A, 2)
+    got = top_singular_value(A)
+    assert abs(got - want) <= 1e-8 * max(want, 1e-300) + 1e-14
+
+
+def test_top_singular_value_of_zero_and_empty_operators():
+    assert top_singular_value(np.zeros((5, 3))) == 0.0
+    assert top_singular_value(np.zeros((0, 3))) == 0.0
+
+
+@pytest.mark.parametrize("target", ["classic", "bandlimited", "sinc:3"])
+@pytest.mark.parametrize("density", [None, "replay"])
+def test_coupling_norm_of_the_operator_is_the_dense_svd(monkeypatch, target, density):
+    """The route for large problems (the operator Gamma^LH, each application a solve of
+    the low system) against the SVD of the dense coupling, forced on a small problem."""
+    mdp = random_mdp(30, 16, rng=4, sparse=True, sparsity=4)
+    basis = fs.FourierBasis(16, 2, 6)
+    pi = random_policy(30, 16, 0.5)
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, target, density)
+    dense = np.linalg.norm(fp.coupling, 2)
+    monkeypatch.setattr(_limits, "DENSE_SPECTRAL_MAX", 0)
+    estimate = fs.spectral.coupling_norm(fp.system)
+    # stopping rule 1e-7 relative; the Krylov solves inside each application ~1e-10
+    assert estimate == pytest.approx(dense, rel=1e-6)
