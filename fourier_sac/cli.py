@@ -766,15 +766,19 @@ def cmd_control(args) -> int:
             from .deep.control import CONTROL_ENVS, control_experiment
         except ImportError as exc:
             raise ValidationError(f"control needs the 'deep' extra ({exc})") from None
-        executor = None
-        if args.scheduler:
-            from dask.distributed import Client
+        import contextlib
 
-            executor = Client(args.scheduler).get_executor()
-        control_experiment(out, envs=args.env or CONTROL_ENVS, budget=args.budget,
-                           seeds=args.seeds, steps=args.steps, preset_name=args.preset,
-                           executor=executor, max_workers=args.workers, force=args.force,
-                           progress=not args.quiet)
+        with contextlib.ExitStack() as stack:
+            executor = None
+            if args.scheduler:
+                from dask.distributed import Client
+
+                client = stack.enter_context(Client(args.scheduler, timeout="30s"))
+                executor = client.get_executor()
+            control_experiment(out, envs=args.env or CONTROL_ENVS, budget=args.budget,
+                               seeds=args.seeds, steps=args.steps, preset_name=args.preset,
+                               executor=executor, max_workers=args.workers,
+                               force=args.force, progress=not args.quiet)
         table = read_control_table(out / "continuous_control.csv")
     from .figures import render_continuous_control
 

@@ -166,3 +166,20 @@ def test_cli_bad_input_is_one_line(tmp_path, argv, message):
     assert code == 2 and message in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_cli_on_a_dask_scheduler_gives_the_same_runs(experiment, tmp_path):
+    """--scheduler ADDRESS: the runs execute on the cluster's workers, and a run is the
+    same wherever it runs (seeded)."""
+    distributed = pytest.importorskip("dask.distributed")
+    _, table = experiment
+    out = tmp_path / "cluster"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        code, _, err = run(["control", "--env", "Pendulum-v1", "--preset", "fast", "--steps",
+                            "1060", "--seeds", "1", "--out", str(out), "--scheduler",
+                            cluster.scheduler_address, "--quiet"])
+    assert code == 0, err
+    got = read_control_table(out / "continuous_control.csv").drop(columns="steps_per_s")
+    want = table[table.seed == 0].drop(columns="steps_per_s").reset_index(drop=True)
+    pd.testing.assert_frame_equal(got, want, check_dtype=False)
