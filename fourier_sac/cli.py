@@ -746,11 +746,22 @@ def cmd_control(args) -> int:
         check_appendix(args.write)
         _check_control_markers(args.write)
     if args.figure:
+        if Path(args.figure).suffix.lower() != ".png":
+            raise ValidationError(f"--figure: must be a .png file (it carries the record of "
+                                  f"its settings), got {args.figure!r}")
         _output_file(args.figure, args.force, "--figure")
     if args.source:
         if args.out:
             raise ValidationError("--from: give either --out (run the experiment) or --from "
                                   "(read its table), not both")
+        for flag, given in (("--env", args.env), ("--seeds", args.seeds),
+                            ("--steps", args.steps), ("--scheduler", args.scheduler),
+                            ("--budget", args.budget != "small"),
+                            ("--preset", args.preset != "paper"),
+                            ("--workers", args.workers != 2)):
+            if given:
+                raise ValidationError(f"{flag} applies to running the experiment (--out), "
+                                      "not to --from")
         if not Path(args.source).is_file():
             raise ValidationError(f"--from: {args.source} does not exist (a "
                                   "continuous_control.csv written by fourier-sac control)")
@@ -758,6 +769,8 @@ def cmd_control(args) -> int:
             table = read_control_table(args.source)
         except ValidationError as exc:
             raise ValidationError("--from: " + str(exc).split(": ", 1)[1]) from None
+        if table.empty:
+            raise ValidationError(f"--from: {args.source} holds no finished run")
     else:
         if not args.out:
             raise ValidationError("--out: required (the experiment's folder), or --from CSV")
@@ -773,7 +786,11 @@ def cmd_control(args) -> int:
             if args.scheduler:
                 from dask.distributed import Client
 
-                client = stack.enter_context(Client(args.scheduler, timeout="30s"))
+                try:
+                    client = stack.enter_context(Client(args.scheduler, timeout="30s"))
+                except ValueError as exc:
+                    raise ValidationError(f"--scheduler: not a scheduler address "
+                                          f"({exc}), e.g. tcp://host:8786") from None
                 executor = client.get_executor()
             control_experiment(out, envs=args.env or CONTROL_ENVS, budget=args.budget,
                                seeds=args.seeds, steps=args.steps, preset_name=args.preset,
@@ -807,9 +824,12 @@ CONTROL_START, CONTROL_END = "<!-- control:start -->", "<!-- control:end -->"
 
 def _check_control_markers(path) -> None:
     text = Path(path).read_text()
-    if CONTROL_START not in text or CONTROL_END not in text:
-        raise ValidationError(f"--write: {path} has no continuous-control table (the markers "
-                              f"{CONTROL_START} and {CONTROL_END} are missing)")
+    if text.count(CONTROL_START) != 1 or text.count(CONTROL_END) != 1:
+        raise ValidationError(f"--write: {path} must hold the markers {CONTROL_START} and "
+                              f"{CONTROL_END} once each (around the continuous-control "
+                              "table)")
+    if text.index(CONTROL_START) > text.index(CONTROL_END):
+        raise ValidationError(f"--write: {path} has {CONTROL_END} before {CONTROL_START}")
 
 
 def _write_control_section(path, table_md: str) -> None:
@@ -1017,6 +1037,17 @@ def _in_flags(message: str, flags: dict = _FLAGS) -> str:
     return message
 
 
+#: What an interrupted command keeps (its message).
+_INTERRUPTED = {
+    "sweep": "finished sweep points are kept in the results file; rerun the same command "
+             "to resume",
+    "claims": "finished atlas cells are kept; rerun the same command to resume",
+    "control": "finished runs are kept and the runs in flight resume from their last "
+               "checkpoint; rerun the same command to go on",
+    "crosscheck": "the run resumes from its last checkpoint; rerun the same command",
+}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``fourier-sac`` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -1038,8 +1069,8 @@ def main(argv: list[str] | None = None) -> int:
                                user_api="blas"):
             return args.func(args)
     except KeyboardInterrupt:
-        print("fourier-sac: interrupted (finished sweep points are kept in the results file)",
-              file=sys.stderr)
+        kept = _INTERRUPTED.get(args.command, "rerun the same command to go on")
+        print(f"fourier-sac {args.command}: interrupted ({kept})", file=sys.stderr)
         return 130
     except USER_ERRORS as exc:
         print(f"fourier-sac {args.command}: error: {_in_flags(str(exc))}", file=sys.stderr)

@@ -91,6 +91,17 @@ def detectable_effect(std_a: float, n_a: int, std_b: float, n_b: int, *,
     return float((st.t.ppf(1 - level / 2, nu) + st.t.ppf(power, nu)) * se)
 
 
+def _required_seeds(table: pd.DataFrame, env: str, cell: pd.DataFrame) -> int:
+    """Runs per variant a cell needs: the seeds its experiment asked for (the record of a
+    table read from a file), else its budget's, else 2."""
+    record = table.attrs.get("provenance", {}).get("settings", {}).get("experiments", {})
+    seeds = record.get(env, {}).get("seeds")
+    if seeds:
+        return len(seeds)
+    name = str(cell["budget"].iloc[0]) if "budget" in cell else ""
+    return BUDGETS[name].seeds if name in BUDGETS else 2
+
+
 def control_verdicts(table: pd.DataFrame, *, level: float = 0.05, power: float = 0.8,
                      seeds: int | None = None) -> pd.DataFrame:
     """The paper's statistics per ``(env, noise)`` cell and statistic.
@@ -98,12 +109,15 @@ def control_verdicts(table: pd.DataFrame, *, level: float = 0.05, power: float =
     Parameters
     ----------
     table : DataFrame
-        :func:`control_table` rows (or ``figures/continuous_control.csv``).
+        :func:`control_table` rows (or ``figures/continuous_control.csv``); one row per
+        ``(env, variant, noise, seed)``.
     level, power : float
         Welch test level (two-sided) and the power at which the detectable effect is
         quoted.
     seeds : int, optional
-        Runs a cell needs per variant to be decided (default: the budget's, or 2).
+        Runs a cell needs per variant to be decided. Default: the seeds the experiment
+        asked for (in the record of a table read by :func:`read_control_table`), else
+        the budget's, else 2.
 
     Returns
     -------
@@ -112,9 +126,15 @@ def control_verdicts(table: pd.DataFrame, *, level: float = 0.05, power: float =
         ``max_return``: ``n_plain``, ``n_bandlimited``, ``plain_mean``, ``plain_std``,
         ``bandlimited_mean``, ``bandlimited_std``, ``delta`` (band-limited minus plain),
         ``t_stat`` and ``p_value`` (``scipy.stats.ttest_ind(..., equal_var=False)``),
-        ``detectable`` (:func:`detectable_effect`), ``steps``, ``budget`` and ``verdict``:
-        ``band-limited higher`` / ``plain higher`` when ``p < level``, else ``no
-        difference detected``, or ``undecided`` while a cell has too few finished runs.
+        ``detectable`` (:func:`detectable_effect`), ``decided``, ``steps``, ``budget`` and
+        ``verdict``: ``band-limited higher`` / ``plain higher`` when ``p < level``, else
+        ``no difference detected``; ``undecided`` while a cell has too few finished runs
+        or a run without a finite return.
+
+    Raises
+    ------
+    ValidationError
+        If a column is missing, or a run appears twice.
 
     Examples
     --------
@@ -134,12 +154,14 @@ def control_verdicts(table: pd.DataFrame, *, level: float = 0.05, power: float =
     if missing:
         raise ValidationError(f"table: missing columns {', '.join(missing)} (a per-run table "
                               "of control_table)")
+    twice = table.duplicated(["env", "variant", "noise", "seed"])
+    if twice.any():
+        r = table[twice].iloc[0]
+        raise ValidationError(f"table: run {r.env} {r.variant} noise {r.noise} seed {r.seed} "
+                              "appears more than once (a run counts once in a test)")
     rows = []
     for (env, noise), cell in table.groupby(["env", "noise"], sort=False):
-        need = seeds
-        if need is None:
-            name = str(cell["budget"].iloc[0]) if "budget" in cell else ""
-            need = BUDGETS[name].seeds if name in BUDGETS else 2
+        need = seeds if seeds is not None else _required_seeds(table, env, cell)
         for statistic in ("mean_return", "max_return"):
             a = cell.loc[cell.variant == "plain", statistic].to_numpy(dtype=float)
             b = cell.loc[cell.variant == "bandlimited", statistic].to_numpy(dtype=float)
@@ -150,9 +172,15 @@ def control_verdicts(table: pd.DataFrame, *, level: float = 0.05, power: float =
                        bandlimited_mean=b.mean() if b.size else math.nan,
                        bandlimited_std=b.std(ddof=1) if b.size > 1 else math.nan)
             row["delta"] = row["bandlimited_mean"] - row["plain_mean"]
-            decided = min(a.size, b.size) >= max(need, 2)
-            if decided:
-                t, p = st.ttest_ind(b, a, equal_var=False)
+            finite = bool(np.isfinite(a).all() and np.isfinite(b).all())
+            enough = min(a.size, b.size) >= max(need, 2)
+            row["decided"] = finite and enough
+            if row["decided"]:
+                if np.ptp(a) == 0 and np.ptp(b) == 0:   # both samples constant: the sign
+                    t = math.copysign(math.inf, row["delta"]) if row["delta"] else 0.0
+                    p = 0.0 if row["delta"] else 1.0
+                else:
+                    t, p = st.ttest_ind(b, a, equal_var=False)
                 row.update(t_stat=float(t), p_value=float(p),
                            detectable=detectable_effect(row["plain_std"], a.size,
                                                         row["bandlimited_std"], b.size,
@@ -160,9 +188,10 @@ def control_verdicts(table: pd.DataFrame, *, level: float = 0.05, power: float =
                 row["verdict"] = ("no difference detected" if not p < level else
                                   "band-limited higher" if t > 0 else "plain higher")
             else:
+                why = (f"{min(a.size, b.size)} of {need} runs per variant finished" if finite
+                       else "a run has no finite return")
                 row.update(t_stat=math.nan, p_value=math.nan, detectable=math.nan,
-                           verdict=f"undecided ({min(a.size, b.size)} of {need} runs per "
-                           "variant finished)")
+                           verdict=f"undecided ({why})")
             row["steps"] = int(cell["steps"].min()) if "steps" in cell else 0
             row["budget"] = str(cell["budget"].iloc[0]) if "budget" in cell else ""
             rows.append(row)
@@ -192,6 +221,7 @@ def read_control_table(path) -> pd.DataFrame:
 
 
 def _cell_budget(verdicts: pd.DataFrame, env: str) -> str:
+    """``"<n> seeds x <steps> steps"`` of one task at one noise setting."""
     g = verdicts[verdicts.env == env]
     n = int(min(g.n_plain.min(), g.n_bandlimited.min()))
     return f"{n} seeds x {int(g.steps.min())} steps"
@@ -205,15 +235,16 @@ def claim_verdict(verdicts: pd.DataFrame, noise: str, *, level: float = 0.05
     Returns
     -------
     value : float
-        The share of the decided Welch tests (task x {mean, max return}) in which the
-        band-limited agent returns significantly more (``p < level``); ``nan`` when no
-        cell is decided.
+        The share of the Welch tests (task x {mean, max return}) in which the
+        band-limited agent returns significantly more (``p < level``); ``nan`` while a
+        task is undecided.
     text : str
-        ``holds`` (every decided test significantly higher), ``contradicted`` (some test
-        significantly lower), ``mixed``, or ``not detected`` (no significant test), with
-        each task's budget, its Welch t (p) on the mean and max return, and the smallest
-        effect its seeds could detect at 80 % power, which bounds what the budget can
-        exclude.
+        ``undecided`` while any task has too few finished runs (the decided tasks are
+        still listed), else ``holds`` (every test significantly higher),
+        ``contradicted`` (some test significantly lower), ``mixed``, or ``not detected``
+        (no significant test), with each task's budget, its Welch t (p) on the mean and
+        max return, and the smallest effect its seeds could detect at 80 % power, which
+        bounds what the budget can exclude.
 
     Examples
     --------
@@ -225,14 +256,15 @@ def claim_verdict(verdicts: pd.DataFrame, noise: str, *, level: float = 0.05
     (0.0, 'not detected')
     """
     v = verdicts[verdicts.noise == noise]
-    decided = v[np.isfinite(v.t_stat)]
-    if decided.empty:
-        pending = "; ".join(f"{r.env}: {r.verdict}" for r in v.itertuples()
-                            if r.statistic == "mean_return") or "no runs"
-        return math.nan, f"undecided ({pending})"
+    if v.empty:
+        return math.nan, "undecided (no runs)"
+    decided = v[v.decided.astype(bool)]
+    open_tasks = [env for env in pd.unique(v.env) if not v[v.env == env].decided.all()]
     higher = (decided.p_value < level) & (decided.t_stat > 0)
     lower = (decided.p_value < level) & (decided.t_stat < 0)
-    if lower.any():
+    if open_tasks:
+        word = "undecided"
+    elif lower.any():
         word = "contradicted"
     elif higher.all():
         word = "holds"
@@ -242,17 +274,19 @@ def claim_verdict(verdicts: pd.DataFrame, noise: str, *, level: float = 0.05
         word = "not detected"
     parts = []
     for env in pd.unique(v.env):
-        g = decided[decided.env == env].set_index("statistic")
-        if g.empty:
-            parts.append(f"{env} undecided")
+        if env in open_tasks:
+            r = v[v.env == env].iloc[0]
+            parts.append(f"{env}: {r.verdict}")
             continue
+        g = decided[decided.env == env].set_index("statistic")
         tests = ", ".join(f"{s.split('_')[0]} t {g.t_stat[s]:+.2f} (p {g.p_value[s]:.2f})"
                           for s in ("mean_return", "max_return") if s in g.index)
         mde = " / ".join(f"{g.detectable[s]:.3g} ({s.split('_')[0]})"
                          for s in ("mean_return", "max_return") if s in g.index)
-        parts.append(f"{env} ({_cell_budget(verdicts, env)}): {tests}; would detect "
+        parts.append(f"{env} ({_cell_budget(v, env)}): {tests}; would detect "
                      f"{mde} at 80 % power")
-    return float(higher.mean()), f"{word}: " + "; ".join(parts)
+    value = math.nan if open_tasks or decided.empty else float(higher.mean())
+    return value, f"{word}: " + "; ".join(parts)
 
 
 def control_markdown(verdicts: pd.DataFrame) -> str:

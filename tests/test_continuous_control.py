@@ -136,3 +136,39 @@ def test_committed_table_is_whole_and_is_the_appendix():
     text = (ROOT / "paper_appendix.md").read_text()
     section = text.split("<!-- control:start -->", 1)[1].split("<!-- control:end -->", 1)[0]
     assert section.strip() == control_markdown(control_verdicts(table))
+
+
+def test_a_run_counts_once():
+    t = _table([0.0, 1.0, 2.0], [1.0, 2.0, 3.0])
+    with pytest.raises(ValidationError, match="appears more than once"):
+        control_verdicts(pd.concat([t, t.iloc[:1]]), seeds=3)
+
+
+def test_a_claim_waits_for_every_task():
+    plain = [0.0, 1.0, 2.0, 1.0, 0.5]
+    done = _table(plain, np.add(plain, 10), env="A")
+    running = _table(plain[:2], plain[:3], env="B")
+    value, text = claim_verdict(control_verdicts(pd.concat([done, running]), seeds=5), "off")
+    assert math.isnan(value)
+    assert text.startswith("undecided: A (5 seeds x 100 steps): mean t ")
+    assert "B: undecided (2 of 5 runs per variant finished)" in text
+
+
+def test_non_finite_and_constant_samples():
+    plain = [0.0, 1.0, 2.0]
+    nan = control_verdicts(_table(plain, [1.0, np.nan, 2.0]), seeds=3)
+    assert set(nan.verdict) == {"undecided (a run has no finite return)"}
+    assert not nan.decided.any()
+    flat = control_verdicts(_table([1.0, 1.0, 1.0], [2.0, 2.0, 2.0]), seeds=3)
+    assert flat.decided.all() and set(flat.verdict) == {"band-limited higher"}
+    assert (flat.t_stat == np.inf).all() and (flat.p_value == 0).all()
+    value, text = claim_verdict(flat, "off")
+    assert value == 1.0 and text.startswith("holds")
+
+
+def test_required_seeds_come_from_the_experiment_record():
+    t = _table([0.0, 1.0, 2.0], [1.0, 2.0, 3.0])
+    t.attrs["provenance"] = {"settings": {"experiments": {"E": {"seeds": [0, 1, 2, 3]}}}}
+    assert control_verdicts(t).verdict.str.startswith("undecided (3 of 4").all()
+    t.attrs["provenance"]["settings"]["experiments"]["E"]["seeds"] = [0, 1, 2]
+    assert control_verdicts(t).decided.all()

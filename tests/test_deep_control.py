@@ -83,8 +83,10 @@ def test_table_has_one_row_per_run_with_noise_free_returns(experiment):
             assert not np.allclose(train.episode_return, train.episode_return_noiseless)
     written = read_control_table(out / "continuous_control.csv")
     pd.testing.assert_frame_equal(written.reset_index(drop=True), table, check_dtype=False)
+    # fewer steps and seeds than the small budget: recorded as a custom budget
     assert written.attrs["provenance"]["settings"]["experiments"]["Pendulum-v1"] == dict(
-        budget="small", steps=1060, preset="fast")
+        budget="custom", steps=1060, preset="fast", seeds=[0, 1])
+    assert (table.budget == "custom").all()
 
 
 def test_rerun_keeps_finished_runs_and_finishes_the_rest(experiment, tmp_path):
@@ -141,7 +143,8 @@ def test_cli_runs_draws_and_writes_the_appendix(experiment, tmp_path):
     assert changed and all(lines[i].startswith(("| C19 ", "| C20 ", "| Pendulum-v1"))
                            for i in changed)
     c19 = next(ln for ln in lines if ln.startswith("| C19 "))
-    assert "undecided (Pendulum-v1: undecided (2 of 5 runs per variant finished))" in c19
+    # the experiment asked for 2 seeds, so 2 decide it; the verdict names that budget
+    assert "Pendulum-v1 (2 seeds x 1060 steps): mean t " in c19
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -183,3 +186,107 @@ def test_cli_on_a_dask_scheduler_gives_the_same_runs(experiment, tmp_path):
     got = read_control_table(out / "continuous_control.csv").drop(columns="steps_per_s")
     want = table[table.seed == 0].drop(columns="steps_per_s").reset_index(drop=True)
     pd.testing.assert_frame_equal(got, want, check_dtype=False)
+
+
+def test_a_table_of_other_runs_is_not_rewritten(experiment, tmp_path):
+    """An --out whose continuous_control.csv lists runs that are not in its folders (the
+    committed figures/ table, say) is refused: rewriting it would drop them."""
+    out = tmp_path / "figs"
+    out.mkdir()
+    shutil.copy(ROOT / "figures" / "continuous_control.csv", out)
+    before = (out / "continuous_control.csv").read_bytes()
+    with pytest.raises(ValidationError, match=r"lists \d+ run\(s\) that are not in"):
+        control_experiment(out, **TINY)
+    assert (out / "continuous_control.csv").read_bytes() == before
+    assert not (out / "Pendulum-v1").exists()
+
+
+def test_finished_runs_must_be_the_experiments(experiment, tmp_path):
+    src, _ = experiment
+    out = tmp_path / "copy"
+    shutil.copytree(src, out)
+    cfg = out / "Pendulum-v1" / "plain" / "seed-0" / "config.json"
+    import json
+
+    d = json.loads(cfg.read_text())
+    d["hidden"] = 17
+    cfg.write_text(json.dumps(d))
+    with pytest.raises(ValidationError, match="finished run of another configuration"):
+        control_experiment(out, **TINY)
+    # a damaged finished run is named, not a traceback
+    cfg.write_text("{")
+    with pytest.raises(ValidationError, match=r"config.json is damaged"):
+        control_experiment(out, **TINY)
+    (out / "Pendulum-v1" / "plain" / "seed-0" / "metrics.csv").write_text("")
+    with pytest.raises(ValidationError, match="finished run .* is damaged"):
+        control_table(out)
+
+
+def test_a_damaged_record_is_replaced_with_force(experiment, tmp_path):
+    src, table = experiment
+    out = tmp_path / "copy"
+    shutil.copytree(src, out)
+    (out / "Pendulum-v1" / "experiment.json").write_text("{bad")
+    with pytest.raises(ValidationError, match="experiment.json is damaged"):
+        control_experiment(out, **TINY)
+    again = control_experiment(out, **dict(TINY, seeds=1, force=True))
+    assert len(again) == 4
+
+
+@pytest.mark.parametrize("envs, message", [
+    (["CartPole-v1"], "must have a 1-D Box action space, got Discrete"),
+    (["phys2d/Pendulum-v0"], "cannot name a task folder"),
+])
+def test_tasks_that_cannot_run_are_refused_before_anything_is_written(tmp_path, envs,
+                                                                       message):
+    with pytest.raises(ValidationError, match=message):
+        control_experiment(tmp_path / "o", **dict(TINY, envs=envs))
+    assert not (tmp_path / "o").exists()
+
+
+def test_no_updates_is_refused(tmp_path):
+    with pytest.raises(ValidationError, match="steps must exceed the 1000 warm-up steps"):
+        control_experiment(tmp_path / "o", **dict(TINY, steps=1000))
+
+
+def test_one_experiment_at_a_time_in_a_folder(tmp_path):
+    import fcntl
+
+    out = tmp_path / "o"
+    out.mkdir()
+    held = os.open(out, os.O_RDONLY)
+    try:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        with pytest.raises(ValidationError, match="another fourier-sac control is running"):
+            control_experiment(out, **TINY)
+    finally:
+        os.close(held)
+    assert list(out.iterdir()) == []
+
+
+MARKERS = ("<!-- claims:start -->\n<!-- claims:end -->\n"
+           "<!-- control:end --> <!-- control:start -->\n")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--figure", "x.svg"], "--figure: must be a .png file"),
+    (["--env", "Hopper-v5"], "--env applies to running the experiment"),
+    (["--write", "APPX"], "has <!-- control:end --> before <!-- control:start -->"),
+])
+def test_cli_from_options(experiment, tmp_path, argv, message):
+    src, _ = experiment
+    appendix = tmp_path / "a.md"
+    appendix.write_text(MARKERS)
+    argv = [str(appendix) if a == "APPX" else a for a in argv]
+    code, _, err = run(["control", "--from", str(src / "continuous_control.csv"), *argv])
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert appendix.read_text() == MARKERS
+
+
+def test_cli_from_an_empty_table(tmp_path):
+    from fourier_sac.provenance import write_csv
+
+    empty = tmp_path / "e.csv"
+    write_csv(pd.DataFrame(columns=CONTROL_COLUMNS), empty)
+    code, _, err = run(["control", "--from", str(empty)])
+    assert code == 2 and "holds no finished run" in err

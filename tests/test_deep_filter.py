@@ -174,7 +174,7 @@ def test_filter_taps_rejects_bad_arguments(bad, pattern):
 
 
 @pytest.mark.parametrize("n_dims", [1, 3])
-@pytest.mark.parametrize("layers", [1, 2])
+@pytest.mark.parametrize("layers", [0, 1, 2])
 def test_twin_critic_taps_pass_equals_the_repeated_forward(n_dims, layers):
     """``TwinCritic.forward_taps`` (first layer's state part shared by the taps, later
     layers in place) is ``forward`` on the states repeated once per tap."""

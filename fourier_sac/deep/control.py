@@ -108,32 +108,102 @@ def _run_dir(root: Path, env: str, label: str, seed: int) -> Path:
     return root / env / label / f"seed-{seed}"
 
 
-def _record(budget: Budget, steps: int, preset_name: str) -> dict:
-    return dict(budget=budget.name, steps=steps, preset=preset_name)
+def _budget_name(budget: Budget, steps: int, n_seeds: int) -> str:
+    """The budget's name when the experiment meets it, else ``"custom"``."""
+    return budget.name if steps >= budget.steps and n_seeds >= budget.seeds else "custom"
 
 
-def _check_task_folder(folder: Path, record: dict, force: bool) -> None:
-    """Refuse a task folder that holds another experiment's runs (unless ``force``,
-    which deletes them)."""
-    import shutil
+#: The settings of an experiment record that decide its runs (a task folder of other
+#: values is refused); ``budget`` and ``seeds`` are reported, not compared (more seeds
+#: extend an experiment).
+_COMPARED = ("steps", "preset")
 
-    from ..provenance import first_difference
 
+def _read_record(folder: Path) -> dict | None:
     saved = folder / "experiment.json"
     if not saved.exists():
-        return
+        return None
     try:
         stored = json.loads(saved.read_text())
+        if not isinstance(stored, dict):
+            raise ValueError("not a JSON object")
     except (OSError, ValueError) as exc:
-        raise ValidationError(f"out: {saved} is damaged ({type(exc).__name__}); give another "
-                              "folder, or force=True (--force) to start the task anew") from None
-    diff = first_difference({k: stored.get(k) for k in record}, record)
+        return {"damaged": type(exc).__name__}
+    return stored
+
+
+def _check_task_folder(folder: Path, record: dict, force: bool) -> bool:
+    """Whether a task folder must be cleared first (``force`` and another experiment's
+    runs in it); refuses it without ``force``."""
+    from ..provenance import first_difference
+
+    stored = _read_record(folder)
+    if stored is None:
+        if folder.exists() and any(folder.glob("*/seed-*")) and not force:
+            raise ValidationError(f"out: {folder} holds runs but no experiment.json; give "
+                                  "another folder, or force=True (--force) to replace them")
+        return bool(force and folder.exists() and any(folder.glob("*/seed-*")))
+    if "damaged" in stored:
+        if not force:
+            raise ValidationError(f"out: {folder / 'experiment.json'} is damaged "
+                                  f"({stored['damaged']}); give another folder, or force=True "
+                                  "(--force) to start the task anew")
+        return True
+    diff = first_difference({k: stored.get(k) for k in _COMPARED},
+                            {k: record[k] for k in _COMPARED})
     if diff is None:
-        return
+        return False
     if not force:
         raise ValidationError(f"out: {folder} holds another experiment ({diff}); give another "
                               "folder, or force=True (--force) to replace its runs")
-    shutil.rmtree(folder)
+    return True
+
+
+def _check_table_file(root: Path, force: bool, planned) -> None:
+    """Refuse an ``out`` whose ``continuous_control.csv`` lists runs that are neither in
+    its run folders nor ``planned`` (``(env, seed)`` pairs this experiment runs): it is
+    rewritten from the folders, which would lose them."""
+    from ..continuous_control import read_control_table
+
+    path = root / "continuous_control.csv"
+    if force or not path.exists():
+        return
+    try:
+        table = read_control_table(path)
+    except ValidationError:
+        raise ValidationError(f"out: {path} exists and is not this experiment's table; give "
+                              "another folder, or force=True (--force) to replace it") from None
+    missing = [r for r in table.itertuples()
+               if (r.env, r.seed) not in planned
+               and not (_run_dir(root, r.env, _label(r.filter_taps, r.noise == "on"), r.seed)
+                        / "done.json").exists()]
+    if missing:
+        r = missing[0]
+        raise ValidationError(f"out: {path} lists {len(missing)} run(s) that are not in {root} "
+                              f"(first: {r.env} {r.variant} noise {r.noise} seed {r.seed}); "
+                              "rewriting it would drop them: give another folder, or "
+                              "force=True (--force)")
+
+
+def _label(taps: int, noise: bool) -> str:
+    return ("plain" if not taps else f"bandlimited-K{int(taps)}") + ("+noise" if noise else "")
+
+
+def _check_env(env: str, config: SACConfig) -> None:
+    """A task the experiment can run: a plain gymnasium id (it names a folder) with a
+    continuous (Box) action space."""
+    import gymnasium as gym
+
+    if "/" in env or ":" in env or env in (".", ".."):
+        raise ValidationError(f"envs: {env!r} cannot name a task folder (ids with '/' or ':', "
+                              "such as tabular: lifts, are not supported here; use "
+                              "fourier-sac sac for them)")
+    from .envs import make_env
+
+    try:   # make_env checks the spaces (a 1-D Box of actions)
+        make_env(config.replace(reward_noise=0.0, eval_episodes=0)).close()
+    except (gym.error.Error, ImportError) as exc:
+        raise ValidationError(f"envs: {env!r} cannot be made ({exc})") from None
 
 
 def control_experiment(out, *, envs=CONTROL_ENVS, budget="small", seeds=None,
@@ -147,17 +217,22 @@ def control_experiment(out, *, envs=CONTROL_ENVS, budget="small", seeds=None,
     out : path
         Root folder: run ``(env, variant, seed)`` lives in
         ``out/<env>/<variant>/seed-<seed>/`` (metrics, config, checkpoints) beside
-        ``out/<env>/experiment.json`` (budget, steps, preset). After each finished run the
-        per-run table of every finished run under ``out`` is rewritten to
-        ``out/continuous_control.csv``. Finished runs are skipped, interrupted ones
-        resume from their last checkpoint; a task folder of another budget, length or
-        preset is refused.
+        ``out/<env>/experiment.json`` (steps, preset, seeds, budget). After each finished
+        run the per-run table of every finished run under ``out`` is rewritten to
+        ``out/continuous_control.csv``. Finished runs are skipped (their configuration
+        must be the experiment's), interrupted ones resume from their last checkpoint; a
+        task folder of another length or preset is refused, as is a
+        ``continuous_control.csv`` listing runs that are not in ``out``. One experiment
+        at a time in a folder (a lock on it).
     envs : sequence of str
+        Gymnasium ids with continuous actions.
     budget : {"small", "paper"} or Budget
+        The budget's steps and seeds are the defaults; an experiment with fewer is
+        recorded as ``"custom"``.
     seeds : int or iterable of int, optional
         The seeds (an int ``n`` means ``0 .. n - 1``); default the budget's.
     steps : int, optional
-        Overrides the budget's steps per run.
+        Overrides the budget's steps per run (must exceed the warm-up steps).
     preset_name : str
         Hyper-parameter preset (default ``paper``).
     executor : concurrent.futures.Executor, optional
@@ -165,7 +240,8 @@ def control_experiment(out, *, envs=CONTROL_ENVS, budget="small", seeds=None,
         cluster); by default a pool of ``max_workers`` spawned processes.
     max_workers : int, optional
     force : bool
-        Replace the runs of a task folder that holds another experiment.
+        Replace the runs of a task folder that holds another experiment (and a table
+        that lists other runs).
     progress : bool
         A progress bar over runs on stderr.
 
@@ -174,6 +250,8 @@ def control_experiment(out, *, envs=CONTROL_ENVS, budget="small", seeds=None,
     pandas.DataFrame
         :func:`control_table` of ``out``.
     """
+    import fcntl
+    import shutil
     from concurrent.futures import as_completed
 
     from .envs import check_env_id
@@ -187,7 +265,7 @@ def control_experiment(out, *, envs=CONTROL_ENVS, budget="small", seeds=None,
             raise ValidationError(f"seeds must be >= 1, got {seeds}")
         seeds = list(range(int(seeds)))
     else:
-        seeds = [int(s) for s in seeds]
+        seeds = sorted({int(s) for s in seeds})
         if not seeds or min(seeds) < 0:
             raise ValidationError(f"seeds must be non-negative integers, got {seeds!r}")
     if steps is not None and (not isinstance(steps, (int, np.integer)) or steps < 1):
@@ -197,40 +275,85 @@ def control_experiment(out, *, envs=CONTROL_ENVS, budget="small", seeds=None,
         raise ValidationError("envs must name at least one environment")
     root = Path(out)
     n_steps = b.steps if steps is None else int(steps)
-    record = _record(b, n_steps, preset_name)
     variants = {env: control_configs(env, b, steps=n_steps, preset_name=preset_name)
                 for env in envs}
-    for env in envs:
-        _check_task_folder(root / env, record, force)
-    jobs = []
-    # seed-major within a task, so that whole seeds (all four cells) finish first
     for env, cfgs in variants.items():
-        for seed in seeds:
-            for label, cfg in cfgs.items():
-                run = _run_dir(root, env, label, seed)
-                if not (run / "done.json").exists():
-                    jobs.append((cfg.replace(seed=seed, name=label), run))
-    for env in envs:
-        (root / env).mkdir(parents=True, exist_ok=True)
-        (root / env / "experiment.json").write_text(json.dumps(record))
-    if not jobs:
-        return write_control_table(root)
-    own = executor is None
-    pool = _default_executor(max_workers) if own else executor
+        plain = cfgs["plain"]
+        if plain.steps <= plain.learning_starts:
+            raise ValidationError(f"steps must exceed the {plain.learning_starts} warm-up steps "
+                                  f"of the {preset_name} preset (random actions, no update: "
+                                  f"the variants would not differ), got {plain.steps}")
+        _check_env(env, plain)
+    root.mkdir(parents=True, exist_ok=True)
+    lock = os.open(root, os.O_RDONLY)           # a lock on the folder itself: no file
     try:
-        futures = [pool.submit(_run_one, cfg.to_dict(), str(run)) for cfg, run in jobs]
-        it = as_completed(futures)
-        if progress:
-            from tqdm.auto import tqdm
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(lock)
+        raise ValidationError(f"out: another fourier-sac control is running in {root}; wait "
+                              "for it, or give another folder") from None
+    try:
+        record = dict(steps=n_steps, preset=preset_name)
+        clear = [env for env in envs if _check_task_folder(root / env, record, force)]
+        _check_table_file(root, force, {(env, seed) for env in envs for seed in seeds})
+        jobs = []
+        for env in envs:
+            if env in clear:
+                shutil.rmtree(root / env)
+            stored = _read_record(root / env) or {}
+            known = set(stored.get("seeds", [])) | set(seeds)
+            (root / env).mkdir(parents=True, exist_ok=True)
+            (root / env / "experiment.json").write_text(json.dumps(dict(
+                record, seeds=sorted(known), budget=_budget_name(b, n_steps, len(known)))))
+        # seed-major within a task, so that whole seeds (all four cells) finish first
+        for env, cfgs in variants.items():
+            for seed in seeds:
+                for label, cfg in cfgs.items():
+                    run = _run_dir(root, env, label, seed)
+                    want = cfg.replace(seed=seed, name=label)
+                    if (run / "done.json").exists():
+                        saved = run / "config.json"
+                        try:
+                            same = SACConfig.load(saved).same_as(want)
+                        except (OSError, ValueError) as exc:
+                            raise ValidationError(f"out: {saved} is damaged "
+                                                  f"({type(exc).__name__}); delete {run} to "
+                                                  "rerun it") from None
+                        if not same:
+                            raise ValidationError(
+                                f"out: {run} is a finished run of another configuration; "
+                                "delete it to rerun it, or give another folder")
+                        continue
+                    jobs.append((want, run))
+        if not jobs:
+            return write_control_table(root)
+        own = executor is None
+        pool = _default_executor(max_workers) if own else executor
+        interrupted = False
+        try:
+            futures = [pool.submit(_run_one, cfg.to_dict(), str(run)) for cfg, run in jobs]
+            it = as_completed(futures)
+            if progress:
+                from tqdm.auto import tqdm
 
-            it = tqdm(it, total=len(futures), desc="runs", file=sys.stderr)
-        for fut in it:
-            fut.result()  # re-raise a failed run here
-            write_control_table(root)
+                it = tqdm(it, total=len(futures), desc="runs", file=sys.stderr)
+            for fut in it:
+                fut.result()  # re-raise a failed run here
+                write_control_table(root)
+        except KeyboardInterrupt:
+            interrupted = True
+            raise
+        finally:
+            if own:
+                # on an interrupt, do not wait for the runs in flight (they stop at the
+                # same interrupt and resume from their last checkpoint)
+                pool.shutdown(wait=not interrupted, cancel_futures=True)
+            if interrupted:
+                write_control_table(root)
+        return write_control_table(root)
     finally:
-        if own:
-            pool.shutdown(cancel_futures=True)
-    return write_control_table(root)
+        fcntl.flock(lock, fcntl.LOCK_UN)
+        os.close(lock)
 
 
 def run_row(run_dir) -> dict:
@@ -251,10 +374,10 @@ def run_row(run_dir) -> dict:
     clean = train["episode_return_noiseless"].to_numpy(dtype=float)
     sps = train["sps"].to_numpy(dtype=float)
     updating = train.step.to_numpy() > cfg.learning_starts + cfg.max_episode_steps
-    try:
-        record = json.loads((run_dir.parent.parent / "experiment.json").read_text())
-    except (OSError, ValueError):
-        record = {}
+    label = _label(cfg.filter_taps, bool(cfg.reward_noise))
+    if (run_dir.parent.name, run_dir.name) != (label, f"seed-{cfg.seed}"):
+        raise ValueError(f"its configuration is run {label}/seed-{cfg.seed}")
+    record = _read_record(run_dir.parent.parent) or {}
     return dict(env=cfg.env, variant="bandlimited" if cfg.filter_taps else "plain",
                 noise="on" if cfg.reward_noise else "off", seed=cfg.seed,
                 steps=int(m.step.max()) if len(m) else 0,
@@ -273,7 +396,14 @@ def control_table(out) -> pd.DataFrame:
     """One row per finished run under ``out`` (columns :data:`CONTROL_COLUMNS`), sorted by
     task, noise, variant and seed."""
     root = Path(out)
-    rows = [run_row(done.parent) for done in sorted(root.glob("*/*/seed-*/done.json"))]
+    rows = []
+    for done in sorted(root.glob("*/*/seed-*/done.json")):
+        try:
+            rows.append(run_row(done.parent))
+        except (OSError, ValueError, KeyError, pd.errors.EmptyDataError) as exc:
+            raise ValidationError(f"out: the finished run {done.parent} is damaged "
+                                  f"({type(exc).__name__}); delete the folder to rerun "
+                                  "it") from None
     df = pd.DataFrame(rows, columns=CONTROL_COLUMNS)
     return df.sort_values(["env", "noise", "variant", "seed"]).reset_index(drop=True)
 
@@ -285,7 +415,7 @@ def write_control_table(out) -> pd.DataFrame:
 
     df = control_table(out)
     path = Path(out) / "continuous_control.csv"
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     write_csv(df, tmp, dict(what="continuous_control",
                             experiments={p.parent.name: json.loads(p.read_text())
                                          for p in sorted(Path(out).glob("*/experiment.json"))}))

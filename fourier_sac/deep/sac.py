@@ -211,9 +211,11 @@ class TwinCritic(nn.Module):
                                    W0[:, :n_obs])                        # (n, B, H)
         h = torch.bmm(actions.reshape(1, B * T, d).expand(self.n, B * T, d),
                       W0[:, n_obs:])                                     # (n, B*T, H)
-        h = h.view(self.n, B, T, -1).add_(state_part.unsqueeze(2)).relu_()
-        h = h.view(self.n, B * T, -1)
         last = len(self.weights) - 1
+        h = h.view(self.n, B, T, -1).add_(state_part.unsqueeze(2))
+        if last > 0:                      # a hidden layer (else h is the output)
+            h.relu_()
+        h = h.view(self.n, B * T, -1)
         for i in range(1, last + 1):
             h = torch.bmm(h, self.weights[i]).add_(self.biases[i])
             if i < last:
