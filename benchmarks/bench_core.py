@@ -11,7 +11,9 @@ Reports, measured in the same run:
    ``exact_soft_q`` and of the classic and band-limited ``solve_fixed_point`` (density
    included) as ratios to a baseline of one pass over the transitions plus one Krylov
    solve of a tabular policy evaluation (BiCGSTAB, the toolkit's first Krylov method;
-   the ratio to a GMRES baseline is also given); the peak traced memory.
+   the ratio to a GMRES baseline is also given); every ``FixedPoint`` metric together
+   (the solve, ``omega_lowres``, ``coupling_norm``, ``radius``) as a ratio to the same
+   baseline, and each metric's own time; the peak traced memory.
 2. At ``S = 200``, ``A = 64``: the speed-up over the dense reference (explicit ``P_pi``,
    ``Phi``, ``numpy.linalg.solve``).
 3. Against QuantEcon's ``DiscreteDP.evaluate_policy`` (sparse) at ``S = 10 000``: the
@@ -65,6 +67,23 @@ def large(S: int, A: int, repeat: int):
     t_b, fb = best_of(lambda: fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited"), repeat)
     t_low, _ = best_of(lambda: fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited")
                        .omega_lowres, repeat)
+    # every FixedPoint metric (issue 9, target 2: within 10x the baseline): the solve,
+    # omega_lowres, coupling_norm and radius from one fresh fixed point, and each alone
+    metrics = {}
+    for target in ("classic", "bandlimited"):
+        def all_metrics(t=target):
+            fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, t)
+            return fp.omega_lowres, fp.coupling_norm, fp.radius
+        t_all, _ = best_of(all_metrics, repeat)
+        parts = {}
+        for name in ("omega_lowres", "coupling_norm", "radius"):
+            def one(t=target, name=name):
+                fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, t)
+                t0 = time.perf_counter()
+                getattr(fp, name)
+                return time.perf_counter() - t0
+            parts[f"{name}_s"] = min(one() for _ in range(repeat))
+        metrics[target] = dict(all_metrics_s=t_all, all_metrics_ratio=t_all / t_base, **parts)
     tracemalloc.start()
     fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited")
     _, peak = tracemalloc.get_traced_memory()
@@ -78,6 +97,7 @@ def large(S: int, A: int, repeat: int):
         classic_ratio_vs_gmres_baseline=t_c / t_gm,
         peak_traced_MB=peak / 1e6, classic_residual=fc.residual,
         bandlimited_residual=fb.residual, solver=fc.solve_info.method,
+        all_metrics=metrics,
     ), mdp
 
 

@@ -174,10 +174,12 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     Each step applies ``op`` and its adjoint once. After ``k`` steps the bidiagonal
     ``B_k`` has the Ritz values of ``op``; the top one is returned once its residual
     ``||op^T u - sigma v|| = beta_k |e_k^T x|`` (``x`` the top left singular vector of
-    ``B_k``; ``op v = sigma u`` holds exactly) is at most ``tol * sigma``. Its error in
-    ``sigma`` is then at most ``tol * sigma`` and, with a gap ``delta`` to the next
-    singular value, about ``(tol sigma)^2 / delta`` (the quadratic bound of Lanczos Ritz
-    values). For
+    ``B_k``; ``op v = sigma u`` holds exactly) is at most ``tol * sigma``. The estimate
+    never exceeds the top singular value and lies within ``tol * sigma`` of a singular
+    value: of the top one when it is separated from the rest by more than that (then the
+    error is about ``(tol sigma)^2 / delta`` for a gap ``delta``, the quadratic bound of
+    Lanczos Ritz values); inside a tighter cluster at the top it may stop below the top
+    by up to the cluster's width. For
     ``Gamma^LH`` this takes a few tens of operator applications, about half of what
     ARPACK's ``svds`` needs for the same accuracy, since each one is a Krylov solve of the
     low system.

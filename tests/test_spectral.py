@@ -15,8 +15,9 @@ from fourier_sac.spectral import top_singular_value
 @given(m=st.integers(1, 60), n=st.integers(1, 60), seed=st.integers(0, 2**16),
        kind=st.sampled_from(["gaussian", "cluster", "rank1", "repeated"]))
 def test_top_singular_value_is_the_2_norm(m, n, seed, kind):
-    """Golub-Kahan-Lanczos against the dense SVD: the stopping rule bounds the relative
-    error by its tolerance (1e-8) to first order, and far below it in practice."""
+    """Golub-Kahan-Lanczos against the dense SVD: within its tolerance (1e-8, relative)
+    of the top singular value, or, inside a cluster of singular values at the top (width
+    1e-6 here), within the cluster; never above the 2-norm."""
     rng = np.random.default_rng(seed)
     A = rng.standard_normal((m, n))
     if kind != "gaussian":
@@ -27,7 +28,9 @@ def test_top_singular_value_is_the_2_norm(m, n, seed, kind):
         A = (U * s) @ Vt
     want = np.linalg.norm(A, 2)
     got = top_singular_value(A)
-    assert abs(got - want) <= 1e-8 * max(want, 1e-300) + 1e-14
+    width = 1e-6 if kind == "cluster" else 0.0
+    assert abs(got - want) <= (1e-8 + width) * want + 1e-14
+    assert got <= want * (1 + 1e-14) + 1e-14
 
 
 def test_top_singular_value_of_zero_and_empty_operators():
