@@ -676,6 +676,9 @@ def cmd_claims(args) -> int:
         update_appendix(args.write, df)   # merges: rows not evaluated are kept as they are
     if not args.quiet:
         print(claims_markdown(df))
+        if not args.control and only is None:
+            print(f"({', '.join(sorted(control_ids))}: decided by the continuous-control "
+                  "table; add --control CSV)", file=sys.stderr)
     return 0
 
 
