@@ -159,6 +159,10 @@ class ProjectedSystem:
     chain: object
     condition_blocks: float
     method: str = "auto"
+    #: Pieces that depend on the density and basis but not on the target (the Gram
+    #: blocks, their factors, ``X_L``), shared by the systems of several targets at one
+    #: (policy, density): see :func:`_shared_pieces`.
+    shared: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __repr__(self) -> str:
         return one_line(self, target=self.target.name, S=self.n_states,
@@ -383,9 +387,12 @@ class ProjectedSystem:
 
     @cached_property
     def _x_low_matrix(self):
-        """``X_L`` as (L*S, S), rows ``(k, s)``: ``sum_a phi[a,k] n_s[a] p(s'|s,a)``."""
-        w = self.basis.low.T[:, None, :] * self.n[None, :, :]  # (L, S, A)
-        return self.mdp.state_matrix(w)
+        """``X_L`` as (L*S, S), rows ``(k, s)``: ``sum_a phi[a,k] n_s[a] p(s'|s,a)``
+        (the same for every target at this density: kept in :attr:`shared`)."""
+        if "x_low" not in self.shared:
+            w = self.basis.low.T[:, None, :] * self.n[None, :, :]  # (L, S, A)
+            self.shared["x_low"] = self.mdp.state_matrix(w)
+        return self.shared["x_low"]
 
     def dense_low_blocks(self) -> tuple[np.ndarray, np.ndarray]:
         """Dense ``M_LL`` (S*L, S*L) and ``M_LH`` (S*L, S*n_high), state-major (small problems)."""
@@ -467,11 +474,15 @@ class ProjectedSystem:
 
 def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                      temperature: float, target="classic", density=None, *,
-                     method: str = "auto") -> ProjectedSystem:
+                     method: str = "auto", like: ProjectedSystem | None = None
+                     ) -> ProjectedSystem:
     """Validate the inputs and build the per-state pieces of the projected system.
 
     Parameters are those of :func:`solve_fixed_point`; ``method`` is the solver of its
-    ``S x S`` systems (:class:`~fourier_sac._linalg.LinearSystem`).
+    ``S x S`` systems (:class:`~fourier_sac._linalg.LinearSystem`). ``like``, a system of
+    the same MDP, policy, basis and density (the same objects) for another target,
+    lends its target-free pieces (Gram blocks, factors, ``X_L``) instead of recomputing
+    them; anything else is refused.
 
     Examples
     --------
@@ -491,21 +502,36 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     check_basis(basis, mdp.n_actions, action_shape=mdp.action_shape)
     tgt = Target.parse(target, mdp.n_states, mdp.n_actions, policy=pi, grid=mdp.grid,
                        action_shape=mdp.action_shape)
-    n = resolve_density(mdp, pi, density)
     phi = basis.matrix
-    Vt = gram_blocks_t(n, phi, basis.tensor_factors())
-    chol, pivots = cholesky_t(Vt)
-    try:
-        cond = _gram_condition(Vt, pivots, "the Gram block V_s = phi^T diag(n_s) phi")
-    except SingularSystemError as exc:
-        raise SingularSystemError(f"{exc}{_support_hint(n, basis.n_columns)}") from None
+    if like is not None:
+        if (like.mdp is not mdp or like.basis is not basis
+                or not (like.policy is policy or np.array_equal(like.policy, pi))
+                or like.temperature != temperature):
+            raise ValidationError("like: a system of the same mdp, policy, basis and "
+                                  "temperature (another target's), got another problem")
+        n = like.n if density is None or density is like.n else None
+        if n is None:
+            n = resolve_density(mdp, pi, density)
+            if not np.array_equal(n, like.n):
+                raise ValidationError("like: its density differs from this one")
+        Vt, chol, cond, shared = like.gram_t, like.chol_t, like.condition_blocks, like.shared
+        ent = like.entropy
+    else:
+        n = resolve_density(mdp, pi, density)
+        Vt = gram_blocks_t(n, phi, basis.tensor_factors())
+        chol, pivots = cholesky_t(Vt)
+        try:
+            cond = _gram_condition(Vt, pivots, "the Gram block V_s = phi^T diag(n_s) phi")
+        except SingularSystemError as exc:
+            raise SingularSystemError(f"{exc}{_support_hint(n, basis.n_columns)}") from None
+        shared, ent = {}, entropy(pi)
     m = tgt.mean_features(pi, basis)
     mt = np.ascontiguousarray(m.T)
     Vm = cho_solve_t(chol, mt).T
     w = n * (Vm @ phi.T)
     chain = mdp.state_matrix(w)
-    return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, entropy(pi), Vt, chol, m, Vm,
-                           chain, cond, method)
+    return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, ent, Vt, chol, m, Vm,
+                           chain, cond, method, shared)
 
 
 @dataclass(frozen=True, eq=False)

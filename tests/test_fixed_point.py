@@ -533,3 +533,27 @@ def test_dense_reference_takes_the_policy_adaptive_specs_too():
         blk = fs.projected_blocks(mdp, pi, basis, 0.3, spec)
         fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, spec)
         assert np.abs(fs.dense_fixed_point(blk) - fp.omega).max() < TOL * np.abs(fp.omega).max()
+
+
+def test_a_system_built_like_another_targets_is_the_same_system():
+    """projected_system(..., like=other): the Gram blocks, factors and X_L are lent by the
+    other target's system, and the fixed point and every metric are unchanged."""
+    mdp = random_mdp(15, 12, rng=2, sparse=True, sparsity=3)
+    basis = fs.FourierBasis(12, 2, 5)
+    pi = random_policy(15, 12, 0.6)
+    dens = np.random.default_rng(1).random((15, 12)) + 0.1
+    first = fs.projected_system(mdp, pi, basis, 0.4, "classic", dens)
+    first.lh_norms()
+    for target in ("bandlimited", "sinc:2"):
+        alone = fs.projected_system(mdp, pi, basis, 0.4, target, dens)
+        lent = fs.projected_system(mdp, pi, basis, 0.4, target, dens, like=first)
+        assert lent.gram_t is first.gram_t and lent.shared is first.shared
+        assert lent._x_low_matrix is first._x_low_matrix
+        a, b = fs.fixed_point._solve(alone), fs.fixed_point._solve(lent)
+        np.testing.assert_array_equal(a.omega, b.omega)
+        assert a.coupling_norm == b.coupling_norm and a.radius == b.radius
+        assert alone.lh_norms() == lent.lh_norms()
+    with pytest.raises(fs.ValidationError, match="like: a system of the same"):
+        fs.projected_system(mdp, pi, basis, 0.5, "bandlimited", dens, like=first)
+    with pytest.raises(fs.ValidationError, match="like: its density differs"):
+        fs.projected_system(mdp, pi, basis, 0.4, "bandlimited", dens + 0.1, like=first)

@@ -29,7 +29,7 @@ from ..basis import FourierBasis
 from ..bellman import exact_soft_q, soft_value_iteration
 from ..densities import DENSITY_NAMES, check_density_name, density_by_name, density_norm
 from ..errors import ValidationError
-from ..fixed_point import solve_fixed_point
+from ..fixed_point import _solve, projected_system
 from ..mdp import TabularMDP
 from ..policies import (
     boltzmann_policy,
@@ -76,18 +76,21 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
     ref_pol = boltzmann_policy(exact, temperature)
     entropy = float(normalized_entropy(policy).mean())
     shared = None
+    first = None
     rows = []
     for target in targets:
         tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
         row = dict(target=tgt.name, entropy=entropy)
         try:
-            fp = solve_fixed_point(mdp, policy, basis, temperature, tgt, n)
+            # the targets of a point share the Gram blocks, their factors and X_L
+            system = projected_system(mdp, policy, basis, temperature, tgt, n, like=first)
+            fp = _solve(system)
         except SingularSystemError:
             row.update({c: np.nan for c in METRIC_COLUMNS if c not in row})
             row.update(singular=True, diverges=True)
             rows.append(row)
             continue
-        system = fp.system
+        first = first or system
         if shared is None:
             norms = system.lh_norms()
             proj = system.solve_gram((n * exact) @ basis.matrix) @ basis.matrix.T
