@@ -176,11 +176,14 @@ def check_distribution(x, size: int, name: str = "initial") -> np.ndarray:
 
 
 def check_mdp(mdp, name: str = "mdp") -> None:
-    """Raise unless ``mdp`` is a :class:`~fourier_sac.mdp.TabularMDP`."""
+    """Raise unless ``mdp`` is a :class:`~fourier_sac.mdp.TabularMDP` or an opened store
+    (:class:`~fourier_sac.store.ChunkedMDP`, which streams the same passes)."""
     from .mdp import TabularMDP  # mdp.py imports this module
+    from .store import ChunkedMDP
 
-    if not isinstance(mdp, TabularMDP):
-        raise ValidationTypeError(f"{name} must be a TabularMDP, got {type(mdp).__name__}")
+    if not isinstance(mdp, (TabularMDP, ChunkedMDP)):
+        raise ValidationTypeError(f"{name} must be a TabularMDP (or an opened .zarr store), "
+                                  f"got {type(mdp).__name__}")
 
 
 def check_action_shape(shape, name: str = "action_shape") -> tuple[int, ...]:

@@ -181,6 +181,12 @@ def _create_parent(path: Path) -> Path:
 
 
 def _sha1(path) -> str:
+    """Fingerprint of a file; of a ``.zarr`` store, of its metadata and the CRC32C that
+    ends every chunk (its content's checksum), without reading the chunks."""
+    if Path(path).is_dir():
+        from .store import store_fingerprint
+
+        return store_fingerprint(path)
     h = hashlib.sha1()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -247,9 +253,11 @@ def _make_mdp(args):
     if getattr(args, "mdp", None):
         from .mdp import TabularMDP
 
+        if str(args.mdp).rstrip("/").endswith(".zarr"):
+            return TabularMDP.open(args.mdp)   # streamed: the transitions stay on disk
         if Path(args.mdp).is_dir():
             raise ValidationError(f"mdp: {args.mdp!r} is a directory, expected an MDP .npz "
-                                  "file")
+                                  "file or a .zarr store")
         if not Path(args.mdp).is_file():
             raise ValidationError(f"mdp: no such file {args.mdp!r}")
         return TabularMDP.load(args.mdp)
@@ -359,11 +367,27 @@ def _policy(args, mdp):
 
 # --------------------------------------------------------------- commands
 def cmd_generate(args) -> int:
-    out = _output_file(args.out, args.force)
+    if str(args.out).rstrip("/").endswith(".zarr"):      # a store is a folder
+        out = Path(str(args.out).rstrip("/"))
+        if out.exists() and not args.force:
+            raise ValidationError(f"--out: {out} exists; pass --force to replace it")
+        _output_dir(out.parent if str(out.parent) else Path("."))
+    else:
+        out = _output_file(args.out, args.force)
     mdp = _make_mdp(args)
     settings = dict(command="generate", **_mdp_settings(args))
-    with open(_create_parent(out), "wb") as fh:   # the name exactly as given (numpy adds .npz)
-        mdp.save(fh, settings=settings)
+    if str(out).endswith(".zarr"):
+        import shutil
+
+        # --force: the old store is replaced only once the new one is whole
+        new = out.with_name(f"{out.stem}.{os.getpid()}.new.zarr")
+        mdp.save(_create_parent(new), settings=settings)
+        if out.exists():
+            shutil.rmtree(out) if out.is_dir() else out.unlink()
+        os.replace(new, out)
+    else:
+        with open(_create_parent(out), "wb") as fh:  # the name as given (numpy adds .npz)
+            mdp.save(fh, settings=settings)
     shape = {} if mdp.n_action_dims == 1 else {"action_shape": list(mdp.action_shape)}
     print(json.dumps(dict(out=str(out), states=mdp.n_states, actions=mdp.n_actions, **shape,
                           format="csr" if mdp.is_sparse else "dense",

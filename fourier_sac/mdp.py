@@ -467,19 +467,33 @@ class TabularMDP:
         return P, self.rewards.copy()
 
     # -------------------------------------------------------------------- I/O
-    def save(self, path: str | os.PathLike, *, settings: dict | None = None) -> None:
-        """Write the MDP to an ``.npz`` file (no pickles).
+    def save(self, path: str | os.PathLike, *, settings: dict | None = None,
+             chunk_states: int | None = None) -> None:
+        """Write the MDP to an ``.npz`` file (no pickles), or to a chunked Zarr store when
+        ``path`` ends in ``.zarr`` (:func:`fourier_sac.store.save_zarr`; open it for
+        streaming with :meth:`open`).
 
         Parameters
         ----------
         path : str or path-like
-            The file; numpy adds ``.npz`` when the name lacks it.
+            The file; numpy adds ``.npz`` when the name lacks it (a ``.zarr`` path is a
+            folder, which must not exist).
         settings : dict, optional
             What produced the MDP (generator, seed, ...), stored with the package and
             library versions as the entry ``provenance`` (a JSON string); see
             :func:`fourier_sac.provenance.read_provenance`.
+        chunk_states : int, optional
+            States per block of a Zarr store.
         """
         from .provenance import provenance
+
+        if isinstance(path, (str, os.PathLike)) and os.fspath(path).endswith(".zarr"):
+            from .store import save_zarr
+
+            save_zarr(self, path, chunk_states=chunk_states, settings=settings)
+            return
+        if chunk_states is not None:
+            raise ValidationError("chunk_states applies to a .zarr store only")
 
         record = provenance({**(settings or {}), "n_states": self.n_states,
                              "n_actions": self.n_actions, "discount": self.discount,
@@ -498,8 +512,20 @@ class TabularMDP:
         np.savez_compressed(path, **arrays)
 
     @classmethod
+    def open(cls, path: str | os.PathLike):
+        """Open an MDP for streaming: a ``.zarr`` store as a
+        :class:`~fourier_sac.store.ChunkedMDP` (its transitions stay on disk, read one
+        block of states per pass), an ``.npz`` file loaded as :meth:`load` does."""
+        if os.fspath(path).rstrip("/").endswith(".zarr"):
+            from .store import open_zarr
+
+            return open_zarr(path)
+        return cls.load(path)
+
+    @classmethod
     def load(cls, path: str | os.PathLike) -> TabularMDP:
-        """Read an MDP from an ``.npz`` file (``allow_pickle=False``).
+        """Read an MDP from an ``.npz`` file (``allow_pickle=False``), or a ``.zarr`` store
+        whole into memory (see :meth:`open` to stream it).
 
         Besides the files :meth:`save` writes, a plain ``np.savez(path,
         transitions=P, rewards=R, discount=g)`` loads too (``P`` dense ``(S, A, S)``;
@@ -511,6 +537,10 @@ class TabularMDP:
         ValidationError
             The file is not an ``.npz`` archive, or lacks a required entry (named).
         """
+        if os.fspath(path).rstrip("/").endswith(".zarr"):
+            from .store import open_zarr
+
+            return open_zarr(path).to_memory()
         try:
             archive = np.load(path, allow_pickle=False)
         except (ValueError, EOFError, zipfile.BadZipFile):

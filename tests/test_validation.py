@@ -44,12 +44,15 @@ def test_grid_kind_and_distribution_checks_are_the_ones_every_module_uses():
             call(np.array([1.0, -0.5, 0.25, 0.25]))
 
 
+NOT_AN_MDP = r"mdp must be a TabularMDP \(or an opened .zarr store\), got dict"
+
+
 def test_mdp_and_basis_checks():
     mdp = fs.garnet(4, 6, 2, rng=0)
     pi = fs.uniform_policy(4, 6)
-    with pytest.raises(TypeError, match="mdp must be a TabularMDP, got dict"):
+    with pytest.raises(TypeError, match=NOT_AN_MDP):
         fs.solve_fixed_point({}, pi, fs.FourierBasis(6, 1, 2), 0.5)
-    with pytest.raises(TypeError, match="mdp must be a TabularMDP, got dict"):
+    with pytest.raises(TypeError, match=NOT_AN_MDP):
         fs.analysis.dynamics.td_step_size({}, pi, fs.FourierBasis(6, 1, 2))
     with pytest.raises(ValueError, match="basis has 8 actions but the MDP has 6"):
         fs.solve_fixed_point(mdp, pi, fs.FourierBasis(8, 1, 2), 0.5)

@@ -147,6 +147,8 @@ def _digest(h, obj) -> None:
             _digest(h, a)
         if obj.n_action_dims > 1:
             _digest(h, obj.action_shape)
+    elif type(obj).__name__ == "ChunkedMDP":       # an opened store: its content checksums
+        h.update(f"store:{obj.fingerprint()}".encode())
     elif isinstance(obj, FourierBasis):
         key = (obj.n_actions, obj.cutoff, obj.max_frequency, obj.kind)
         if obj.n_dims > 1 or obj.band != "max":   # 1-D fingerprints stay as they were

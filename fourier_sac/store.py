@@ -1,0 +1,345 @@
+"""An MDP stored on disk in chunks of states (Zarr), streamed by the solvers.
+
+The solvers touch transitions only through three passes, :meth:`~ChunkedMDP.expect_next`,
+:meth:`~ChunkedMDP.propagate` and :meth:`~ChunkedMDP.state_matrix`, each a sum over the
+rows ``(s, a)`` of the ``(S*A, S)`` transition matrix. A :class:`ChunkedMDP` does each pass
+one block of states at a time from a Zarr store, so the transitions are never all in
+memory; the rewards ``(S, A)`` and the ``S x S`` results are. :func:`save_zarr` writes an
+MDP (``TabularMDP.save(path)`` with a ``.zarr`` path), :func:`open_zarr` opens one
+(``TabularMDP.open``).
+
+Layout of a store (a Zarr v3 group): arrays ``indptr`` ``(S*A + 1,)``, ``indices`` and
+``data`` ``(nnz,)`` (the CSR rows, chunked along the rows), ``rewards`` ``(S, A)`` and
+``initial`` ``(S,)``; the group's attributes hold the shape, action grid, discount, the
+block size in states and the package's provenance record. Every chunk carries a CRC32C
+checksum, and every chunk must be present: a store that was truncated or altered on disk
+raises a :class:`~fourier_sac.errors.ValidationError` naming the store, never a silently
+wrong answer.
+
+Examples
+--------
+>>> import tempfile, numpy as np, fourier_sac as fs
+>>> mdp = fs.garnet(50, 8, 3, rng=0, sparse=True)
+>>> path = tempfile.mkdtemp() + "/g.zarr"
+>>> mdp.save(path, chunk_states=16)
+>>> big = fs.TabularMDP.open(path)
+>>> big.n_states, big.n_actions, big.chunk_states
+(50, 8, 16)
+>>> v = np.arange(50.0)
+>>> bool(np.array_equal(big.expect_next(v), mdp.expect_next(v)))
+True
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import ValidationError
+
+__all__ = ["ChunkedMDP", "save_zarr", "open_zarr", "store_fingerprint", "STORE_FORMAT",
+           "DEFAULT_CHUNK_ENTRIES"]
+
+#: Version of the store layout (a store of another version is refused).
+STORE_FORMAT = 1
+
+#: Transition entries per block when ``chunk_states`` is not given: about 4 million
+#: (48 MB of indices and data in memory per block while a pass runs).
+DEFAULT_CHUNK_ENTRIES = 1 << 22
+
+
+def _zarr():
+    try:
+        import zarr
+    except ImportError as exc:  # pragma: no cover - zarr is in the dask extra
+        raise ValidationError(f"a .zarr MDP store needs zarr (pip install zarr): {exc}") \
+            from None
+    return zarr
+
+
+def _codecs() -> dict:
+    """zstd for small files, then a CRC32C checksum of every chunk, checked on read."""
+    from zarr.codecs import BytesCodec, Crc32cCodec, ZstdCodec
+
+    return dict(serializer=BytesCodec(), compressors=[ZstdCodec(level=1), Crc32cCodec()])
+
+
+def save_zarr(mdp, path, *, chunk_states: int | None = None,
+              settings: dict | None = None) -> None:
+    """Write ``mdp`` (a :class:`~fourier_sac.mdp.TabularMDP`) as a Zarr store at ``path``.
+
+    Parameters
+    ----------
+    mdp : TabularMDP
+    path : path ending in ``.zarr``
+        Must not exist (an existing store is never overwritten here).
+    chunk_states : int, optional
+        States per block (default: blocks of about :data:`DEFAULT_CHUNK_ENTRIES`
+        transition entries).
+    settings : dict, optional
+        Recorded with the package's provenance in the group's attributes.
+    """
+    from .provenance import provenance
+
+    zarr = _zarr()
+    path = Path(path)
+    if path.suffix != ".zarr":
+        raise ValidationError(f"path must end in .zarr, got {str(path)!r}")
+    if path.exists():
+        raise ValidationError(f"path: {path} exists (a store is never overwritten)")
+    P = mdp.flat_transitions
+    P = P if sp.issparse(P) else sp.csr_matrix(P)
+    S, A = mdp.n_states, mdp.n_actions
+    nnz = int(P.nnz)
+    if chunk_states is None:
+        per_state = max(1, math.ceil(nnz / S))
+        chunk_states = max(1, min(S, DEFAULT_CHUNK_ENTRIES // per_state))
+    if not isinstance(chunk_states, (int, np.integer)) or chunk_states < 1:
+        raise ValidationError(f"chunk_states must be an integer >= 1, got {chunk_states!r}")
+    chunk_states = int(min(chunk_states, S))
+    entries = max(1, min(max(nnz, 1), chunk_states * max(1, math.ceil(nnz / S))))
+    tmp = path.with_name(path.name + f".{os.getpid()}.partial")
+    group = zarr.open_group(str(tmp), mode="w-", zarr_format=3)
+    kw = _codecs()
+
+    def array(name, shape, chunks, dtype, fill):
+        return group.create_array(name, shape=shape, chunks=chunks, dtype=dtype,
+                                  fill_value=fill, config={"write_empty_chunks": True},
+                                  serializer=kw["serializer"], compressors=kw["compressors"],
+                                  filters=None)
+
+    a_indptr = array("indptr", (S * A + 1,), (chunk_states * A,), "int64", -1)
+    a_indices = array("indices", (max(nnz, 1),), (entries,), "int64", -1)
+    a_data = array("data", (max(nnz, 1),), (entries,), "float64", np.nan)
+    a_rewards = array("rewards", (S, A), (chunk_states, A), "float64", np.nan)
+    a_initial = array("initial", (S,), (max(S, 1),), "float64", np.nan)
+    a_indptr[:] = P.indptr.astype(np.int64)
+    if nnz:
+        a_indices[:] = P.indices.astype(np.int64)
+        a_data[:] = P.data
+    else:                           # zarr arrays cannot be empty: one unused slot
+        a_indices[:] = np.zeros(1, dtype=np.int64)
+        a_data[:] = np.zeros(1)
+    a_rewards[:] = mdp.rewards
+    a_initial[:] = mdp.initial
+    record = provenance(dict(settings or {}, kind="TabularMDP", format=STORE_FORMAT))
+    group.attrs.update(dict(
+        fourier_sac=record, format=STORE_FORMAT, n_states=S, n_actions=A, nnz=nnz,
+        action_shape=list(mdp.action_shape), grid=mdp.grid, discount=float(mdp.discount),
+        chunk_states=chunk_states))
+    os.replace(tmp, path)           # a store appears whole or not at all
+
+
+def store_fingerprint(path) -> str:
+    """sha1 (16 hex digits) of a store folder: each file's name, its metadata files whole,
+    and the size and last 4 bytes (the CRC32C of the content) of each chunk file."""
+    import hashlib
+
+    h = hashlib.sha1()
+    p = Path(path)
+    for f in sorted(q for q in p.rglob("*") if q.is_file()):
+        h.update(str(f.relative_to(p)).encode())
+        if f.name == "zarr.json":
+            h.update(f.read_bytes())
+        else:
+            with open(f, "rb") as fh:
+                size = fh.seek(0, os.SEEK_END)
+                fh.seek(max(size - 4, 0))
+                h.update(size.to_bytes(8, "little") + fh.read())
+    return h.hexdigest()[:16]
+
+
+def open_zarr(path) -> ChunkedMDP:
+    """Open a store written by :func:`save_zarr` for streaming (see :class:`ChunkedMDP`)."""
+    return ChunkedMDP(path)
+
+
+class ChunkedMDP:
+    """A :class:`~fourier_sac.mdp.TabularMDP` whose transitions stay on disk.
+
+    Has the attributes the solvers read (``n_states``, ``n_actions``, ``action_shape``,
+    ``grid``, ``discount``, ``rewards``, ``initial``, ``nnz``) and the three passes, each
+    done one block of :attr:`chunk_states` states at a time; every solver and analysis
+    that takes a ``TabularMDP`` takes one. :meth:`to_memory` loads it whole.
+
+    Parameters
+    ----------
+    path : path
+        A store written by :func:`save_zarr`.
+
+    Raises
+    ------
+    ValidationError
+        If ``path`` is not such a store, is of another format version, or a chunk is
+        missing or damaged (also when a pass reads it later).
+    """
+
+    is_sparse = True
+
+    def __init__(self, path):
+        zarr = _zarr()
+        self.path = Path(path)
+        if not self.path.is_dir():
+            raise ValidationError(f"{self.path}: no such MDP store (a .zarr folder written by "
+                                  "TabularMDP.save)")
+        try:
+            group = zarr.open_group(str(self.path), mode="r")
+            attrs = dict(group.attrs)
+            arrays = {name: group[name] for name in
+                      ("indptr", "indices", "data", "rewards", "initial")}
+        except Exception as exc:   # zarr raises many kinds for a folder of another kind
+            raise ValidationError(f"{self.path}: not a fourier_sac MDP store "
+                                  f"({type(exc).__name__}: {exc})") from None
+        if attrs.get("format") != STORE_FORMAT:
+            raise ValidationError(f"{self.path}: store format {attrs.get('format')!r}, "
+                                  f"expected {STORE_FORMAT}")
+        self._attrs = attrs
+        self._arrays = arrays
+        S, A = int(attrs["n_states"]), int(attrs["n_actions"])
+        self.n_states, self.n_actions = S, A
+        self.nnz = int(attrs["nnz"])
+        self.chunk_states = int(attrs["chunk_states"])
+        self.action_shape = tuple(int(a) for a in attrs["action_shape"])
+        self.grid = str(attrs["grid"])
+        self.discount = float(attrs["discount"])
+        want = {"indptr": (S * A + 1,), "indices": (max(self.nnz, 1),),
+                "data": (max(self.nnz, 1),), "rewards": (S, A), "initial": (S,)}
+        for name, shape in want.items():
+            if tuple(arrays[name].shape) != shape:
+                raise ValidationError(f"{self.path}: array {name} has shape "
+                                      f"{tuple(arrays[name].shape)}, expected {shape}")
+        self._check_chunks_present()
+        self.rewards = self._read("rewards", slice(None))
+        self.initial = self._read("initial", slice(None))
+        self._indptr = self._read("indptr", slice(None))
+        if (self._indptr[0] != 0 or self._indptr[-1] != self.nnz
+                or (np.diff(self._indptr) < 0).any()):
+            raise ValidationError(f"{self.path}: its row pointers are damaged (not "
+                                  f"increasing from 0 to nnz = {self.nnz})")
+        if not np.isfinite(self.rewards).all():
+            raise ValidationError(f"{self.path}: rewards are not all finite")
+        if (self.initial < 0).any() or not np.isclose(self.initial.sum(), 1.0, atol=1e-9):
+            raise ValidationError(f"{self.path}: initial is not a distribution")
+
+    # ------------------------------------------------------------ integrity
+    def _check_chunks_present(self) -> None:
+        for name, arr in self._arrays.items():
+            n_chunks = math.prod(math.ceil(s / c) for s, c in zip(arr.shape, arr.chunks,
+                                                                   strict=True))
+            have = getattr(arr, "nchunks_initialized", n_chunks)
+            if have != n_chunks:
+                raise ValidationError(f"{self.path}: array {name} has {have} of its "
+                                      f"{n_chunks} chunks on disk (the store is truncated)")
+
+    def _read(self, name: str, sel) -> np.ndarray:
+        try:
+            return np.asarray(self._arrays[name][sel])
+        except Exception as exc:   # checksum or decompression failure of a damaged chunk
+            raise ValidationError(f"{self.path}: array {name} is damaged on disk "
+                                  f"({type(exc).__name__}: {exc})") from None
+
+    def fingerprint(self) -> str:
+        """sha1 (16 hex digits) of the store's metadata and of the CRC32C that ends every
+        chunk (a checksum of its content), without reading the chunks."""
+        return store_fingerprint(self.path)
+
+    # ---------------------------------------------------------------- shape
+    @property
+    def n_action_dims(self) -> int:
+        return len(self.action_shape)
+
+    @property
+    def actions(self) -> np.ndarray:
+        from .mdp import action_grid
+
+        return action_grid(self.action_shape, self.grid)
+
+    def __repr__(self) -> str:
+        return (f"ChunkedMDP(n_states={self.n_states}, n_actions={self.n_actions}, "
+                f"nnz={self.nnz}, chunk_states={self.chunk_states}, path='{self.path}')")
+
+    # --------------------------------------------------------------- blocks
+    def blocks(self) -> Iterator[tuple[int, int, sp.csr_matrix]]:
+        """``(s0, s1, rows)`` for each block of states: ``rows`` is the CSR matrix of the
+        rows ``s0*A .. s1*A - 1`` of the ``(S*A, S)`` transitions, checked (entries in
+        ``[0, 1]``, columns in range, rows summing to 1)."""
+        S, A = self.n_states, self.n_actions
+        for s0 in range(0, S, self.chunk_states):
+            s1 = min(S, s0 + self.chunk_states)
+            lo, hi = int(self._indptr[s0 * A]), int(self._indptr[s1 * A])
+            indices = self._read("indices", slice(lo, hi)) if hi > lo else np.zeros(0, int)
+            data = self._read("data", slice(lo, hi)) if hi > lo else np.zeros(0)
+            ptr = self._indptr[s0 * A:s1 * A + 1] - lo
+            if ((indices < 0) | (indices >= S)).any() or not np.isfinite(data).all() \
+                    or (data < 0).any():
+                raise ValidationError(f"{self.path}: the transitions of states {s0}..{s1 - 1} "
+                                      "are damaged (entries out of range)")
+            rows = sp.csr_matrix((data, indices, ptr), shape=((s1 - s0) * A, S))
+            sums = np.asarray(rows.sum(axis=1)).ravel()
+            if not np.allclose(sums, 1.0, atol=1e-8):
+                k = int(np.argmax(np.abs(sums - 1.0)))
+                raise ValidationError(f"{self.path}: transitions of state {s0 + k // A}, "
+                                      f"action {k % A} sum to {sums[k]:.6g}, expected 1 "
+                                      "(the store is damaged)")
+            yield s0, s1, rows
+
+    # ------------------------------------------------- the streaming passes
+    def expect_next(self, values: np.ndarray) -> np.ndarray:
+        """``E[values(s') | s, a]``, (S,) or (S, m) -> (S, A) or (S, A, m), block by block."""
+        values = np.asarray(values, dtype=float)
+        out = np.empty((self.n_states * self.n_actions,) + values.shape[1:])
+        A = self.n_actions
+        for s0, s1, rows in self.blocks():
+            out[s0 * A:s1 * A] = rows @ values
+        return out.reshape((self.n_states, A) + values.shape[1:])
+
+    def propagate(self, weights: np.ndarray) -> np.ndarray:
+        """``u(s') = sum_{s,a} weights[s, a] p(s'|s, a)``, the adjoint of
+        :meth:`expect_next`: (S, A[, m]) -> (S[, m])."""
+        w = np.asarray(weights, dtype=float)
+        S, A = self.n_states, self.n_actions
+        flat = w.reshape((S * A,) + w.shape[2:])
+        out = np.zeros((S,) + w.shape[2:])
+        for s0, s1, rows in self.blocks():
+            out += rows.T @ flat[s0 * A:s1 * A]
+        return out
+
+    def state_matrix(self, weights: np.ndarray) -> sp.csr_matrix:
+        """``W[s, s'] = sum_a weights[s, a] p(s'|s, a)``; stacked weights ``(m, S, A)``
+        give the ``(m*S, S)`` stack, as :meth:`TabularMDP.state_matrix`."""
+        w = np.asarray(weights, dtype=float)
+        S, A = self.n_states, self.n_actions
+        w = w.reshape(-1, S, A)
+        m = w.shape[0]
+        parts: list[list[sp.csr_matrix]] = [[] for _ in range(m)]
+        for s0, s1, rows in self.blocks():
+            n = s1 - s0
+            cols = np.tile(np.arange(n * A), m)
+            indptr = np.arange(0, m * n * A + 1, A)
+            B = sp.csr_matrix((w[:, s0:s1].ravel(), cols, indptr), shape=(m * n, n * A))
+            out = (B @ rows).tocsr()
+            for j in range(m):
+                parts[j].append(out[j * n:(j + 1) * n])
+        return sp.vstack([blk for p in parts for blk in p], format="csr")
+
+    # ----------------------------------------------------------- conversion
+    @property
+    def flat_transitions(self) -> sp.csr_matrix:
+        """The whole ``(S*A, S)`` matrix, read into memory (small stores only)."""
+        return sp.vstack([rows for _, _, rows in self.blocks()], format="csr")
+
+    def to_memory(self):
+        """The :class:`~fourier_sac.mdp.TabularMDP` of this store (all in memory)."""
+        from .mdp import TabularMDP
+
+        return TabularMDP(self.flat_transitions, self.rewards, self.discount,
+                          initial=self.initial, grid=self.grid, action_shape=self.action_shape)
+
+    def to_dense(self, *args, **kwargs):
+        """The in-memory MDP with dense transitions (:meth:`TabularMDP.to_dense`)."""
+        return self.to_memory().to_dense(*args, **kwargs)

@@ -1,0 +1,187 @@
+"""The on-disk MDP store (fourier_sac.store): the streamed passes are the in-memory ones,
+the solvers give the same answers, and a damaged store is an error, never an answer."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zarr")
+
+from conftest import random_policy  # noqa: E402
+
+import fourier_sac as fs  # noqa: E402
+from fourier_sac.store import ChunkedMDP  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def stored(tmp_path_factory):
+    mdp = fs.garnet(37, (4, 3), 4, rng=3, sparse=True, discount=0.9)
+    path = tmp_path_factory.mktemp("store") / "g.zarr"
+    mdp.save(path, chunk_states=5, settings=dict(generator="garnet", seed=3))
+    return mdp, path
+
+
+def test_round_trip_and_record(stored):
+    mdp, path = stored
+    big = fs.TabularMDP.open(path)
+    assert isinstance(big, ChunkedMDP)
+    assert (big.n_states, big.n_actions, big.action_shape, big.grid, big.discount,
+            big.nnz) == (37, 12, (4, 3), mdp.grid, 0.9, mdp.nnz)
+    back = fs.TabularMDP.load(path)
+    assert (back.flat_transitions != mdp.flat_transitions).nnz == 0
+    np.testing.assert_array_equal(back.rewards, mdp.rewards)
+    np.testing.assert_array_equal(back.initial, mdp.initial)
+    import zarr
+
+    record = dict(zarr.open_group(str(path), mode="r").attrs)["fourier_sac"]
+    assert record["settings"]["generator"] == "garnet" and "numpy" in record
+
+
+def test_streamed_passes_equal_the_in_memory_ones(stored):
+    """Row-local passes (expect_next, state_matrix) bit for bit; propagate sums the blocks'
+    partial sums in another order (to rounding)."""
+    mdp, path = stored
+    big = fs.TabularMDP.open(path)
+    rng = np.random.default_rng(0)
+    for shape in ((37,), (37, 3)):
+        v = rng.standard_normal(shape)
+        np.testing.assert_array_equal(big.expect_next(v), mdp.expect_next(v))
+    for shape in ((37, 12), (37, 12, 2)):
+        w = rng.random(shape)
+        np.testing.assert_allclose(big.propagate(w), mdp.propagate(w), rtol=1e-14, atol=1e-14)
+    for shape in ((37, 12), (3, 37, 12)):
+        w = rng.random(shape)
+        a, b = big.state_matrix(w), mdp.state_matrix(w)
+        assert a.shape == b.shape and abs(a - b).max() == 0.0
+
+
+@pytest.mark.parametrize("target", ["classic", "bandlimited", "sinc:2"])
+@pytest.mark.parametrize("density", [None, "replay"])
+def test_solvers_take_an_opened_store(stored, target, density):
+    mdp, path = stored
+    big = fs.TabularMDP.open(path)
+    basis = fs.FourierBasis((4, 3), cutoff=1, max_frequency=1)
+    pi = random_policy(37, 12, 0.5)
+    a = fs.solve_fixed_point(mdp, pi, basis, 0.3, target, density)
+    b = fs.solve_fixed_point(big, pi, basis, 0.3, target, density)
+    np.testing.assert_allclose(b.omega, a.omega, rtol=1e-10, atol=1e-10)
+    assert b.coupling_norm == pytest.approx(a.coupling_norm, rel=1e-10)
+    np.testing.assert_allclose(fs.exact_soft_q(big, pi, 0.3), fs.exact_soft_q(mdp, pi, 0.3),
+                               rtol=1e-10, atol=1e-10)
+
+
+def _copy(path, tmp_path):
+    dst = tmp_path / "copy.zarr"
+    shutil.copytree(path, dst)
+    return dst
+
+
+def _chunk_files(store, name):
+    return sorted(p for p in (store / name).rglob("*") if p.is_file() and p.name != "zarr.json")
+
+
+def test_a_missing_chunk_is_refused_on_open(stored, tmp_path):
+    _, path = stored
+    bad = _copy(path, tmp_path)
+    _chunk_files(bad, "data")[1].unlink()
+    with pytest.raises(fs.ValidationError, match="array data has .* chunks on disk"):
+        fs.TabularMDP.open(bad)
+
+
+def test_a_damaged_chunk_is_an_error_when_read(stored, tmp_path):
+    mdp, path = stored
+    bad = _copy(path, tmp_path)
+    chunk = _chunk_files(bad, "data")[2]
+    raw = bytearray(chunk.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF                   # one flipped byte inside a chunk
+    chunk.write_bytes(bytes(raw))
+    big = fs.TabularMDP.open(bad)                # the data is read by the passes
+    with pytest.raises(fs.ValidationError, match="array data is damaged on disk"):
+        big.expect_next(np.ones(37))
+    truncated = _copy(path, tmp_path / "t")
+    chunk = _chunk_files(truncated, "indices")[0]
+    chunk.write_bytes(chunk.read_bytes()[:10])
+    with pytest.raises(fs.ValidationError, match="array indices is damaged on disk"):
+        fs.TabularMDP.open(truncated).state_matrix(random_policy(37, 12, 0.5))
+
+
+def test_stores_of_another_kind_and_bad_paths(stored, tmp_path):
+    mdp, path = stored
+    with pytest.raises(fs.ValidationError, match="no such MDP store"):
+        fs.TabularMDP.open(tmp_path / "missing.zarr")
+    (tmp_path / "empty.zarr").mkdir()
+    with pytest.raises(fs.ValidationError, match="not a fourier_sac MDP store"):
+        fs.TabularMDP.open(tmp_path / "empty.zarr")
+    with pytest.raises(fs.ValidationError, match="exists"):
+        mdp.save(path)
+    with pytest.raises(fs.ValidationError, match="chunk_states applies to a .zarr store"):
+        mdp.save(tmp_path / "m.npz", chunk_states=4)
+    with pytest.raises(fs.ValidationError, match="chunk_states must be an integer >= 1"):
+        mdp.save(tmp_path / "m.zarr", chunk_states=0)
+    assert not (tmp_path / "m.zarr").exists()
+    # one row pointer altered consistently with its checksum: the structure check catches it
+    import zarr
+
+    bad = _copy(path, tmp_path / "p")
+    arr = zarr.open_array(str(bad / "indptr"), mode="r+")
+    arr[3] = arr[2] - 1
+    with pytest.raises(fs.ValidationError, match="row pointers are damaged"):
+        fs.TabularMDP.open(bad)
+
+
+def test_cli_generates_and_solves_a_store(tmp_path):
+    import json
+
+    from fourier_sac.cli import main
+
+    def run(*argv):
+        import contextlib
+        import io
+
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(argv))
+            except SystemExit as exc:
+                code = exc.code
+        return code, err.getvalue()
+
+    gen = ("generate", "--states", "40", "--actions", "8", "--seed", "2")
+    assert run(*gen, "--out", str(tmp_path / "g.zarr"))[0] == 0
+    assert run(*gen, "--out", str(tmp_path / "g.npz"))[0] == 0
+    code, err = run(*gen, "--out", str(tmp_path / "g.zarr"))
+    assert code == 2 and "exists; pass --force" in err
+    assert run(*gen, "--out", str(tmp_path / "g.zarr"), "--force")[0] == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["g.npz", "g.zarr"]  # no leftovers
+    solve = ("--cutoff", "1", "--max-frequency", "3", "--targets", "classic,bandlimited")
+    for name in ("g.zarr", "g.npz"):
+        assert run("solve", str(tmp_path / name), *solve, "--out",
+                   str(tmp_path / f"{name}.npz"))[0] == 0
+    a = json.loads((tmp_path / "g.zarr.json").read_text())
+    b = json.loads((tmp_path / "g.npz.json").read_text())
+    for target in ("classic", "bandlimited"):
+        assert a[target]["coupling_norm"] == pytest.approx(b[target]["coupling_norm"],
+                                                           rel=1e-10)
+    assert a["provenance"]["settings"]["mdp_file"].endswith("g.zarr")
+    # a damaged store is one line, no traceback
+    next(p for p in _chunk_files(tmp_path / "g.zarr", "indptr")).unlink()
+    code, err = run("solve", str(tmp_path / "g.zarr"), *solve)
+    assert code == 2 and "chunks on disk (the store is truncated)" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_a_sweep_takes_an_opened_store(stored):
+    """coupling_sweep over the store gives the in-memory sweep's numbers."""
+    mdp, path = stored
+    big = fs.TabularMDP.open(path)
+    basis = fs.FourierBasis((4, 3), cutoff=1, max_frequency=1)
+    kw = dict(temperatures=[0.3, 3.0], workers=1, progress=False)
+    a = fs.coupling_sweep(mdp, basis, **kw)
+    b = fs.coupling_sweep(big, basis, **kw)
+    cols = ["coupling_norm", "error", "radius", "entropy"]
+    np.testing.assert_allclose(b[cols].to_numpy(float), a[cols].to_numpy(float), rtol=1e-9,
+                               atol=1e-12)
+    from fourier_sac.store import store_fingerprint
+
+    assert big.fingerprint() == store_fingerprint(path)
