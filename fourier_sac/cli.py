@@ -367,16 +367,40 @@ def _policy(args, mdp):
 
 # --------------------------------------------------------------- commands
 def cmd_generate(args) -> int:
-    if str(args.out).rstrip("/").endswith(".zarr"):      # a store is a folder
+    store = str(args.out).rstrip("/").endswith(".zarr")   # a store is a folder
+    if store:
         out = Path(str(args.out).rstrip("/"))
         if out.exists() and not args.force:
             raise ValidationError(f"--out: {out} exists; pass --force to replace it")
         _output_dir(out.parent if str(out.parent) else Path("."))
     else:
         out = _output_file(args.out, args.force)
-    mdp = _make_mdp(args)
     settings = dict(command="generate", **_mdp_settings(args))
-    if str(out).endswith(".zarr"):
+    if store and args.kind == "garnet" and not isinstance(args.actions, str):
+        # straight to disk, one block of states at a time: the same MDP as in memory
+        import shutil
+
+        from .mdp import TabularMDP
+        from .store import garnet_store
+
+        _make_mdp(argparse.Namespace(**dict(vars(args), states=1, successors=1)))  # checks
+        new = out.with_name(f"{out.stem}.{os.getpid()}.new.zarr")
+        garnet_store(_create_parent(new), args.states, args.actions, args.successors,
+                     bandwidth=None if args.bandwidth < 0 else args.bandwidth,
+                     reward=_reward(args), discount=args.discount, grid=args.grid,
+                     rng=args.seed, settings=settings)
+        if out.exists():
+            shutil.rmtree(out) if out.is_dir() else out.unlink()
+        os.replace(new, out)
+        mdp = TabularMDP.open(out)
+        shape = {} if mdp.n_action_dims == 1 else {"action_shape": list(mdp.action_shape)}
+        print(json.dumps(dict(out=str(out), states=mdp.n_states, actions=mdp.n_actions,
+                              **shape, format="zarr (csr blocks of "
+                              f"{mdp.chunk_states} states)", nnz=mdp.nnz,
+                              stored_entries=mdp.nnz, discount=mdp.discount)))
+        return 0
+    mdp = _make_mdp(args)
+    if store:
         import shutil
 
         # --force: the old store is replaced only once the new one is whole

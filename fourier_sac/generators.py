@@ -441,34 +441,7 @@ def garnet(n_states: int, n_actions, n_successors: int = 5, *, bandwidth: int | 
         raise ValidationTypeError(f"irreducible must be True or False, got {irreducible!r}")
     use_sparse = _want_sparse(S, A, sparse)
     rng = as_rng(rng)
-
-    chained = bool(irreducible) and S > 1
-    if chained:
-        # Offsets 2..S from s cover every state except s + 1, which is pinned as successor 0.
-        others = (np.arange(S)[:, None] + 2 + _distinct_draws(S, k - 1, S - 1, rng)) % S
-        succ = np.concatenate([((np.arange(S) + 1) % S)[:, None], others], axis=1)
-    else:
-        succ = _distinct_draws(S, k, S, rng)
-
-    if bandwidth is None:
-        g = rng.standard_gamma(1.0, size=(S, A, k))
-        p = g / g.sum(axis=2, keepdims=True)
-    else:
-        modes = _product_modes(shape, grid, bandwidth)
-        n_modes = modes.shape[1]
-        coef = rng.standard_normal((S, k, n_modes)) / np.sqrt(n_modes)
-        logits = np.einsum("sjm,am->saj", coef, modes)
-        p = np.exp(logits - logsumexp(logits, axis=2, keepdims=True))
-    if chained:
-        floor = 0.5 / k
-        p *= 1.0 - floor
-        p[:, :, 0] += floor
-
-    # Canonical CSR wants sorted column indices; permute the probabilities along.
-    order = np.argsort(succ, axis=1)
-    succ = np.take_along_axis(succ, order, axis=1)
-    p = np.take_along_axis(p, order[:, None, :], axis=2)
-
+    ((_, _, succ, p),) = _garnet_blocks(S, shape, k, bandwidth, grid, irreducible, rng, S)
     if use_sparse:
         indices = np.broadcast_to(succ[:, None, :], (S, A, k)).ravel()
         indptr = np.arange(0, S * A * k + 1, k, dtype=np.int64)
@@ -478,6 +451,49 @@ def garnet(n_states: int, n_actions, n_successors: int = 5, *, bandwidth: int | 
         P[np.arange(S)[:, None, None], np.arange(A)[None, :, None], succ[:, None, :]] = p
     r = _rewards_for(reward, S, A, grid, rng, reward_kwargs, shape)
     return TabularMDP(P, r, discount, grid=grid, action_shape=shape)
+
+
+def _garnet_blocks(S: int, shape: tuple, k: int, bandwidth, grid: str, irreducible: bool,
+                   rng: np.random.Generator, chunk_states: int):
+    """The transitions of :func:`garnet`, ``chunk_states`` states at a time:
+    ``(s0, s1, successors (n, k) sorted, p (n, A, k))`` per block.
+
+    The successors of every state are drawn first, then the logit coefficients (or the
+    Dirichlet draws) block after block, each block the next part of one stream: any
+    ``chunk_states`` gives the same MDP as one block, and leaves the generator where one
+    block leaves it (the rewards are drawn after).
+    """
+    A = int(np.prod(shape))
+    chained = bool(irreducible) and S > 1
+    if chained:
+        # Offsets 2..S from s cover every state except s + 1, which is pinned as successor 0.
+        others = (np.arange(S)[:, None] + 2 + _distinct_draws(S, k - 1, S - 1, rng)) % S
+        succ_all = np.concatenate([((np.arange(S) + 1) % S)[:, None], others], axis=1)
+    else:
+        succ_all = _distinct_draws(S, k, S, rng)
+    if bandwidth is not None:
+        modes = _product_modes(shape, grid, bandwidth)
+        n_modes = modes.shape[1]
+    for s0 in range(0, S, chunk_states):
+        s1 = min(S, s0 + chunk_states)
+        n = s1 - s0
+        if bandwidth is None:
+            g = rng.standard_gamma(1.0, size=(n, A, k))
+            p = g / g.sum(axis=2, keepdims=True)
+        else:
+            coef = rng.standard_normal((n, k, n_modes)) / np.sqrt(n_modes)
+            logits = np.einsum("sjm,am->saj", coef, modes)
+            p = np.exp(logits - logsumexp(logits, axis=2, keepdims=True))
+        if chained:
+            floor = 0.5 / k
+            p *= 1.0 - floor
+            p[:, :, 0] += floor
+        # Canonical CSR wants sorted column indices; permute the probabilities along.
+        succ = succ_all[s0:s1]
+        order = np.argsort(succ, axis=1)
+        succ = np.take_along_axis(succ, order, axis=1)
+        p = np.take_along_axis(p, order[:, None, :], axis=2)
+        yield s0, s1, succ, p
 
 
 # ----------------------------------------------------------------------- chain_world

@@ -42,8 +42,8 @@ import scipy.sparse as sp
 
 from .errors import ValidationError
 
-__all__ = ["ChunkedMDP", "save_zarr", "open_zarr", "store_fingerprint", "STORE_FORMAT",
-           "DEFAULT_CHUNK_ENTRIES"]
+__all__ = ["ChunkedMDP", "save_zarr", "open_zarr", "garnet_store", "store_fingerprint",
+           "STORE_FORMAT", "DEFAULT_CHUNK_ENTRIES"]
 
 #: Version of the store layout (a store of another version is refused).
 STORE_FORMAT = 1
@@ -69,6 +69,57 @@ def _codecs() -> dict:
     return dict(serializer=BytesCodec(), compressors=[ZstdCodec(level=1), Crc32cCodec()])
 
 
+class _StoreWriter:
+    """Creates a store's arrays in a temporary folder beside ``path``; :meth:`finish`
+    writes the attributes and moves it into place (a store appears whole or not at all)."""
+
+    def __init__(self, path, S: int, A: int, nnz: int, chunk_states: int | None):
+        zarr = _zarr()
+        path = Path(path)
+        if path.suffix != ".zarr":
+            raise ValidationError(f"path must end in .zarr, got {str(path)!r}")
+        if path.exists():
+            raise ValidationError(f"path: {path} exists (a store is never overwritten)")
+        per_state = max(1, math.ceil(nnz / S))
+        if chunk_states is None:
+            chunk_states = max(1, min(S, DEFAULT_CHUNK_ENTRIES // per_state))
+        if (not isinstance(chunk_states, (int, np.integer)) or isinstance(chunk_states, bool)
+                or chunk_states < 1):
+            raise ValidationError(f"chunk_states must be an integer >= 1, got "
+                                  f"{chunk_states!r}")
+        self.path, self.S, self.A, self.nnz = path, S, A, nnz
+        self.chunk_states = int(min(chunk_states, S))
+        entries = max(1, min(max(nnz, 1), self.chunk_states * per_state))
+        self.tmp = path.with_name(path.name + f".{os.getpid()}.partial")
+        self.group = zarr.open_group(str(self.tmp), mode="w-", zarr_format=3)
+        kw = _codecs()
+
+        def array(name, shape, chunks, dtype, fill):
+            return self.group.create_array(
+                name, shape=shape, chunks=chunks, dtype=dtype, fill_value=fill,
+                config={"write_empty_chunks": True}, serializer=kw["serializer"],
+                compressors=kw["compressors"], filters=None)
+
+        self.indptr = array("indptr", (S * A + 1,), (self.chunk_states * A,), "int64", -1)
+        self.indices = array("indices", (max(nnz, 1),), (entries,), "int64", -1)
+        self.data = array("data", (max(nnz, 1),), (entries,), "float64", np.nan)
+        self.rewards = array("rewards", (S, A), (self.chunk_states, A), "float64", np.nan)
+        self.initial = array("initial", (S,), (max(S, 1),), "float64", np.nan)
+        if nnz == 0:                    # zarr arrays cannot be empty: one unused slot
+            self.indices[:] = np.zeros(1, dtype=np.int64)
+            self.data[:] = np.zeros(1)
+
+    def finish(self, *, action_shape, grid: str, discount: float, settings=None) -> None:
+        from .provenance import provenance
+
+        record = provenance(dict(settings or {}, kind="TabularMDP", format=STORE_FORMAT))
+        self.group.attrs.update(dict(
+            fourier_sac=record, format=STORE_FORMAT, n_states=self.S, n_actions=self.A,
+            nnz=self.nnz, action_shape=[int(a) for a in action_shape], grid=grid,
+            discount=float(discount), chunk_states=self.chunk_states))
+        os.replace(self.tmp, self.path)
+
+
 def save_zarr(mdp, path, *, chunk_states: int | None = None,
               settings: dict | None = None) -> None:
     """Write ``mdp`` (a :class:`~fourier_sac.mdp.TabularMDP`) as a Zarr store at ``path``.
@@ -84,55 +135,71 @@ def save_zarr(mdp, path, *, chunk_states: int | None = None,
     settings : dict, optional
         Recorded with the package's provenance in the group's attributes.
     """
-    from .provenance import provenance
-
-    zarr = _zarr()
-    path = Path(path)
-    if path.suffix != ".zarr":
-        raise ValidationError(f"path must end in .zarr, got {str(path)!r}")
-    if path.exists():
-        raise ValidationError(f"path: {path} exists (a store is never overwritten)")
     P = mdp.flat_transitions
     P = P if sp.issparse(P) else sp.csr_matrix(P)
-    S, A = mdp.n_states, mdp.n_actions
-    nnz = int(P.nnz)
-    if chunk_states is None:
-        per_state = max(1, math.ceil(nnz / S))
-        chunk_states = max(1, min(S, DEFAULT_CHUNK_ENTRIES // per_state))
-    if not isinstance(chunk_states, (int, np.integer)) or chunk_states < 1:
-        raise ValidationError(f"chunk_states must be an integer >= 1, got {chunk_states!r}")
-    chunk_states = int(min(chunk_states, S))
-    entries = max(1, min(max(nnz, 1), chunk_states * max(1, math.ceil(nnz / S))))
-    tmp = path.with_name(path.name + f".{os.getpid()}.partial")
-    group = zarr.open_group(str(tmp), mode="w-", zarr_format=3)
-    kw = _codecs()
+    w = _StoreWriter(path, mdp.n_states, mdp.n_actions, int(P.nnz), chunk_states)
+    w.indptr[:] = P.indptr.astype(np.int64)
+    if P.nnz:
+        w.indices[:] = P.indices.astype(np.int64)
+        w.data[:] = P.data
+    w.rewards[:] = mdp.rewards
+    w.initial[:] = mdp.initial
+    w.finish(action_shape=mdp.action_shape, grid=mdp.grid, discount=mdp.discount,
+             settings=settings)
 
-    def array(name, shape, chunks, dtype, fill):
-        return group.create_array(name, shape=shape, chunks=chunks, dtype=dtype,
-                                  fill_value=fill, config={"write_empty_chunks": True},
-                                  serializer=kw["serializer"], compressors=kw["compressors"],
-                                  filters=None)
 
-    a_indptr = array("indptr", (S * A + 1,), (chunk_states * A,), "int64", -1)
-    a_indices = array("indices", (max(nnz, 1),), (entries,), "int64", -1)
-    a_data = array("data", (max(nnz, 1),), (entries,), "float64", np.nan)
-    a_rewards = array("rewards", (S, A), (chunk_states, A), "float64", np.nan)
-    a_initial = array("initial", (S,), (max(S, 1),), "float64", np.nan)
-    a_indptr[:] = P.indptr.astype(np.int64)
-    if nnz:
-        a_indices[:] = P.indices.astype(np.int64)
-        a_data[:] = P.data
-    else:                           # zarr arrays cannot be empty: one unused slot
-        a_indices[:] = np.zeros(1, dtype=np.int64)
-        a_data[:] = np.zeros(1)
-    a_rewards[:] = mdp.rewards
-    a_initial[:] = mdp.initial
-    record = provenance(dict(settings or {}, kind="TabularMDP", format=STORE_FORMAT))
-    group.attrs.update(dict(
-        fourier_sac=record, format=STORE_FORMAT, n_states=S, n_actions=A, nnz=nnz,
-        action_shape=list(mdp.action_shape), grid=mdp.grid, discount=float(mdp.discount),
-        chunk_states=chunk_states))
-    os.replace(tmp, path)           # a store appears whole or not at all
+def garnet_store(path, n_states: int, n_actions, n_successors: int = 5, *,
+                 bandwidth: int | None = 2, reward="smooth", discount: float = 0.9,
+                 grid: str = "periodic", irreducible: bool = True, rng=None,
+                 chunk_states: int | None = None, settings: dict | None = None,
+                 **reward_kwargs) -> None:
+    """Write :func:`fourier_sac.garnet` (the same arguments, the same MDP for the same
+    seed) straight into a Zarr store, one block of states at a time: the transitions are
+    never all in memory (the ``(S, A)`` rewards are).
+
+    Examples
+    --------
+    >>> import tempfile, fourier_sac as fs
+    >>> path = tempfile.mkdtemp() + "/g.zarr"
+    >>> garnet_store(path, 30, 8, 3, rng=1, chunk_states=7)
+    >>> a, b = fs.TabularMDP.load(path), fs.garnet(30, 8, 3, rng=1, sparse=True)
+    >>> bool((a.flat_transitions != b.flat_transitions).nnz == 0)
+    True
+    """
+    from ._validation import as_rng, check_grid, check_int
+    from .generators import _as_action_shape, _garnet_blocks, _rewards_for
+    from .mdp import TabularMDP
+
+    S = check_int(n_states, "n_states", minimum=1)
+    shape = _as_action_shape(n_actions)
+    A = int(np.prod(shape))
+    k = check_int(n_successors, "n_successors", minimum=1, maximum=S)
+    if bandwidth is not None:
+        bandwidth = check_int(bandwidth, "bandwidth", minimum=0)
+    grid = check_grid(grid)
+    rng = as_rng(rng)
+    w = _StoreWriter(path, S, A, S * A * k, chunk_states)
+    try:
+        w.indptr[:] = np.arange(0, S * A * k + 1, k, dtype=np.int64)
+        for s0, s1, succ, p in _garnet_blocks(S, shape, k, bandwidth, grid, irreducible, rng,
+                                              w.chunk_states):
+            n = s1 - s0
+            lo, hi = s0 * A * k, s1 * A * k
+            w.indices[lo:hi] = np.broadcast_to(succ[:, None, :], (n, A, k)).ravel()
+            w.data[lo:hi] = p.ravel()
+        rewards = _rewards_for(reward, S, A, grid, rng, reward_kwargs, shape)
+        # the rewards' checks (shape, finiteness) of an in-memory MDP, on a one-state twin
+        TabularMDP(np.full((1, A, 1), 1.0), np.asarray(rewards, dtype=float)[:1], discount,
+                   grid=grid, action_shape=shape)
+        w.rewards[:] = rewards
+        w.initial[:] = np.full(S, 1.0 / S)
+        w.finish(action_shape=shape, grid=grid, discount=discount,
+                 settings=dict(settings or {}, generator="garnet"))
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(w.tmp, ignore_errors=True)
+        raise
 
 
 def store_fingerprint(path) -> str:

@@ -185,3 +185,24 @@ def test_a_sweep_takes_an_opened_store(stored):
     from fourier_sac.store import store_fingerprint
 
     assert big.fingerprint() == store_fingerprint(path)
+
+
+@pytest.mark.parametrize("chunk_states", [1, 7, 40, None])
+@pytest.mark.parametrize("kw", [dict(bandwidth=2), dict(bandwidth=None),
+                                dict(irreducible=False, reward="multipeak", n_actions=16),
+                                dict(n_actions=(4, 3))])
+def test_a_garnet_written_block_by_block_is_the_garnet(tmp_path, chunk_states, kw):
+    """The same generator and seed give the same MDP whatever the output (one block in
+    memory, or any block size straight to disk), bit for bit."""
+    from fourier_sac.store import garnet_store
+
+    args = dict(n_states=40, n_actions=8, n_successors=3, rng=5, discount=0.8)
+    args.update(kw)
+    path = tmp_path / "g.zarr"
+    garnet_store(path, chunk_states=chunk_states, **args)
+    want = fs.garnet(sparse=True, **args)
+    got = fs.TabularMDP.load(path)
+    assert (got.flat_transitions != want.flat_transitions).nnz == 0
+    np.testing.assert_array_equal(got.rewards, want.rewards)
+    assert got.action_shape == want.action_shape and got.discount == 0.8
+    assert [p.name for p in tmp_path.iterdir()] == ["g.zarr"]     # no partial folder
