@@ -310,6 +310,10 @@ class ChunkedMDP:
             raise ValidationError(f"{self.path}: array {name} is damaged on disk "
                                   f"({type(exc).__name__}: {exc})") from None
 
+    def __reduce__(self):
+        # a worker process reopens the store from its path (the arrays stay on disk)
+        return (type(self), (str(self.path),))
+
     def fingerprint(self) -> str:
         """sha1 (16 hex digits) of the store's metadata and of the CRC32C that ends every
         chunk (a checksum of its content), without reading the chunks."""

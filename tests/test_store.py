@@ -176,9 +176,9 @@ def test_a_sweep_takes_an_opened_store(stored):
     mdp, path = stored
     big = fs.TabularMDP.open(path)
     basis = fs.FourierBasis((4, 3), cutoff=1, max_frequency=1)
-    kw = dict(temperatures=[0.3, 3.0], workers=1, progress=False)
-    a = fs.coupling_sweep(mdp, basis, **kw)
-    b = fs.coupling_sweep(big, basis, **kw)
+    kw = dict(temperatures=[0.3, 3.0], progress=False)
+    a = fs.coupling_sweep(mdp, basis, workers=1, **kw)
+    b = fs.coupling_sweep(big, basis, workers=2, **kw)   # workers reopen the store
     cols = ["coupling_norm", "error", "radius", "entropy"]
     np.testing.assert_allclose(b[cols].to_numpy(float), a[cols].to_numpy(float), rtol=1e-9,
                                atol=1e-12)
