@@ -512,14 +512,17 @@ class TabularMDP:
         np.savez_compressed(path, **arrays)
 
     @classmethod
-    def open(cls, path: str | os.PathLike):
+    def open(cls, path: str | os.PathLike, *, executor=None):
         """Open an MDP for streaming: a ``.zarr`` store as a
         :class:`~fourier_sac.store.ChunkedMDP` (its transitions stay on disk, read one
-        block of states per pass), an ``.npz`` file loaded as :meth:`load` does."""
+        block of states per pass; with ``executor``, e.g. a dask client's, one task per
+        block there), an ``.npz`` file loaded as :meth:`load` does."""
         if os.fspath(path).rstrip("/").endswith(".zarr"):
             from .store import open_zarr
 
-            return open_zarr(path)
+            return open_zarr(path, executor=executor)
+        if executor is not None:
+            raise ValidationError("executor applies to a .zarr store only")
         return cls.load(path)
 
     @classmethod

@@ -5,8 +5,10 @@ The solvers touch transitions only through three passes, :meth:`~ChunkedMDP.expe
 rows ``(s, a)`` of the ``(S*A, S)`` transition matrix. A :class:`ChunkedMDP` does each pass
 one block of states at a time from a Zarr store, so the transitions are never all in
 memory; the rewards ``(S, A)`` and the ``S x S`` results are. :func:`save_zarr` writes an
-MDP (``TabularMDP.save(path)`` with a ``.zarr`` path), :func:`open_zarr` opens one
-(``TabularMDP.open``).
+MDP (``TabularMDP.save(path)`` with a ``.zarr`` path), :func:`garnet_store` generates a
+Garnet straight into one, :func:`open_zarr` opens one (``TabularMDP.open``); opened with an
+executor (``TabularMDP.open(path, executor=client.get_executor())`` for a dask cluster),
+each pass runs as one task per block on the workers.
 
 Layout of a store (a Zarr v3 group): arrays ``indptr`` ``(S*A + 1,)``, ``indices`` and
 ``data`` ``(nnz,)`` (the CSR rows, chunked along the rows), ``rewards`` ``(S, A)`` and
@@ -221,9 +223,43 @@ def store_fingerprint(path) -> str:
     return h.hexdigest()[:16]
 
 
-def open_zarr(path) -> ChunkedMDP:
-    """Open a store written by :func:`save_zarr` for streaming (see :class:`ChunkedMDP`)."""
-    return ChunkedMDP(path)
+def open_zarr(path, *, executor=None) -> ChunkedMDP:
+    """Open a store written by :func:`save_zarr` for streaming (see :class:`ChunkedMDP`;
+    with ``executor``, its passes run as one task per block there)."""
+    return ChunkedMDP(path, executor=executor)
+
+
+def _block_pass(path: str, s0: int, s1: int, kind: str, arg):
+    """One block's share of a pass, in an executor's worker (it opens the store itself)."""
+    return _block_pass_local(_worker_store(path), s0, s1, kind, arg)
+
+
+_OPENED: dict = {}
+
+
+def _block_pass_local(mdp: ChunkedMDP, s0: int, s1: int, kind: str, arg):
+    rows = mdp._block(s0, s1)
+    if kind == "expect":
+        return rows @ arg
+    if kind == "propagate":
+        return rows.T @ arg
+    return _state_block(rows, arg, s1 - s0, mdp.n_actions)
+
+
+def _worker_store(path: str) -> ChunkedMDP:
+    """The store at ``path``, opened once per worker process."""
+    if path not in _OPENED:
+        _OPENED[path] = ChunkedMDP(path)
+    return _OPENED[path]
+
+
+def _state_block(rows, w_block, n: int, A: int):
+    """``(m*n, S)`` rows of ``state_matrix`` for one block (weights ``(m, n, A)``)."""
+    m = w_block.shape[0]
+    cols = np.tile(np.arange(n * A), m)
+    indptr = np.arange(0, m * n * A + 1, A)
+    B = sp.csr_matrix((w_block.ravel(), cols, indptr), shape=(m * n, n * A))
+    return (B @ rows).tocsr()
 
 
 class ChunkedMDP:
@@ -238,6 +274,11 @@ class ChunkedMDP:
     ----------
     path : path
         A store written by :func:`save_zarr`.
+    executor : concurrent.futures.Executor, optional
+        Run each pass as one task per block there (e.g.
+        ``dask.distributed.Client(...).get_executor()``: the workers read their blocks from
+        the store, which they must be able to reach at ``path``); by default the passes
+        run here, block after block.
 
     Raises
     ------
@@ -248,8 +289,9 @@ class ChunkedMDP:
 
     is_sparse = True
 
-    def __init__(self, path):
+    def __init__(self, path, *, executor=None):
         zarr = _zarr()
+        self.executor = executor
         self.path = Path(path)
         if not self.path.is_dir():
             raise ValidationError(f"{self.path}: no such MDP store (a .zarr folder written by "
@@ -314,6 +356,20 @@ class ChunkedMDP:
         # a worker process reopens the store from its path (the arrays stay on disk)
         return (type(self), (str(self.path),))
 
+    def _ranges(self):
+        return [(s0, min(self.n_states, s0 + self.chunk_states))
+                for s0 in range(0, self.n_states, self.chunk_states)]
+
+    def _map(self, kind: str, args):
+        """Each block's share of a pass, in block order: computed here one at a time (a
+        generator), or as executor tasks all submitted at once."""
+        if self.executor is None:
+            return (_block_pass_local(self, s0, s1, kind, a)
+                    for (s0, s1), a in zip(self._ranges(), args, strict=True))
+        futures = [self.executor.submit(_block_pass, str(self.path.resolve()), s0, s1, kind, a)
+                   for (s0, s1), a in zip(self._ranges(), args, strict=True)]
+        return (f.result() for f in futures)
+
     def fingerprint(self) -> str:
         """sha1 (16 hex digits) of the store's metadata and of the CRC32C that ends every
         chunk (a checksum of its content), without reading the chunks."""
@@ -339,34 +395,35 @@ class ChunkedMDP:
         """``(s0, s1, rows)`` for each block of states: ``rows`` is the CSR matrix of the
         rows ``s0*A .. s1*A - 1`` of the ``(S*A, S)`` transitions, checked (entries in
         ``[0, 1]``, columns in range, rows summing to 1)."""
+        for s0, s1 in self._ranges():
+            yield s0, s1, self._block(s0, s1)
+
+    def _block(self, s0: int, s1: int) -> sp.csr_matrix:
+        """The checked CSR rows of states ``s0 .. s1 - 1`` (see :meth:`blocks`)."""
         S, A = self.n_states, self.n_actions
-        for s0 in range(0, S, self.chunk_states):
-            s1 = min(S, s0 + self.chunk_states)
-            lo, hi = int(self._indptr[s0 * A]), int(self._indptr[s1 * A])
-            indices = self._read("indices", slice(lo, hi)) if hi > lo else np.zeros(0, int)
-            data = self._read("data", slice(lo, hi)) if hi > lo else np.zeros(0)
-            ptr = self._indptr[s0 * A:s1 * A + 1] - lo
-            if ((indices < 0) | (indices >= S)).any() or not np.isfinite(data).all() \
-                    or (data < 0).any():
-                raise ValidationError(f"{self.path}: the transitions of states {s0}..{s1 - 1} "
-                                      "are damaged (entries out of range)")
-            rows = sp.csr_matrix((data, indices, ptr), shape=((s1 - s0) * A, S))
-            sums = np.asarray(rows.sum(axis=1)).ravel()
-            if not np.allclose(sums, 1.0, atol=1e-8):
-                k = int(np.argmax(np.abs(sums - 1.0)))
-                raise ValidationError(f"{self.path}: transitions of state {s0 + k // A}, "
-                                      f"action {k % A} sum to {sums[k]:.6g}, expected 1 "
-                                      "(the store is damaged)")
-            yield s0, s1, rows
+        lo, hi = int(self._indptr[s0 * A]), int(self._indptr[s1 * A])
+        indices = self._read("indices", slice(lo, hi)) if hi > lo else np.zeros(0, int)
+        data = self._read("data", slice(lo, hi)) if hi > lo else np.zeros(0)
+        ptr = self._indptr[s0 * A:s1 * A + 1] - lo
+        if ((indices < 0) | (indices >= S)).any() or not np.isfinite(data).all() \
+                or (data < 0).any():
+            raise ValidationError(f"{self.path}: the transitions of states {s0}..{s1 - 1} "
+                                  "are damaged (entries out of range)")
+        rows = sp.csr_matrix((data, indices, ptr), shape=((s1 - s0) * A, S))
+        sums = np.asarray(rows.sum(axis=1)).ravel()
+        if not np.allclose(sums, 1.0, atol=1e-8):
+            k = int(np.argmax(np.abs(sums - 1.0)))
+            raise ValidationError(f"{self.path}: transitions of state {s0 + k // A}, "
+                                  f"action {k % A} sum to {sums[k]:.6g}, expected 1 "
+                                  "(the store is damaged)")
+        return rows
 
     # ------------------------------------------------- the streaming passes
     def expect_next(self, values: np.ndarray) -> np.ndarray:
         """``E[values(s') | s, a]``, (S,) or (S, m) -> (S, A) or (S, A, m), block by block."""
         values = np.asarray(values, dtype=float)
-        out = np.empty((self.n_states * self.n_actions,) + values.shape[1:])
         A = self.n_actions
-        for s0, s1, rows in self.blocks():
-            out[s0 * A:s1 * A] = rows @ values
+        out = np.concatenate(list(self._map("expect", [values] * len(self._ranges()))))
         return out.reshape((self.n_states, A) + values.shape[1:])
 
     def propagate(self, weights: np.ndarray) -> np.ndarray:
@@ -376,8 +433,8 @@ class ChunkedMDP:
         S, A = self.n_states, self.n_actions
         flat = w.reshape((S * A,) + w.shape[2:])
         out = np.zeros((S,) + w.shape[2:])
-        for s0, s1, rows in self.blocks():
-            out += rows.T @ flat[s0 * A:s1 * A]
+        for part in self._map("propagate", [flat[s0 * A:s1 * A] for s0, s1 in self._ranges()]):
+            out += part
         return out
 
     def state_matrix(self, weights: np.ndarray) -> sp.csr_matrix:
@@ -387,16 +444,11 @@ class ChunkedMDP:
         S, A = self.n_states, self.n_actions
         w = w.reshape(-1, S, A)
         m = w.shape[0]
-        parts: list[list[sp.csr_matrix]] = [[] for _ in range(m)]
-        for s0, s1, rows in self.blocks():
-            n = s1 - s0
-            cols = np.tile(np.arange(n * A), m)
-            indptr = np.arange(0, m * n * A + 1, A)
-            B = sp.csr_matrix((w[:, s0:s1].ravel(), cols, indptr), shape=(m * n, n * A))
-            out = (B @ rows).tocsr()
-            for j in range(m):
-                parts[j].append(out[j * n:(j + 1) * n])
-        return sp.vstack([blk for p in parts for blk in p], format="csr")
+        ranges = self._ranges()
+        outs = list(self._map("state", [w[:, s0:s1] for s0, s1 in ranges]))
+        parts = [out[j * (s1 - s0):(j + 1) * (s1 - s0)]
+                 for j in range(m) for (s0, s1), out in zip(ranges, outs, strict=True)]
+        return sp.vstack(parts, format="csr")
 
     # ----------------------------------------------------------- conversion
     @property

@@ -206,3 +206,21 @@ def test_a_garnet_written_block_by_block_is_the_garnet(tmp_path, chunk_states, k
     np.testing.assert_array_equal(got.rewards, want.rewards)
     assert got.action_shape == want.action_shape and got.discount == 0.8
     assert [p.name for p in tmp_path.iterdir()] == ["g.zarr"]     # no partial folder
+
+
+def test_passes_as_dask_tasks_on_a_local_cluster(stored):
+    """Opened with a dask client's executor, each pass is one task per block on the
+    workers (which read their blocks from the store): the same answers."""
+    distributed = pytest.importorskip("dask.distributed")
+    mdp, path = stored
+    basis = fs.FourierBasis((4, 3), cutoff=1, max_frequency=1)
+    pi = random_policy(37, 12, 0.5)
+    want = fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        big = fs.TabularMDP.open(path, executor=client.get_executor())
+        v = np.arange(37.0)
+        np.testing.assert_array_equal(big.expect_next(v), mdp.expect_next(v))
+        got = fs.solve_fixed_point(big, pi, basis, 0.3, "bandlimited")
+    np.testing.assert_allclose(got.omega, want.omega, rtol=1e-10, atol=1e-10)
