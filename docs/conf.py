@@ -88,6 +88,9 @@ SECTION_TITLES = {
     "fourier_sac._linalg": "Solver diagnostics",
     "fourier_sac._version": "Version",
     "fourier_sac.provenance": "Provenance of output files",
+    "fourier_sac.store": "MDPs on disk",
+    "fourier_sac.continuous_control": "The continuous-control claim",
+    "fourier_sac.deep.control": "The continuous-control experiment",
     "fourier_sac.analysis.sweeps": "Coupling sweeps",
     "fourier_sac.analysis.dynamics": "Learning dynamics",
     "fourier_sac.analysis.noise": "Reward-noise gains",
@@ -106,6 +109,9 @@ SECTION_PAGES = {  # the narrative page of a section
     "fourier_sac.analysis.noise": "../analyses/noise",
     "fourier_sac.analysis.policy_iteration": "../analyses/policy_iteration",
     "fourier_sac.analysis.convex": "../analyses/convex",
+    "fourier_sac.store": "../analyses/store",
+    "fourier_sac.continuous_control": "../analyses/continuous_control",
+    "fourier_sac.deep.control": "../analyses/continuous_control",
 }
 
 

@@ -100,11 +100,11 @@ from .policies import (
     uniform_policy,
 )
 from .provenance import read_csv, read_provenance
-from .store import ChunkedMDP
+from .store import ChunkedMDP, garnet_store
 from .targets import Target
 
 __all__ = [
-    "TabularMDP", "action_grid", "ChunkedMDP",
+    "TabularMDP", "action_grid", "ChunkedMDP", "garnet_store",
     "garnet", "chain_world", "inverted_pendulum", "point_mass", "reward_shape",
     "FourierBasis", "angular_cutoff", "cutoff_from_std",
     "uniform_policy", "boltzmann_policy", "gaussian_policy", "mix_policy", "entropy",
