@@ -195,6 +195,22 @@ def control_verdicts(table: pd.DataFrame, *, level: float = 0.05, power: float =
             row["steps"] = int(cell["steps"].min()) if "steps" in cell else 0
             row["budget"] = str(cell["budget"].iloc[0]) if "budget" in cell else ""
             rows.append(row)
+    # tasks of the experiment without a finished run yet are cells too (undecided)
+    record = table.attrs.get("provenance", {}).get("settings", {}).get("experiments", {})
+    for env, rec in record.items():
+        for noise in ("off", "on"):
+            if ((table.env == env) & (table.noise == noise)).any():
+                continue
+            need = seeds if seeds is not None else len(rec.get("seeds", [])) or 2
+            for statistic in ("mean_return", "max_return"):
+                rows.append(dict(env=env, noise=noise, statistic=statistic, n_plain=0,
+                                 n_bandlimited=0, plain_mean=math.nan, plain_std=math.nan,
+                                 bandlimited_mean=math.nan, bandlimited_std=math.nan,
+                                 delta=math.nan, decided=False, t_stat=math.nan,
+                                 p_value=math.nan, detectable=math.nan,
+                                 verdict=f"undecided (0 of {need} runs per variant finished)",
+                                 steps=int(rec.get("steps", 0)),
+                                 budget=str(rec.get("budget", ""))))
     return pd.DataFrame(rows)
 
 

@@ -130,7 +130,7 @@ def test_committed_table_is_whole_and_is_the_appendix():
     assert set(table.variant) <= {"plain", "bandlimited"} and set(table.noise) <= {"off", "on"}
     record = table.attrs["provenance"]["settings"]
     assert record["what"] == "continuous_control"
-    assert set(record["experiments"]) == set(table.env)
+    assert set(table.env) <= set(record["experiments"])
     pendulum = table[table.env == "Pendulum-v1"]
     assert len(pendulum) == 40 and (pendulum.steps == 10_000).all()   # the 10-seed row
     text = (ROOT / "paper_appendix.md").read_text()
@@ -169,6 +169,26 @@ def test_non_finite_and_constant_samples():
 def test_required_seeds_come_from_the_experiment_record():
     t = _table([0.0, 1.0, 2.0], [1.0, 2.0, 3.0])
     t.attrs["provenance"] = {"settings": {"experiments": {"E": {"seeds": [0, 1, 2, 3]}}}}
-    assert control_verdicts(t).verdict.str.startswith("undecided (3 of 4").all()
+    off = control_verdicts(t).query("noise == 'off'")
+    assert off.verdict.str.startswith("undecided (3 of 4").all()
     t.attrs["provenance"]["settings"]["experiments"]["E"]["seeds"] = [0, 1, 2]
-    assert control_verdicts(t).decided.all()
+    v = control_verdicts(t)
+    assert v.query("noise == 'off'").decided.all()
+    # the noise-on cells of the experiment have no run yet
+    assert set(v.query("noise == 'on'").verdict) == {"undecided (0 of 3 runs per variant "
+                                                     "finished)"}
+
+
+def test_a_task_without_finished_runs_is_an_undecided_cell():
+    plain = [0.0, 1.0, 2.0, 1.0, 0.5]
+    t = _table(plain, np.add(plain, 10), env="A")
+    t.attrs["provenance"] = {"settings": {"experiments": {
+        "A": {"seeds": list(range(5)), "steps": 100},
+        "B": {"seeds": list(range(5)), "steps": 300, "budget": "small"}}}}
+    v = control_verdicts(t)
+    b = v[v.env == "B"]
+    assert len(b) == 4 and not b.decided.any()
+    assert set(b.verdict) == {"undecided (0 of 5 runs per variant finished)"}
+    value, text = claim_verdict(v, "off")
+    assert np.isnan(value) and text.startswith("undecided: A (5 seeds x 100 steps)")
+    assert "B: undecided (0 of 5" in text
