@@ -21,8 +21,9 @@ from fourier_sac.deep.control import (  # noqa: E402
 from fourier_sac.errors import ValidationError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-# the small network from step 1000: 60 updates per run, a few seconds for the 8 runs
-TINY = dict(envs=["Pendulum-v1"], seeds=2, steps=1060, preset_name="fast", max_workers=2,
+# the small network from step 1000: 210 updates and one training episode (200 steps) past
+# the warm-up per run, a few seconds for the 8 runs
+TINY = dict(envs=["Pendulum-v1"], seeds=2, steps=1210, preset_name="fast", max_workers=2,
             progress=False)
 
 
@@ -68,15 +69,17 @@ def test_table_has_one_row_per_run_with_noise_free_returns(experiment):
     assert len(table) == 8
     assert (table.groupby(["variant", "noise"]).seed.apply(sorted).map(tuple)
             == (0, 1)).all()
-    assert (table.steps == 1060).all() and (table.preset == "fast").all()
+    assert (table.steps == 1210).all() and (table.preset == "fast").all()
     for r in table.itertuples():
         label = ("plain" if r.variant == "plain" else "bandlimited-K2") + (
             "+noise" if r.noise == "on" else "")
         m = pd.read_csv(out / "Pendulum-v1" / label / f"seed-{r.seed}" / "metrics.csv")
         train = m[m.event == "train"]
+        learned = train[train.step > 1000]           # past the fast preset's warm-up
+        assert len(learned) >= 1 and len(learned) < len(train)
         # recomputed from the run's own metrics: the environment's reward, not the noisy one
-        assert r.mean_return == pytest.approx(train.episode_return_noiseless.mean())
-        assert r.max_return == pytest.approx(train.episode_return_noiseless.max())
+        assert r.mean_return == pytest.approx(learned.episode_return_noiseless.mean())
+        assert r.max_return == pytest.approx(learned.episode_return_noiseless.max())
         assert r.final_eval_return == pytest.approx(
             m[m.event == "eval"].eval_return.iloc[-1])
         if r.noise == "on":
@@ -85,7 +88,7 @@ def test_table_has_one_row_per_run_with_noise_free_returns(experiment):
     pd.testing.assert_frame_equal(written.reset_index(drop=True), table, check_dtype=False)
     # fewer steps and seeds than the small budget: recorded as a custom budget
     assert written.attrs["provenance"]["settings"]["experiments"]["Pendulum-v1"] == dict(
-        budget="custom", steps=1060, preset="fast", seeds=[0, 1])
+        budget="custom", steps=1210, preset="fast", seeds=[0, 1])
     assert (table.budget == "custom").all()
 
 
@@ -110,12 +113,12 @@ def test_another_experiment_in_the_folder_is_refused_then_replaced_on_request(ex
     src, _ = experiment
     out = tmp_path / "copy"
     shutil.copytree(src, out)
-    with pytest.raises(ValidationError, match=r"another experiment \(steps: 1060 there, "
-                                              r"1070 here\)"):
-        control_experiment(out, **dict(TINY, steps=1070))
+    with pytest.raises(ValidationError, match=r"another experiment \(steps: 1210 there, "
+                                              r"1220 here\)"):
+        control_experiment(out, **dict(TINY, steps=1220))
     assert len(control_table(out)) == 8       # nothing was touched
-    table = control_experiment(out, **dict(TINY, steps=1070, seeds=1, force=True))
-    assert len(table) == 4 and (table.steps == 1070).all()
+    table = control_experiment(out, **dict(TINY, steps=1220, seeds=1, force=True))
+    assert len(table) == 4 and (table.steps == 1220).all()
 
 
 def test_cli_runs_draws_and_writes_the_appendix(experiment, tmp_path):
@@ -123,7 +126,7 @@ def test_cli_runs_draws_and_writes_the_appendix(experiment, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(src, out)
     code, stdout, _ = run(["control", "--env", "Pendulum-v1", "--preset", "fast", "--steps",
-                           "1060", "--seeds", "2", "--out", str(out), "--quiet"])
+                           "1210", "--seeds", "2", "--out", str(out), "--quiet"])
     assert code == 0 and stdout == ""
     png = out / "continuous_control.png"
     from fourier_sac.provenance import read_provenance
@@ -144,7 +147,7 @@ def test_cli_runs_draws_and_writes_the_appendix(experiment, tmp_path):
                            for i in changed)
     c19 = next(ln for ln in lines if ln.startswith("| C19 "))
     # the experiment asked for 2 seeds, so 2 decide it; the verdict names that budget
-    assert "Pendulum-v1 (2 seeds x 1060 steps): mean t " in c19
+    assert "Pendulum-v1 (2 seeds x 1210 steps): mean t " in c19
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -180,7 +183,7 @@ def test_cli_on_a_dask_scheduler_gives_the_same_runs(experiment, tmp_path):
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   host="127.0.0.1", dashboard_address=None) as cluster:
         code, _, err = run(["control", "--env", "Pendulum-v1", "--preset", "fast", "--steps",
-                            "1060", "--seeds", "1", "--out", str(out), "--scheduler",
+                            "1210", "--seeds", "1", "--out", str(out), "--scheduler",
                             cluster.scheduler_address, "--quiet"])
     assert code == 0, err
     got = read_control_table(out / "continuous_control.csv").drop(columns="steps_per_s")

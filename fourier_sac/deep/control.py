@@ -359,9 +359,11 @@ def control_experiment(out, *, envs=CONTROL_ENVS, budget="small", seeds=None,
 def run_row(run_dir) -> dict:
     """The per-run statistics of one finished run folder.
 
-    ``mean_return`` / ``max_return``: mean and max over the run's training episodes of
-    the noise-free return (the environment's own reward, without the reward noise the
-    agent learns from), as the paper's tables; ``final_eval_return``: the deterministic
+    ``mean_return`` / ``max_return``: mean and max over the run's training episodes that
+    end after the warm-up (``learning_starts``: uniformly random actions, the same in
+    both variants of a seed, which at 30 000 steps would otherwise be most of the
+    episodes) of the noise-free return (the environment's own reward, without the reward
+    noise the agent learns from), as the paper's tables over its 1M-step runs; ``final_eval_return``: the deterministic
     policy's mean return at the last evaluation (``nan`` without evaluations);
     ``steps_per_s``: mean environment steps per second of the episodes after the
     warm-up (updates included, evaluations not).
@@ -371,7 +373,8 @@ def run_row(run_dir) -> dict:
     m = pd.read_csv(run_dir / "metrics.csv")
     train = m[m.event == "train"]
     evals = m[m.event == "eval"].dropna(subset=["eval_return"])
-    clean = train["episode_return_noiseless"].to_numpy(dtype=float)
+    learned = train.step.to_numpy() > cfg.learning_starts
+    clean = train["episode_return_noiseless"].to_numpy(dtype=float)[learned]
     sps = train["sps"].to_numpy(dtype=float)
     updating = train.step.to_numpy() > cfg.learning_starts + cfg.max_episode_steps
     label = _label(cfg.filter_taps, bool(cfg.reward_noise))
