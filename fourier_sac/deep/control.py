@@ -363,8 +363,9 @@ def run_row(run_dir) -> dict:
     end after the warm-up (``learning_starts``: uniformly random actions, the same in
     both variants of a seed, which at 30 000 steps would otherwise be most of the
     episodes) of the noise-free return (the environment's own reward, without the reward
-    noise the agent learns from), as the paper's tables over its 1M-step runs; ``final_eval_return``: the deterministic
-    policy's mean return at the last evaluation (``nan`` without evaluations);
+    noise the agent learns from), as the paper's tables over its 1M-step runs;
+    ``final_eval_return``: the deterministic policy's mean return at the last evaluation
+    (``nan`` without evaluations);
     ``steps_per_s``: mean environment steps per second of the episodes after the
     warm-up (updates included, evaluations not).
     """
