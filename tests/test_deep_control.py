@@ -140,11 +140,21 @@ def test_cli_runs_draws_and_writes_the_appendix(experiment, tmp_path):
                            "--write", str(appendix)])
     assert code == 0 and "Pendulum-v1" in stdout
     new = appendix.read_text()
-    changed = {i for i, (a, b) in enumerate(zip(original.splitlines(), new.splitlines(),
-                                                strict=False)) if a != b}
+
+    def outside(text):
+        """The appendix without the control section and rows C19-C20."""
+        head, rest = text.split("<!-- control:start -->", 1)
+        tail = rest.split("<!-- control:end -->", 1)[1]
+        return [ln for ln in (head + tail).splitlines()
+                if not ln.startswith(("| C19 ", "| C20 "))]
+
+    assert outside(new) == outside(original)          # everything else byte for byte
+    from fourier_sac.continuous_control import control_markdown, control_verdicts
+
+    section = new.split("<!-- control:start -->", 1)[1].split("<!-- control:end -->", 1)[0]
+    table = read_control_table(out / "continuous_control.csv")
+    assert section.strip() == control_markdown(control_verdicts(table))
     lines = new.splitlines()
-    assert changed and all(lines[i].startswith(("| C19 ", "| C20 ", "| Pendulum-v1"))
-                           for i in changed)
     c19 = next(ln for ln in lines if ln.startswith("| C19 "))
     # the experiment asked for 2 seeds, so 2 decide it; the verdict names that budget
     assert "Pendulum-v1 (2 seeds x 1210 steps): mean t " in c19
