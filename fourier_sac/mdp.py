@@ -82,6 +82,18 @@ def action_grid(n_actions, grid: str = "periodic") -> np.ndarray:
     return -1.0 + (2.0 * a + 1.0) / n_actions
 
 
+def weighted_rows(w: np.ndarray, rows) -> sp.csr_matrix:
+    """``W[(j, s), s'] = sum_a w[j, s, a] rows[s*A + a, s']`` for weights ``(m, n, A)`` and
+    the CSR rows ``(n*A, S)`` of ``n`` states: the ``(m*n, S)`` stack that
+    :meth:`TabularMDP.state_matrix` returns (one sparse product with the block-diagonal
+    matrix whose row ``(j, s)`` holds ``w[j, s, :]`` in columns ``s*A .. s*A + A - 1``)."""
+    m, n, A = w.shape
+    cols = np.tile(np.arange(n * A), m)
+    indptr = np.arange(0, m * n * A + 1, A)
+    B = sp.csr_matrix((w.ravel(), cols, indptr), shape=(m * n, n * A))
+    return (B @ rows).tocsr()
+
+
 def _transition_sizes(P) -> tuple[int, int] | None:
     """``(S, A)`` implied by the transitions alone (``None`` when they are malformed)."""
     shape = getattr(P, "shape", None)
@@ -304,11 +316,7 @@ class TabularMDP:
         w = w.reshape(-1, S, A)
         m = w.shape[0]
         if self.is_sparse:
-            # Row (j, s) of B holds w[j, s, :] in columns s*A .. s*A + A - 1.
-            cols = np.tile(np.arange(S * A), m)
-            indptr = np.arange(0, m * S * A + 1, A)
-            B = sp.csr_matrix((w.ravel(), cols, indptr), shape=(m * S, S * A))
-            out = (B @ self._flat).tocsr()
+            out = weighted_rows(w, self._flat)
         else:
             out = np.einsum("jsa,sat->jst", w, self.transitions).reshape(m * S, S)
         return out

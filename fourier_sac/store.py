@@ -243,7 +243,9 @@ def _block_pass_local(mdp: ChunkedMDP, s0: int, s1: int, kind: str, arg):
         return rows @ arg
     if kind == "propagate":
         return rows.T @ arg
-    return _state_block(rows, arg, s1 - s0, mdp.n_actions)
+    from .mdp import weighted_rows
+
+    return weighted_rows(arg, rows)
 
 
 def _worker_store(path: str) -> ChunkedMDP:
@@ -251,15 +253,6 @@ def _worker_store(path: str) -> ChunkedMDP:
     if path not in _OPENED:
         _OPENED[path] = ChunkedMDP(path)
     return _OPENED[path]
-
-
-def _state_block(rows, w_block, n: int, A: int):
-    """``(m*n, S)`` rows of ``state_matrix`` for one block (weights ``(m, n, A)``)."""
-    m = w_block.shape[0]
-    cols = np.tile(np.arange(n * A), m)
-    indptr = np.arange(0, m * n * A + 1, A)
-    B = sp.csr_matrix((w_block.ravel(), cols, indptr), shape=(m * n, n * A))
-    return (B @ rows).tocsr()
 
 
 class ChunkedMDP:
