@@ -366,6 +366,18 @@ def _policy(args, mdp):
 
 
 # --------------------------------------------------------------- commands
+def _write_store(out: Path, write) -> None:
+    """``write(path)`` a new store beside ``out``, then put it in place: with ``--force`` an
+    old store is replaced only once the new one is whole."""
+    import shutil
+
+    new = out.with_name(f"{out.stem}.{os.getpid()}.new.zarr")
+    write(_create_parent(new))
+    if out.exists():
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    os.replace(new, out)
+
+
 def cmd_generate(args) -> int:
     store = str(args.out).rstrip("/").endswith(".zarr")   # a store is a folder
     if store:
@@ -378,20 +390,14 @@ def cmd_generate(args) -> int:
     settings = dict(command="generate", **_mdp_settings(args))
     if store and args.kind == "garnet" and not isinstance(args.actions, str):
         # straight to disk, one block of states at a time: the same MDP as in memory
-        import shutil
-
         from .mdp import TabularMDP
         from .store import garnet_store
 
         _make_mdp(argparse.Namespace(**dict(vars(args), states=1, successors=1)))  # checks
-        new = out.with_name(f"{out.stem}.{os.getpid()}.new.zarr")
-        garnet_store(_create_parent(new), args.states, args.actions, args.successors,
-                     bandwidth=None if args.bandwidth < 0 else args.bandwidth,
-                     reward=_reward(args), discount=args.discount, grid=args.grid,
-                     rng=args.seed, settings=settings)
-        if out.exists():
-            shutil.rmtree(out) if out.is_dir() else out.unlink()
-        os.replace(new, out)
+        _write_store(out, lambda new: garnet_store(
+            new, args.states, args.actions, args.successors,
+            bandwidth=None if args.bandwidth < 0 else args.bandwidth, reward=_reward(args),
+            discount=args.discount, grid=args.grid, rng=args.seed, settings=settings))
         mdp = TabularMDP.open(out)
         shape = {} if mdp.n_action_dims == 1 else {"action_shape": list(mdp.action_shape)}
         print(json.dumps(dict(out=str(out), states=mdp.n_states, actions=mdp.n_actions,
@@ -401,14 +407,7 @@ def cmd_generate(args) -> int:
         return 0
     mdp = _make_mdp(args)
     if store:
-        import shutil
-
-        # --force: the old store is replaced only once the new one is whole
-        new = out.with_name(f"{out.stem}.{os.getpid()}.new.zarr")
-        mdp.save(_create_parent(new), settings=settings)
-        if out.exists():
-            shutil.rmtree(out) if out.is_dir() else out.unlink()
-        os.replace(new, out)
+        _write_store(out, lambda new: mdp.save(new, settings=settings))
     else:
         with open(_create_parent(out), "wb") as fh:  # the name as given (numpy adds .npz)
             mdp.save(fh, settings=settings)

@@ -71,3 +71,20 @@ def random_policy(n_states, n_actions, temperature=0.5, rng=1):
 @pytest.fixture
 def small_mdp():
     return random_mdp(7, 12, rng=3)
+
+
+def run_cli(argv):
+    """Run the ``fourier-sac`` CLI in-process: (exit status, stdout, stderr). Exceptions other
+    than SystemExit propagate, so a traceback fails the test that expected one line."""
+    import contextlib
+    import io
+
+    from fourier_sac.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:
+            code = exc.code
+    return code, out.getvalue(), err.getvalue()

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import run_cli
 
 import fourier_sac as fs
 from fourier_sac.cli import main
@@ -18,19 +19,7 @@ from fourier_sac.provenance import read_csv, read_provenance
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run(argv):
-    """Run the CLI in-process: (exit status, stdout, stderr). Exceptions other than
-    SystemExit propagate, so a traceback fails the test that expected one line."""
-    import contextlib
-    import io
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(argv)
-        except SystemExit as exc:
-            code = exc.code
-    return code, out.getvalue(), err.getvalue()
+run = run_cli
 
 
 def test_generate_solve_round_trip(tmp_path):

@@ -10,7 +10,8 @@ import pytest
 
 pytest.importorskip("torch")
 
-from fourier_sac.cli import main  # noqa: E402
+from conftest import run_cli  # noqa: E402
+
 from fourier_sac.continuous_control import CONTROL_COLUMNS, read_control_table  # noqa: E402
 from fourier_sac.deep.control import (  # noqa: E402
     control_configs,
@@ -27,17 +28,7 @@ TINY = dict(envs=["Pendulum-v1"], seeds=2, steps=1210, preset_name="fast", max_w
             progress=False)
 
 
-def run(argv):
-    import contextlib
-    import io
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(argv)
-        except SystemExit as exc:
-            code = exc.code
-    return code, out.getvalue(), err.getvalue()
+run = run_cli
 
 
 def test_configs_are_the_papers_cells():

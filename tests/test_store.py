@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("zarr")
 
-from conftest import random_policy  # noqa: E402
+from conftest import random_policy, run_cli  # noqa: E402
 
 import fourier_sac as fs  # noqa: E402
 from fourier_sac.store import ChunkedMDP  # noqa: E402
@@ -133,19 +133,9 @@ def test_stores_of_another_kind_and_bad_paths(stored, tmp_path):
 def test_cli_generates_and_solves_a_store(tmp_path):
     import json
 
-    from fourier_sac.cli import main
-
     def run(*argv):
-        import contextlib
-        import io
-
-        out, err = io.StringIO(), io.StringIO()
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                code = main(list(argv))
-            except SystemExit as exc:
-                code = exc.code
-        return code, err.getvalue()
+        code, _, err = run_cli(list(argv))
+        return code, err
 
     gen = ("generate", "--states", "40", "--actions", "8", "--seed", "2")
     assert run(*gen, "--out", str(tmp_path / "g.zarr"))[0] == 0
