@@ -10,8 +10,10 @@ length 0.2, on-policy: the time of the exact gains (:func:`fourier_sac.noise_gai
 structured route) and of the stochastic trace estimate (:func:`fourier_sac.noise_monte_carlo`
 with ``--probes`` Gaussian probes: Hutchinson's estimator of ``tr(E J Sigma J^T E^T)`` in the
 whitened space, each probe one application of the linear map), its standard errors and
-the z-scores of its four gains against the exact ones. Targets: exact under 60 s and the
-estimate under 5 s at ``S = 10^4``, agreeing within its error. Prints JSON.
+the z-scores of its four gains against the exact ones; the exact gains are timed with each
+``--threads`` count (blocks of the ``S`` solves on threads; the other timings use one BLAS
+thread). Targets: exact under 60 s and the estimate under 5 s at ``S = 10^4``, agreeing
+within its error. Prints JSON.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--states", type=int, nargs="+", default=[2000, 10000])
     ap.add_argument("--probes", type=int, default=32)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2],
+                    help="time the exact gains with each of these thread counts")
     ap.add_argument("--skip-exact-above", type=int, default=10**9,
                     help="do not time the exact gains above this many states")
     args = ap.parse_args(argv)
@@ -43,9 +47,10 @@ def main(argv=None):
         row["estimate"] = {f: getattr(mc, f) for f in fs.analysis.noise.GAIN_FIELDS}
         row["standard_error"] = {f: getattr(mc, f + "_se") for f in fs.analysis.noise.GAIN_FIELDS}
         if S <= args.skip_exact_above:
-            t0 = time.perf_counter()
-            exact = fs.noise_gain(mdp, pi, basis, "classic", 0.2)
-            row["exact_s"] = time.perf_counter() - t0
+            for threads in args.threads:
+                t0 = time.perf_counter()
+                exact = fs.noise_gain(mdp, pi, basis, "classic", 0.2, threads=threads)
+                row[f"exact_s_threads_{threads}"] = time.perf_counter() - t0
             row["exact"] = {f: getattr(exact, f) for f in fs.analysis.noise.GAIN_FIELDS}
             row["zscores"] = mc.zscores(exact)
         report.append(row)

@@ -10,6 +10,7 @@ system of the toolkit goes through it.
 
 from __future__ import annotations
 
+import threading
 import warnings
 from dataclasses import dataclass
 
@@ -18,7 +19,13 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._limits import DENSE_FACTOR_MAX, DENSE_SOLVE_MAX, MANY_RHS, SPARSE_FACTOR_RHS_FRACTION
+from ._limits import (
+    DENSE_FACTOR_MAX,
+    DENSE_SOLVE_MAX,
+    KRYLOV_BLOCK_COLUMNS,
+    MANY_RHS,
+    SPARSE_FACTOR_RHS_FRACTION,
+)
 from ._repr import one_line
 from .errors import SingularSystemError, ValidationError
 
@@ -138,9 +145,15 @@ class LinearSystem:
         return A.toarray() if sp.issparse(A) else np.asarray(A, dtype=float)
 
     def factorise(self, kind: str | None = None) -> None:
-        """Factorise ``A`` now (``"dense"`` LU or ``"splu"``; default by size), once."""
+        """Factorise ``A`` now (``"dense"`` LU or ``"splu"``; default by size), once
+        (also when several threads solve with one system at the same time)."""
         if self._factor is not None:
             return
+        with _LAPACK_LOCK:
+            if self._factor is None:
+                self._factorise(kind)
+
+    def _factorise(self, kind: str | None) -> None:
         if kind is None:
             kind = "dense" if (self.n <= DENSE_FACTOR_MAX or not sp.issparse(self.A)) \
                 else "splu"
@@ -157,7 +170,7 @@ class LinearSystem:
                     f"{1 / max(rcond, 1e-300):.3g}")
             if rcond < RCOND_WARN:
                 warnings.warn(f"{self.name} is ill-conditioned: condition estimate "
-                              f"{1 / rcond:.3g}", IllConditionedWarning, stacklevel=3)
+                              f"{1 / rcond:.3g}", IllConditionedWarning, stacklevel=4)
             self._factor, self._rcond = ("dense", lu, piv), float(rcond)
         else:
             try:
@@ -201,22 +214,33 @@ class LinearSystem:
         return self._krylov(b, transpose, x0)
 
     def _krylov_columns(self, B, transpose, X0):
-        """Many right-hand sides by Krylov: BiCGSTAB on all columns at once (each column
-        with its own scalars, one sparse product per step for the whole block), then the
-        one-column route (BiCGSTAB, GMRES, sparse LU) for any column whose true residual
-        is not below ``1e-8``."""
+        """Many right-hand sides by Krylov: BiCGSTAB on a slice of up to
+        ``KRYLOV_BLOCK_COLUMNS`` columns at once (each column with its own scalars, one
+        sparse product per step for the slice; the columns are independent and a slice's
+        work vectors stay in cache), then the one-column route (BiCGSTAB, GMRES, sparse LU)
+        for any column whose true residual is not below ``1e-8``."""
         A = self._matrix(transpose)
-        X, iters = _block_bicgstab(A, B, None if X0 is None else np.asarray(X0, dtype=float),
-                                   self.tol, 2000)
-        norms = np.linalg.norm(B, axis=0)
-        norms[norms == 0] = 1.0
-        res = np.linalg.norm(A @ X - B, axis=0) / norms
-        bad = ~(np.isfinite(res) & (res < 1e-8))
-        for j in np.flatnonzero(bad):
-            X[:, j] = self._krylov(B[:, j], transpose,
-                                   None if X0 is None else np.asarray(X0)[:, j])
-        if not bad.any():
-            self.info = SolveInfo("bicgstab", float(res.max()), None, iters)
+        X = np.empty_like(B)
+        iters, worst = 0, 0.0
+        for lo in range(0, B.shape[1], KRYLOV_BLOCK_COLUMNS):
+            cols = slice(lo, min(B.shape[1], lo + KRYLOV_BLOCK_COLUMNS))
+            Bs = np.ascontiguousarray(B[:, cols])
+            X0s = None if X0 is None else np.ascontiguousarray(np.asarray(X0, float)[:, cols])
+            Xs, it = _block_bicgstab(A, Bs, X0s, self.tol, 2000)
+            iters = max(iters, it)
+            norms = np.sqrt(_column_dots(Bs, Bs))
+            norms[norms == 0] = 1.0
+            Rs = A @ Xs - Bs
+            res = np.sqrt(_column_dots(Rs, Rs)) / norms
+            bad = ~(np.isfinite(res) & (res < 1e-8))
+            for j in np.flatnonzero(bad):
+                Xs[:, j] = self._krylov(Bs[:, j], transpose, None if X0s is None else X0s[:, j])
+            worst = max(worst, float(res[~bad].max(initial=0.0)))
+            if bad.any():
+                worst = np.inf      # some columns took the one-column route; info is theirs
+            X[:, cols] = Xs
+        if np.isfinite(worst):
+            self.info = SolveInfo("bicgstab", worst, None, iters)
         return X
 
     def _matrix(self, transpose: bool):
@@ -232,11 +256,12 @@ class LinearSystem:
 
     def _solve_factored(self, b, transpose):
         kind = self._factor[0]
-        if kind == "dense":
-            _, lu, piv = self._factor
-            x, _ = sla.lapack.dgetrs(lu, piv, b, trans=1 if transpose else 0)
-        else:
-            x = self._factor[1].solve(b, trans="T" if transpose else "N")
+        with _LAPACK_LOCK:
+            if kind == "dense":
+                _, lu, piv = self._factor
+                x, _ = sla.lapack.dgetrs(lu, piv, b, trans=1 if transpose else 0)
+            else:
+                x = self._factor[1].solve(b, trans="T" if transpose else "N")
         # the true residual costs a product with A per column: checked for a few columns
         few = b.ndim == 1 or b.shape[1] <= MANY_RHS
         res = self._residual(x, b, transpose) if few else float("nan")
@@ -274,6 +299,18 @@ class LinearSystem:
         return self._solve_factored(b, transpose)
 
 
+#: Held while LAPACK or SuperLU factorise or solve: threads solving with one system at
+#: once factorise it once, and enter those routines one at a time (two threads in scipy's
+#: ``dgetrs`` at once were seen to corrupt the heap). Krylov solves, whose sparse products
+#: and vector operations are thread safe, run in parallel.
+_LAPACK_LOCK = threading.Lock()
+
+
+def _column_dots(U: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """Column-wise inner products of two (n, m) arrays, (m,)."""
+    return np.einsum("ij,ij->j", U, W)
+
+
 def _block_bicgstab(A, B: np.ndarray, X0, tol: float, maxiter: int):
     """Unpreconditioned BiCGSTAB on every column of ``B`` (n, m) at once.
 
@@ -283,18 +320,21 @@ def _block_bicgstab(A, B: np.ndarray, X0, tol: float, maxiter: int):
     recurrence breaks down, so the caller must judge the result by the true residual.
     Returns ``(X, iterations)``.
     """
+    m = B.shape[1]
     X = np.zeros_like(B) if X0 is None else X0.copy()
     R = B - A @ X if X0 is not None else B.copy()
-    bnorm = np.linalg.norm(B, axis=0)
-    bnorm[bnorm == 0] = 1.0
-    active = np.linalg.norm(R, axis=0) > tol * bnorm
+
+    bnorm2 = _column_dots(B, B)
+    bnorm2[bnorm2 == 0] = 1.0
+    limit = tol**2 * bnorm2                      # squared residual norms to reach
+    active = _column_dots(R, R) > limit
     # a random shadow residual: with the usual r_hat = r_0 a sparse right-hand side (a
     # unit vector, e.g. a column of the inverse) makes rho = r_hat . r vanish and the
     # recurrence break down
     Rhat = np.random.default_rng(0).standard_normal(B.shape)
     P = np.zeros_like(B)
     V = np.zeros_like(B)
-    m = B.shape[1]
+    S_ = np.empty_like(B)
     rho_old, alpha, omega = np.ones(m), np.ones(m), np.ones(m)
     tiny = np.finfo(float).tiny
 
@@ -304,25 +344,32 @@ def _block_bicgstab(A, B: np.ndarray, X0, tol: float, maxiter: int):
     it = 0
     while active.any() and it < maxiter:
         it += 1
-        rho = np.einsum("ij,ij->j", Rhat, R)
+        rho = _column_dots(Rhat, R)
         ok = active & (np.abs(rho) > tiny)
         beta = rho / safe(rho_old, ok) * alpha / safe(omega, np.abs(omega) > tiny)
-        P = R + beta * (P - omega * V)
+        V *= omega                               # P = R + beta (P - omega V), in place
+        P -= V
+        P *= beta
+        P += R
         V = A @ P
-        denom = np.einsum("ij,ij->j", Rhat, V)
+        denom = _column_dots(Rhat, V)
         ok &= np.abs(denom) > tiny
-        a = rho / safe(denom, ok)
-        S_ = R - a * V
+        a = np.where(ok, rho / safe(denom, ok), 0.0)
+        np.multiply(V, a, out=S_)                # S = R - a V
+        np.subtract(R, S_, out=S_)
         T = A @ S_
-        tt = np.einsum("ij,ij->j", T, T)
+        tt = _column_dots(T, T)
         ok &= tt > tiny
-        w = np.einsum("ij,ij->j", T, S_) / safe(tt, ok)
+        w = _column_dots(T, S_) / safe(tt, ok)
         a, w = np.where(ok, a, 0.0), np.where(ok, w, 0.0)   # frozen columns do not move
-        X += a * P + w * S_
-        R = np.where(ok, S_ - w * T, R)
+        X += a * P
+        X += w * S_
+        T *= w                                   # R = S - w T where the column moved
+        S_ -= T
+        np.copyto(R, S_, where=ok)
         rho_old = np.where(ok, rho, rho_old)
         alpha, omega = np.where(ok, a, alpha), np.where(ok, w, omega)
-        active &= ok & (np.linalg.norm(R, axis=0) > tol * bnorm)
+        active &= ok & (_column_dots(R, R) > limit)
     return X, it
 
 

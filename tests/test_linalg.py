@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 import fourier_sac as fs
-from fourier_sac._limits import DENSE_FACTOR_MAX, DENSE_SOLVE_MAX, MANY_RHS
+from fourier_sac._limits import DENSE_FACTOR_MAX, DENSE_SOLVE_MAX, KRYLOV_BLOCK_COLUMNS, MANY_RHS
 from fourier_sac._linalg import LinearSystem, solve_linear
 
 
@@ -49,6 +49,52 @@ def test_many_right_hand_sides_factorise_once():
     Y = system.solve(B[:, :2], transpose=True)    # the factorisation is reused, either side
     assert system._factor is factor
     np.testing.assert_allclose(A.T @ Y, B[:, :2], atol=1e-10)
+
+
+def test_many_columns_by_block_krylov_above_the_dense_factor_limit():
+    """Above DENSE_FACTOR_MAX, fewer than n / SPARSE_FACTOR_RHS_FRACTION columns go to
+    block BiCGSTAB in slices of KRYLOV_BLOCK_COLUMNS (the last one partial), with and
+    without a warm start: residuals at the solver's tolerance, the sparse LU's answer."""
+    n = DENSE_FACTOR_MAX + 500
+    A = _chain_system(n, seed=6)
+    rng = np.random.default_rng(7)
+    B = rng.standard_normal((n, 2 * KRYLOV_BLOCK_COLUMNS + 3))
+    B[:, 0] = 0.0                                     # a zero column stays zero
+    B[:, 1] = 0.0
+    B[5, 1] = 1.0                                     # a unit vector (a column of A^-1)
+    system = LinearSystem(A, "test system")
+    X = system.solve(B)
+    assert system._factor is None and system.info.method == "bicgstab"
+    assert system.info.residual < 1e-10
+    reference = sp.linalg.splu(sp.csc_matrix(A)).solve(B)
+    np.testing.assert_allclose(X, reference, rtol=0, atol=1e-10)
+    assert not X[:, 0].any()
+    warm = system.solve(B, x0=reference + 1e-6 * rng.standard_normal(B.shape))
+    np.testing.assert_allclose(warm, reference, rtol=0, atol=1e-10)
+    Y = system.solve(B[:, :KRYLOV_BLOCK_COLUMNS + 1], transpose=True)
+    np.testing.assert_allclose(A.T @ Y, B[:, :KRYLOV_BLOCK_COLUMNS + 1], rtol=0, atol=1e-9)
+
+
+def test_threads_factorise_a_shared_system_once():
+    from concurrent.futures import ThreadPoolExecutor
+
+    n = DENSE_SOLVE_MAX + 100
+    A = _chain_system(n, seed=8)
+    system = LinearSystem(A, "test system")
+    B = np.random.default_rng(9).standard_normal((n, MANY_RHS + 1))
+    factors = []
+
+    def solve(_):
+        X = system.solve(B)
+        factors.append(system._factor)
+        return X
+
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(solve, range(8)))
+    assert all(f is factors[0] for f in factors)
+    for X in results:
+        np.testing.assert_array_equal(X, results[0])
+    np.testing.assert_allclose(A @ results[0], B, atol=1e-10)
 
 
 def test_dense_input_is_factorised_once_with_a_condition_estimate():

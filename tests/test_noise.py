@@ -131,6 +131,38 @@ def test_structured_on_sparse_mdp_equals_dense():
         np.testing.assert_allclose(_vals(g), _vals(d), rtol=1e-10, atol=0)
 
 
+def test_threads_and_block_krylov_give_the_dense_gains(monkeypatch):
+    """The structured route's S solves in blocks of NOISE_SOLVE_COLUMNS, on threads, by the
+    dense LU and (sizes made small) by the block BiCGSTAB used above DENSE_FACTOR_MAX: the
+    same gains as the dense route, and bit for bit the same whatever the thread count."""
+    from fourier_sac import _linalg
+    from fourier_sac._limits import NOISE_SOLVE_COLUMNS
+
+    S = 2 * NOISE_SOLVE_COLUMNS + 13          # three blocks, the last one partial
+    mdp = fs.garnet(S, 8, 3, rng=4, sparse=True)
+    basis = fs.FourierBasis(8, 1, 3)
+    pi = fs.boltzmann_policy(np.random.default_rng(4).standard_normal((S, 8)), 1.0)
+    dense = _vals(noise_gain(mdp.to_dense(), pi, basis, "bandlimited", length=0.3,
+                             method="dense"))
+    lu = [_vals(noise_gain(mdp, pi, basis, "bandlimited", length=0.3, threads=t))
+          for t in (1, 2)]
+    monkeypatch.setattr(_linalg, "DENSE_SOLVE_MAX", 10)         # Krylov for this S,
+    monkeypatch.setattr(_linalg, "DENSE_FACTOR_MAX", 10)        # no dense LU,
+    monkeypatch.setattr(_linalg, "SPARSE_FACTOR_RHS_FRACTION", 10**6)   # no sparse LU
+    nm = _noise_map(mdp, pi, basis, "bandlimited", None)
+    assert nm.system.solver.method == "krylov"
+    krylov = [_vals(noise_gain(mdp, pi, basis, "bandlimited", length=0.3, threads=t))
+              for t in (1, 3)]
+    np.testing.assert_array_equal(lu[0], lu[1])
+    np.testing.assert_array_equal(krylov[0], krylov[1])
+    # BiCGSTAB stops at a relative residual of 1e-12 (the condition number of
+    # I - 0.9 P_G is ~ 20): the gains agree to well below 1e-9
+    for got in (lu[0], krylov[0]):
+        np.testing.assert_allclose(got, dense, rtol=1e-9, atol=0)
+    with pytest.raises(ValueError, match="threads"):
+        noise_gain(mdp, pi, basis, threads=0)
+
+
 def test_per_state_covariance_and_linearity(problem):
     mdp, basis, pi = problem
     S, A = mdp.n_states, mdp.n_actions

@@ -42,14 +42,16 @@ the transitions, ``sigma_t = w_t^T Sigma_t w_t``)::
                               + discount^2 sum_t sigma_t (ed P_s R e_t)^2.
 
 The quantities ``ed P_s R e_s`` and ``Z[row, t] = sum_s (ed P_s R e_t)^2`` do not depend on
-``Sigma``: they cost ``S`` solves with ``I - discount P_G`` (one LU, columns of ``R`` in
-chunks) and are reused across covariances, so a sweep over correlation lengths costs one
+``Sigma``: they cost ``S`` solves with ``I - discount P_G`` (the columns of ``R`` in
+blocks, by one dense LU for small ``S``, block BiCGSTAB above, on several threads if asked)
+and are reused across covariances, so a sweep over correlation lengths costs one
 such pass per target. The **dense route** forms ``J = M^{-1} Phi^T N`` from
 :func:`~fourier_sac.fixed_point.projected_blocks` (small problems), an independent check.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -319,8 +321,10 @@ class _NoiseMap:
         val = np.sqrt(self.d)[:, None, None] * np.einsum("sk,ska->sa", self.mu, D)[:, None, :]
         return np.concatenate([D, Yq, val], axis=1)
 
-    def prepare(self) -> None:
-        """Compute the covariance-independent pieces ``ed``, ``y`` and ``Z`` (S solves)."""
+    def prepare(self, threads: int = 1) -> None:
+        """Compute the covariance-independent pieces ``ed``, ``y`` and ``Z`` (S solves),
+        on ``threads`` threads (blocks of columns are independent; numpy and scipy's
+        sparse products release the GIL)."""
         if hasattr(self, "ed"):
             return
         S = self.shape[0]
@@ -335,7 +339,8 @@ class _NoiseMap:
         # sub-blocks of at most NOISE_CHUNK_ELEMENTS entries
         solve_chunk = max(1, min(S, NOISE_SOLVE_COLUMNS))
         chunk = max(1, min(solve_chunk, NOISE_CHUNK_ELEMENTS // (R_out * S)))
-        for lo_s in range(0, S, solve_chunk):
+
+        def block(lo_s: int) -> None:  # fills the columns lo_s .. lo_s + solve_chunk
             hi_s = min(S, lo_s + solve_chunk)
             E = np.zeros((S, hi_s - lo_s))
             E[np.arange(lo_s, hi_s), np.arange(hi_s - lo_s)] = 1.0
@@ -343,8 +348,17 @@ class _NoiseMap:
             for lo in range(lo_s, hi_s, chunk):
                 hi = min(hi_s, lo + chunk)
                 BR = np.asarray(B @ Rs[:, lo - lo_s:hi - lo_s]).reshape(R_out, S, hi - lo)
-                Z[:, lo:hi] = (BR**2).sum(axis=1)
+                Z[:, lo:hi] = np.einsum("rsc,rsc->rc", BR, BR)
                 y[:, lo:hi] = BR[:, np.arange(lo, hi), np.arange(hi - lo)]
+
+        starts = range(0, S, solve_chunk)
+        if threads == 1 or len(starts) == 1:
+            for lo_s in starts:
+                block(lo_s)
+        else:
+            with ThreadPoolExecutor(threads) as pool:
+                for done in [pool.submit(block, lo_s) for lo_s in starts]:
+                    done.result()
         self.ed, self.y, self.Z = ed, y, Z
 
     def gains(self, cov: np.ndarray) -> np.ndarray:
@@ -408,7 +422,7 @@ def _noise_map(mdp, policy, basis, target, density) -> _NoiseMap:
 # ----------------------------------------------------------------- public API
 def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target="classic",
                length: float = 0.2, density=None, *, white: float = 0.0,
-               covariance=None, method: str = "structured") -> NoiseGain:
+               covariance=None, method: str = "structured", threads: int = 1) -> NoiseGain:
     """Exact expected squared errors of the fixed point under action-correlated reward noise.
 
     The expected squared error of a readout ``E`` is ``tr(E J Sigma J^T E^T)`` with
@@ -433,12 +447,16 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target=
         An explicit per-state noise covariance (symmetric PSD) replacing the OU one;
         ``length`` and ``white`` are then ignored.
     method : {"structured", "dense"}
-        ``"structured"``: ``S`` solves with ``I - discount P_G`` (one LU: dense up to
-        :data:`~fourier_sac._limits.NOISE_DENSE_LU_MAX` states, sparse above, where
-        random graphs fill in), no ``SA x SA`` matrix; cost
-        ``O(S^3 + S^2 K nnz_row)``, a few seconds at ``S = 2000, A = 64, K = 17``.
+        ``"structured"``: ``S`` solves with ``I - discount P_G`` (one dense LU up to
+        :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` states; above, block BiCGSTAB,
+        ``O(S nnz(P_G))`` per iteration for all columns), no ``SA x SA`` matrix; about a
+        second at ``S = 2000, A = 64, K = 13`` and a minute at ``S = 10^4`` on one
+        thread.
         ``"dense"``: ``J`` formed from :func:`~fourier_sac.fixed_point.projected_blocks`
         (``S*A`` up to :data:`~fourier_sac._limits.NOISE_DENSE_SA_MAX`).
+    threads : int, >= 1
+        Threads sharing the structured route's ``S`` solves (blocks of columns are
+        independent); the result does not depend on it.
 
     Returns
     -------
@@ -464,6 +482,7 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target=
     """
     if method not in ("structured", "dense"):
         raise ValidationError(f"method must be 'structured' or 'dense', got {method!r}")
+    threads = check_int(threads, "threads", minimum=1)
     if covariance is None:
         length = _check_length(length)
         white = _check_white(white)
@@ -472,6 +491,7 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target=
     nm = _noise_map(mdp, policy, basis, target, density)
     cov = _noise_covariance(mdp, length, white, covariance)
     if method == "structured":
+        nm.prepare(threads)
         g = nm.gains(cov)
     else:
         g = _dense_gains(nm.system, cov)
@@ -548,7 +568,7 @@ def _check_lengths(lengths) -> list[float]:
 
 def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                 targets=("classic", "bandlimited"), lengths=(0.05, 0.1, 0.2, 0.5, 1.0),
-                density=None, *, white: float = 0.0) -> pd.DataFrame:
+                density=None, *, white: float = 0.0, threads: int = 1) -> pd.DataFrame:
     """Noise gains over OU correlation lengths, for each target.
 
     The covariance-independent part of the structured route is computed once per target,
@@ -556,7 +576,7 @@ def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
 
     Parameters
     ----------
-    mdp, policy, basis, density, white
+    mdp, policy, basis, density, white, threads
         As in :func:`noise_gain`.
     targets : sequence of target specs
     lengths : sequence of float, each > 0
@@ -577,8 +597,11 @@ def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     """
     lens = _check_lengths(lengths)
     white = _check_white(white)
+    threads = check_int(threads, "threads", minimum=1)
     tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
     maps = [_noise_map(mdp, policy, basis, t, density) for t in tgts]
+    for nm in maps:
+        nm.prepare(threads)
     rows = []
     for length in lens:
         cov = ou_covariance(mdp.action_shape, length, grid=mdp.grid, white=white)
@@ -590,7 +613,8 @@ def noise_sweep(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
 
 def noise_temperature_sweep(mdp: TabularMDP, basis: FourierBasis, temperatures,
                             targets=("classic", "bandlimited"), length: float = 0.2,
-                            density=None, *, white: float = 0.0) -> pd.DataFrame:
+                            density=None, *, white: float = 0.0,
+                            threads: int = 1) -> pd.DataFrame:
     """Noise gains of the soft-optimal Boltzmann policy over temperatures.
 
     At each temperature ``T`` the policy is ``soft_value_iteration(mdp, T).policy``
@@ -602,7 +626,7 @@ def noise_temperature_sweep(mdp: TabularMDP, basis: FourierBasis, temperatures,
     mdp : TabularMDP
     basis : FourierBasis
     temperatures : sequence of float, each >= 0
-    targets, length, density, white
+    targets, length, density, white, threads
         As in :func:`noise_sweep`.
 
     Returns
@@ -627,6 +651,7 @@ def noise_temperature_sweep(mdp: TabularMDP, basis: FourierBasis, temperatures,
         raise ValidationError("temperatures must be a non-empty sequence")
     length = _check_length(length)
     white = _check_white(white)
+    threads = check_int(threads, "threads", minimum=1)
     tgts = Target.parse_many(targets, mdp.n_states, mdp.n_actions)
     cov = ou_covariance(mdp.action_shape, length, grid=mdp.grid, white=white)
     rows = []
@@ -635,7 +660,9 @@ def noise_temperature_sweep(mdp: TabularMDP, basis: FourierBasis, temperatures,
         ent = float(normalized_entropy(pi).mean())
         for tgt in tgts:
             try:
-                g = _noise_map(mdp, pi, basis, tgt, density).gains(cov)
+                nm = _noise_map(mdp, pi, basis, tgt, density)
+                nm.prepare(threads)
+                g = nm.gains(cov)
                 singular = False
             except SingularSystemError:
                 g, singular = np.full(4, np.nan), True
