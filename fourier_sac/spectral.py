@@ -166,6 +166,34 @@ def coupling_norm(system, dense=None) -> float:
     return top_singular_value(system.coupling_operator(), tol=1e-7)
 
 
+class _Basis:
+    """Orthonormal vectors of length ``n`` as the rows of an array that doubles when full."""
+
+    def __init__(self, n: int, capacity: int = 16):
+        self.rows = np.empty((capacity, n))
+        self.size = 0
+
+    def append(self, x: np.ndarray) -> None:
+        if self.size == len(self.rows):
+            grown = np.empty((2 * len(self.rows), self.rows.shape[1]))
+            grown[:self.size] = self.rows
+            self.rows = grown
+        self.rows[self.size] = x
+        self.size += 1
+
+    @property
+    def last(self) -> np.ndarray:
+        return self.rows[self.size - 1]
+
+    def orthogonalise(self, x: np.ndarray) -> None:
+        """Remove from ``x`` (in place) its components along the basis, twice (Kahan's
+        rule: once is not enough when ``x`` is nearly in the span)."""
+        if self.size:
+            Q = self.rows[:self.size]
+            for _twice in range(2):
+                x -= Q.T @ (Q @ x)
+
+
 def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int = 0
                        ) -> float:
     """The largest singular value of a linear operator by Golub-Kahan-Lanczos
@@ -213,16 +241,16 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
         return 0.0
     v = np.random.default_rng(seed).standard_normal(n)
     v /= np.linalg.norm(v)
-    V, U = [v], []
+    # the Lanczos bases, one vector per row, in arrays that double when full (rebuilding
+    # them from lists at every step cost more than the operator at 10^4 states)
+    V, U = _Basis(n), _Basis(m)
+    V.append(v)
     alphas, betas = [], []
     u = np.asarray(op.matvec(v), dtype=float).ravel()
     sigma, scale = 0.0, 0.0
     breakdown = 1e-13           # a new direction this small (relative): the space is exhausted
     for _ in range(max_steps):
-        for _twice in range(2):              # reorthogonalise twice (Kahan's rule)
-            if U:
-                Q = np.array(U)
-                u -= Q.T @ (Q @ u)
+        U.orthogonalise(u)
         alpha = float(np.linalg.norm(u))
         scale = max(scale, alpha)
         if alpha <= breakdown * scale:
@@ -238,10 +266,8 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
         alphas.append(alpha)
         u /= alpha
         U.append(u)
-        w = np.asarray(op.rmatvec(u), dtype=float).ravel() - alpha * V[-1]
-        for _twice in range(2):
-            Q = np.array(V)
-            w -= Q.T @ (Q @ w)
+        w = np.asarray(op.rmatvec(u), dtype=float).ravel() - alpha * V.last
+        V.orthogonalise(w)
         beta = float(np.linalg.norm(w))
         scale = max(scale, beta)
         # the upper bidiagonal of alphas (diagonal) and the betas so far (above it)
