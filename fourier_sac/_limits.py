@@ -13,6 +13,7 @@ __all__ = [
     "DIVERGENCE_FACTOR",
     "DENSE_SOLVE_MAX",
     "DENSE_SPECTRAL_MAX",
+    "COUPLING_LOWRANK_MAX",
     "RADIUS_DENSE_MAX",
     "TD_DENSE_EIG_MAX",
     "TD_DENSE_SA_MAX",
@@ -43,6 +44,13 @@ DENSE_SOLVE_MAX = 500
 #: (``S * n_high`` columns), about 50 ms at 600. Above, reproducible operator estimates
 #: (``onenormest``, ``svds``) that never form the matrix.
 DENSE_SPECTRAL_MAX = 600
+
+#: ``Gamma^LH`` is applied in its block-diagonal-plus-rank-``S`` form (``D + F G^T``, with
+#: the dense ``S x S`` inverse of the low system inside ``F``) up to this many states:
+#: ``F`` holds ``S^2 n_low`` numbers (10 MB at 500 states and 5 low columns) and each
+#: product is a few BLAS calls instead of a solve and a dozen small array operations
+#: (``coupling_norm`` at ``S = 200``: 16 -> 3 ms). Above, a solve per product.
+COUPLING_LOWRANK_MAX = DENSE_SOLVE_MAX
 
 #: Next-state maps ``P_G`` up to this many states get dense eigenvalues for the spectral
 #: radius (about 1.4 s and 18 MB at 1500): ARPACK on the highly non-normal ``P_G`` of a projected

@@ -40,6 +40,7 @@ import scipy.sparse.linalg as spla
 
 from ._batched import cho_solve_t, cholesky_t, gram_blocks_t
 from ._limits import (
+    COUPLING_LOWRANK_MAX,
     DENSE_REFERENCE_MAX_BYTES,
 )
 from ._linalg import (
@@ -454,10 +455,58 @@ class ProjectedSystem:
         M_LL, M_LH = self.dense_low_blocks()
         return sla.solve(M_LL, M_LH)
 
+    def coupling_lowrank(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``Gamma^LH = D + F G^T``: block diagonal plus rank ``S``, for small ``S``.
+
+        With ``V`` the low Gram blocks, ``X = X_L``, ``W = (I - discount P_G^low)^{-1}`` and
+        ``m`` the target's mean features, Woodbury gives ``M_LL^{-1} X = V^{-1} X W``, so
+
+            Gamma^LH = V^{-1} V_LH + discount V^{-1} X W G^T,
+            (G^T x)_s = g_s . x_s,   g_s = V_LH,s^T V_LL,s^{-1} m_L,s - m_H,s.
+
+        Returns ``D`` (S, L, n_high) (the blocks ``V_LL,s^{-1} V_LH,s``), ``F`` (S, L, S)
+        (``discount V^{-1} X W``) and ``g`` (S, n_high). ``W`` is formed densely: refused
+        above :data:`~fourier_sac._limits.COUPLING_LOWRANK_MAX` states.
+        """
+        S, L = self.n_states, self.n_low
+        if S > COUPLING_LOWRANK_MAX:
+            raise ValidationError(f"coupling_lowrank forms the S x S inverse of the low "
+                                  f"system densely: S = {S} exceeds {COUPLING_LOWRANK_MAX}")
+        Vi = self.gram_low_inv
+        VLH = self.gram[:, :L, L:]
+        D = Vi @ VLH
+        W = self._solve_low(np.eye(S))
+        F = self.discount * (Vi @ self._x_low(W))
+        g = np.einsum("slh,sl->sh", D, self.mean_features[:, :L]) - self.mean_features[:, L:]
+        return D, F, g
+
     def coupling_operator(self) -> spla.LinearOperator:
-        """``Gamma^LH = M_LL^{-1} M_LH`` as a LinearOperator on state-major vectors."""
+        """``Gamma^LH = M_LL^{-1} M_LH`` as a LinearOperator on state-major vectors: by
+        the :meth:`coupling_lowrank` form up to
+        :data:`~fourier_sac._limits.COUPLING_LOWRANK_MAX` states (each product a few
+        BLAS calls), else by a solve with the low system per product."""
         S, L = self.n_states, self.n_low
         n_high = self.basis.n_high
+        if S <= COUPLING_LOWRANK_MAX:
+            D, F, g = self.coupling_lowrank()
+            F2 = F.reshape(S * L, S)
+
+            def mv_lowrank(x):
+                tail = np.shape(x)[1:]
+                X = np.asarray(x).reshape((S, n_high, -1))
+                out = D @ X + (F2 @ np.einsum("sh,shm->sm", g, X)).reshape(S, L, -1)
+                return out.reshape((S * L,) + tail)
+
+            def rmv_lowrank(z):
+                tail = np.shape(z)[1:]
+                Z = np.asarray(z).reshape((S, L, -1))
+                u = F2.T @ Z.reshape(S * L, -1)                    # (S, m)
+                out = np.swapaxes(D, 1, 2) @ Z + g[:, :, None] * u[:, None, :]
+                return out.reshape((S * n_high,) + tail)
+
+            return spla.LinearOperator((S * L, S * n_high), matvec=mv_lowrank,
+                                       rmatvec=rmv_lowrank, matmat=mv_lowrank,
+                                       rmatmat=rmv_lowrank, dtype=float)
 
         def mv(x):
             X = np.asarray(x).reshape((S, n_high) + np.shape(x)[1:])

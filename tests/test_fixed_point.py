@@ -557,3 +557,33 @@ def test_a_system_built_like_another_targets_is_the_same_system():
         fs.projected_system(mdp, pi, basis, 0.5, "bandlimited", dens, like=first)
     with pytest.raises(fs.ValidationError, match="like: its density differs"):
         fs.projected_system(mdp, pi, basis, 0.4, "bandlimited", dens + 0.1, like=first)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+@pytest.mark.parametrize("target", ["classic", "bandlimited"])
+def test_coupling_lowrank_form_is_the_dense_coupling(sparse, target):
+    """Gamma^LH = D + F G^T (block diagonal plus rank S, by Woodbury) equals the dense
+    M_LL^{-1} M_LH, and the operator built on it (used up to COUPLING_LOWRANK_MAX states)
+    gives the products and the norm of the dense matrix, for vectors and blocks."""
+    S = 40
+    mdp = fs.garnet(S, 16, 4, rng=3, sparse=sparse)
+    basis = fs.FourierBasis(16, 1, 5)
+    pi = fs.boltzmann_policy(np.random.default_rng(3).standard_normal((S, 16)), 0.8)
+    system = fs.solve_fixed_point(mdp, pi, basis, 0.5, target).system
+    G = system.coupling()
+    D, F, g = system.coupling_lowrank()
+    L = basis.n_low
+    rebuilt = np.einsum("slt,th->slth", F, g).reshape(S * L, S * basis.n_high)
+    for s in range(S):
+        rebuilt[s * L:(s + 1) * L, s * basis.n_high:(s + 1) * basis.n_high] += D[s]
+    scale = np.abs(G).max()
+    np.testing.assert_allclose(rebuilt, G, rtol=0, atol=1e-12 * scale)
+    op = system.coupling_operator()
+    rng = np.random.default_rng(4)
+    x, z = rng.standard_normal((G.shape[1], 3)), rng.standard_normal((G.shape[0], 3))
+    np.testing.assert_allclose(op.matmat(x), G @ x, rtol=0, atol=1e-12 * scale * 10)
+    np.testing.assert_allclose(op.rmatmat(z), G.T @ z, rtol=0, atol=1e-12 * scale * 10)
+    np.testing.assert_allclose(op.matvec(x[:, 0]), G @ x[:, 0], rtol=0,
+                               atol=1e-12 * scale * 10)
+    norm = np.linalg.norm(G, 2)
+    assert abs(fs.spectral.top_singular_value(op, tol=1e-10) - norm) < 1e-9 * norm
