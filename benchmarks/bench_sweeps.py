@@ -4,7 +4,11 @@
 
 A temperature sweep of 100 points on ``S = 200``, ``A = 64``, 17 basis columns, both
 targets, the soft-optimal Boltzmann policy at each temperature, with 1 and 2 worker
-processes; then the time per point as ``S`` grows to 10 000 (sparse transitions).
+processes; then the time per point as ``S`` grows to 10 000 (sparse transitions). At each
+size the serial time per point is also given as a ratio to its floor (issue 9, target 1:
+at most 2x), what a point cannot avoid: the soft-optimal policy, the exact soft ``Q^pi``
+and one ``solve_fixed_point`` per target, timed in the same run; for all columns and for
+``metrics=["coupling_norm"]``.
 """
 
 from __future__ import annotations
@@ -24,6 +28,32 @@ def timed_sweep(mdp, basis, temps, workers):
     return time.perf_counter() - t0, df
 
 
+def floor_per_point(mdp, basis, temps):
+    """Seconds per point of what a sweep point cannot avoid."""
+    t0 = time.perf_counter()
+    for T in temps:
+        pi = fs.soft_value_iteration(mdp, T).policy
+        fs.exact_soft_q(mdp, pi, T)
+        for target in ("classic", "bandlimited"):
+            try:
+                fs.solve_fixed_point(mdp, pi, basis, T, target)
+            except fs.SingularSystemError:
+                pass
+    return (time.perf_counter() - t0) / len(temps)
+
+
+def ratios(mdp, basis, temps):
+    floor = floor_per_point(mdp, basis, temps)
+    t_all, _ = timed_sweep(mdp, basis, temps, 1)
+    t0 = time.perf_counter()
+    fs.coupling_sweep(mdp, basis, temperatures=temps, workers=1, progress=False,
+                      metrics=["coupling_norm"])
+    t_one = time.perf_counter() - t0
+    return dict(floor_s_per_point=floor, all_columns_s_per_point=t_all / len(temps),
+                all_columns_ratio=t_all / len(temps) / floor,
+                coupling_norm_only_ratio=t_one / len(temps) / floor)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=100)
@@ -40,12 +70,12 @@ def main(argv=None):
         report["S200"]["singular_rows"] = int(df.singular.sum())
     report["S200"]["speedup_2_workers"] = (report["S200"]["workers_1_s"]
                                            / report["S200"]["workers_2_s"])
+    report["S200"].update(ratios(mdp, basis, temps))
     report["scaling"] = {}
     for S in args.sizes:
         m = fs.garnet(S, 64, 5, discount=0.9, rng=0, sparse=S > 500)
         few = np.geomspace(0.1, 10.0, 4)
-        t, _ = timed_sweep(m, basis, few, 1)
-        report["scaling"][S] = dict(seconds_per_point=t / len(few))
+        report["scaling"][S] = ratios(m, basis, few)
     print(json.dumps(report, indent=2))
     return report
 

@@ -495,8 +495,19 @@ def cmd_sweep(args) -> int:
         # filters depend on each point's policy; the Python API's filter_taps grid has them
         raise ValidationError(f"--targets: a temperature sweep takes classic and "
                               f"bandlimited, got {', '.join(bad)}")
+    metrics = None
+    if args.metrics is not None:
+        from .analysis.sweeps import check_metrics
+
+        names = [m.strip() for m in args.metrics.split(",") if m.strip()]
+        try:
+            metrics = list(check_metrics(names))
+        except ValidationError as exc:
+            raise ValidationError(f"--metrics: {exc}") from None
     settings = dict(command="sweep", **_mdp_settings(args), **_basis_settings(args),
                     targets=targets, density=densities, temperatures=args.temperatures)
+    if metrics is not None:        # (absent by default: earlier outputs stay complete)
+        settings["metrics"] = metrics
     if out.exists() and not args.force:
         try:
             stored = (read_provenance(out) or {}).get("settings")
@@ -523,7 +534,7 @@ def cmd_sweep(args) -> int:
             df = coupling_sweep(mdp, basis, temperatures=args.temperatures, targets=targets,
                                 density=densities if len(densities) > 1 else densities[0],
                                 workers=args.workers, results=record, overwrite=args.force,
-                                progress=not args.quiet)
+                                progress=not args.quiet, metrics=metrics)
         except ValidationError as exc:     # the API's wording, in the command line's
             raise ValidationError(str(exc).replace("overwrite=True (command line: --force)",
                                                    "--force")) from None
@@ -940,6 +951,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--temperatures", type=_nonnegative_float, nargs="+", required=True,
                    help="temperatures T1 T2 ...")
     p.add_argument("--workers", type=_positive(int), default=None, help="worker processes")
+    p.add_argument("--metrics", default=None,
+                   help="comma-separated metric columns to compute (default: all)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed (>= 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
     p.add_argument("--out", required=True,

@@ -485,3 +485,18 @@ def test_crosscheck_rerun_force_and_changed_mdp(tmp_path):
     (tmp_path / "cc" / "crosscheck.csv").unlink()
     code, _, err = run(cmd)
     assert code == 2 and "holds a run on another MDP file" in err
+
+
+def test_sweep_metrics_option(tmp_path):
+    args = ["sweep", "--states", "10", "--actions", "16", "--max-frequency", "4",
+            "--temperatures", "0.2", "2.0", "--quiet"]
+    assert run(args + ["--metrics", "coupling_norm, radius", "--out",
+                       str(tmp_path / "m.csv")])[0] == 0
+    df = read_csv(tmp_path / "m.csv")
+    assert {"coupling_norm", "radius"} <= set(df.columns)
+    assert "mll_condition" not in df.columns and "error" not in df.columns
+    assert read_provenance(tmp_path / "m.csv")["settings"]["metrics"] == [
+        "entropy", "coupling_norm", "radius", "singular"]
+    code, _, err = run(args + ["--metrics", "coupling", "--out", str(tmp_path / "x.csv")])
+    assert code == 2 and "--metrics" in err and "coupling" in err
+    assert "Traceback" not in err

@@ -290,3 +290,55 @@ def test_another_density_is_another_configuration(tmp_path):
                                                  r"\['discounted'\] here"):
         coupling_sweep(mdp, basis, temperatures=[0.5], density="discounted", results=path,
                        progress=False)
+
+
+def test_metrics_computes_only_the_columns_asked_for_with_the_same_values(setup, tmp_path,
+                                                                          monkeypatch):
+    mdp, basis = setup
+    temps = [0.3, 3.0]
+    full = coupling_sweep(mdp, basis, temperatures=temps, progress=False)
+    some = coupling_sweep(mdp, basis, temperatures=temps, progress=False,
+                          metrics=["coupling_norm", "error"])
+    metric_cols = [c for c in some.columns if c in fs.analysis.METRIC_COLUMNS]
+    assert metric_cols == ["entropy", "coupling_norm", "error", "singular"]
+    pd.testing.assert_frame_equal(some, full[some.columns])
+    # what is not asked for is not computed: the spectral radius, the condition of M_LL
+    # and the exact Q^pi (no error column asked for) are never called
+    from fourier_sac import fixed_point
+    from fourier_sac.analysis import sweeps
+
+    def forbidden(*a, **k):
+        raise AssertionError("computed a metric that was not asked for")
+
+    monkeypatch.setattr(fixed_point.FixedPoint, "radius", property(forbidden))
+    monkeypatch.setattr(fixed_point.ProjectedSystem, "mll_condition", forbidden)
+    monkeypatch.setattr(sweeps, "exact_soft_q", forbidden)
+    only = coupling_sweep(mdp, basis, temperatures=temps, progress=False,
+                          metrics=("coupling_norm", "m_lh_norm"))
+    pd.testing.assert_frame_equal(only, full[only.columns])
+    monkeypatch.undo()
+    # a results file records the list: resumed by the same metrics, refused for others
+    path = tmp_path / "s.csv"
+    first = coupling_sweep(mdp, basis, temperatures=temps, progress=False, results=path,
+                           metrics=["radius", "diverges"])
+    assert list(first.columns[-3:]) == ["radius", "singular", "diverges"]
+    again = coupling_sweep(mdp, basis, temperatures=temps, progress=False, results=path,
+                           metrics=["radius", "diverges"])
+    pd.testing.assert_frame_equal(first, again)
+    with pytest.raises(ValueError, match="metrics"):
+        coupling_sweep(mdp, basis, temperatures=temps, progress=False, results=path)
+
+
+@pytest.mark.parametrize("bad", [["coupling"], [], "radius,error", ["radius", 3]])
+def test_unknown_metrics_are_named(setup, bad):
+    mdp, basis = setup
+    with pytest.raises(ValueError, match="metrics must name columns"):
+        coupling_sweep(mdp, basis, temperatures=[1.0], progress=False, metrics=bad)
+
+
+def test_metrics_of_a_singular_point(setup):
+    """A greedy policy's density empties Gram blocks: the asked-for columns are NaN."""
+    mdp, basis = setup
+    df = coupling_sweep(mdp, basis, temperatures=[0.0], progress=False,
+                        metrics=["coupling_norm", "diverges"])
+    assert df.singular.all() and df.coupling_norm.isna().all() and df.diverges.all()

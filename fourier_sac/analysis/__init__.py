@@ -20,10 +20,18 @@ from .noise import (
     ou_covariance,
 )
 from .policy_iteration import SoftPolicyIteration, cycle_length, soft_policy_iteration
-from .sweeps import DENSITIES, METRIC_COLUMNS, aggregate_quantiles, coupling_sweep, point_metrics
+from .sweeps import (
+    DENSITIES,
+    METRIC_COLUMNS,
+    aggregate_quantiles,
+    check_metrics,
+    coupling_sweep,
+    point_metrics,
+)
 
 __all__ = [
-    "coupling_sweep", "point_metrics", "aggregate_quantiles", "DENSITIES", "METRIC_COLUMNS",
+    "coupling_sweep", "point_metrics", "aggregate_quantiles", "check_metrics", "DENSITIES",
+    "METRIC_COLUMNS",
     "soft_policy_iteration", "SoftPolicyIteration", "cycle_length",
     "mean_path_td", "td_rates", "td_step_size", "sampled_td", "SampledTD",
     "ou_covariance", "noise_gain", "noise_monte_carlo", "noise_sweep", "noise_temperature_sweep",

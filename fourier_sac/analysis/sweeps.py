@@ -40,8 +40,8 @@ from ..provenance import append_csv_rows, first_difference, read_provenance
 from ..targets import Target
 from .policy_iteration import soft_policy_iteration
 
-__all__ = ["coupling_sweep", "point_metrics", "aggregate_quantiles", "DENSITIES",
-           "METRIC_COLUMNS", "SETTING_COLUMNS"]
+__all__ = ["coupling_sweep", "point_metrics", "aggregate_quantiles", "check_metrics",
+           "DENSITIES", "METRIC_COLUMNS", "ALWAYS_COLUMNS", "SETTING_COLUMNS"]
 
 #: Named densities a sweep understands, those of :data:`~fourier_sac.densities.DENSITY_NAMES`
 #: (an (S, A) array is also accepted).
@@ -53,11 +53,31 @@ METRIC_COLUMNS = (
     "mll_condition", "error", "best_error", "value_error", "policy_error", "radius",
     "condition_blocks", "singular", "diverges",
 )
+#: Columns every row has whatever ``metrics`` asks for.
+ALWAYS_COLUMNS = ("entropy", "singular")
+#: The metrics that need the exact soft ``Q^pi`` of the point.
+_EXACT_METRICS = frozenset({"error", "best_error", "value_error", "policy_error"})
+_NORM_METRICS = frozenset({"v_lh_norm", "u_lh_norm", "delta_lh_norm", "m_lh_norm"})
+
+
+def check_metrics(metrics) -> tuple[str, ...]:
+    """The metric columns to compute: all of :data:`METRIC_COLUMNS` for ``None``, else the
+    names given (each one of them) plus :data:`ALWAYS_COLUMNS`, in table order."""
+    if metrics is None:
+        return METRIC_COLUMNS
+    names = [metrics] if isinstance(metrics, str) else list(metrics)
+    unknown = [m for m in names if m not in METRIC_COLUMNS]
+    if unknown or not names:
+        raise ValidationError(f"metrics must name columns of METRIC_COLUMNS "
+                              f"({', '.join(METRIC_COLUMNS)}), got {metrics!r}")
+    wanted = set(names) | set(ALWAYS_COLUMNS)
+    return tuple(c for c in METRIC_COLUMNS if c in wanted)
 
 
 def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
-                  temperature: float, targets: Sequence, density: np.ndarray) -> list[dict]:
-    """All sweep metrics of one (policy, density) for each target: one dict per target.
+                  temperature: float, targets: Sequence, density: np.ndarray,
+                  metrics: Sequence[str] | None = None) -> list[dict]:
+    """The sweep metrics of one (policy, density) for each target: one dict per target.
 
     ``error`` is the relative ``N``-norm error of the fixed point's critic against the
     exact soft ``Q^pi``; ``best_error`` that of the ``N``-projection of ``Q^pi`` (the best
@@ -65,15 +85,19 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
     ``d``-weighted error of ``E_pi[q]`` per state (the value the actor sees);
     ``policy_error`` the ``d``-weighted mean total variation between the Boltzmann
     policies of the critic and of ``Q^pi``. A target whose system is singular gets
-    ``singular=True`` and NaN metrics.
+    ``singular=True`` and NaN metrics. ``metrics`` (default: all of
+    :data:`METRIC_COLUMNS`) names the columns to compute (:func:`check_metrics`); the
+    others are not computed and not in the dicts.
     """
     temperature = check_temperature(temperature)
-    exact = exact_soft_q(mdp, policy, temperature)
+    wanted = set(check_metrics(metrics))
     n = density
     d = n.sum(axis=1)
-    qn = density_norm(exact, n) or 1.0
-    ref_value = (policy * exact).sum(axis=1)
-    ref_pol = boltzmann_policy(exact, temperature)
+    exact = exact_soft_q(mdp, policy, temperature) if wanted & _EXACT_METRICS else None
+    if exact is not None:
+        qn = density_norm(exact, n) or 1.0
+        ref_value = (policy * exact).sum(axis=1)
+        ref_pol = boltzmann_policy(exact, temperature)
     entropy = float(normalized_entropy(policy).mean())
     shared = None
     first = None
@@ -86,36 +110,49 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
             system = projected_system(mdp, policy, basis, temperature, tgt, n, like=first)
             fp = _solve(system)
         except SingularSystemError:
-            row.update({c: np.nan for c in METRIC_COLUMNS if c not in row})
-            row.update(singular=True, diverges=True)
+            row.update({c: np.nan for c in METRIC_COLUMNS if c in wanted and c not in row})
+            row.update(singular=True)
+            if "diverges" in wanted:
+                row.update(diverges=True)
             rows.append(row)
             continue
         first = first or system
+        values = {}
         if shared is None:
-            norms = system.lh_norms()
-            proj = system.solve_gram((n * exact) @ basis.matrix) @ basis.matrix.T
-            shared = dict(v_lh_norm=norms["v_lh_norm"], u_lh_norm=norms["u_lh_norm"],
-                          delta_lh_norm=norms["delta_lh_norm"],
-                          best_error=density_norm(proj - exact, n) / qn)
-            m_lh = norms["m_lh_norm"]
-        else:
-            m_lh = system.lh_norms()["m_lh_norm"]
-        dv = (policy * fp.q).sum(axis=1) - ref_value
-        pol = boltzmann_policy(fp.q, temperature)
-        row.update(shared)
-        row.update(
-            m_lh_norm=m_lh,
-            coupling_norm=fp.coupling_norm,
-            mll_condition=system.mll_condition(),
-            error=density_norm(fp.q - exact, n) / qn,
-            value_error=float(np.sqrt((d * dv**2).sum() / max((d * ref_value**2).sum(),
-                                                               1e-300))),
-            policy_error=float((d * 0.5 * np.abs(pol - ref_pol).sum(axis=1)).sum() / d.sum()),
-            radius=fp.radius,
-            condition_blocks=fp.condition_blocks,
-            singular=False,
-            diverges=bool(fp.radius >= 1.0),
-        )
+            shared = {}
+            if wanted & (_NORM_METRICS - {"m_lh_norm"}):
+                norms = system.lh_norms()
+                shared.update(v_lh_norm=norms["v_lh_norm"], u_lh_norm=norms["u_lh_norm"],
+                              delta_lh_norm=norms["delta_lh_norm"])
+                values["m_lh_norm"] = norms["m_lh_norm"]
+            if "best_error" in wanted:
+                proj = system.solve_gram((n * exact) @ basis.matrix) @ basis.matrix.T
+                shared["best_error"] = density_norm(proj - exact, n) / qn
+        values.update(shared)
+        if "m_lh_norm" in wanted and "m_lh_norm" not in values:
+            values["m_lh_norm"] = system.lh_norms()["m_lh_norm"]
+        if "coupling_norm" in wanted:
+            values["coupling_norm"] = fp.coupling_norm
+        if "mll_condition" in wanted:
+            values["mll_condition"] = system.mll_condition()
+        if "error" in wanted:
+            values["error"] = density_norm(fp.q - exact, n) / qn
+        if "value_error" in wanted:
+            dv = (policy * fp.q).sum(axis=1) - ref_value
+            values["value_error"] = float(np.sqrt((d * dv**2).sum()
+                                                  / max((d * ref_value**2).sum(), 1e-300)))
+        if "policy_error" in wanted:
+            pol = boltzmann_policy(fp.q, temperature)
+            values["policy_error"] = float(
+                (d * 0.5 * np.abs(pol - ref_pol).sum(axis=1)).sum() / d.sum())
+        if "radius" in wanted:
+            values["radius"] = fp.radius
+        if "condition_blocks" in wanted:
+            values["condition_blocks"] = fp.condition_blocks
+        if "diverges" in wanted:
+            values["diverges"] = bool(fp.radius >= 1.0)
+        row.update({k: v for k, v in values.items() if k in wanted})
+        row.update(singular=False)
         rows.append(row)
     return rows
 
@@ -223,6 +260,8 @@ def _sweep_settings(mdp, basis, targets, options) -> dict:
             out[key] = val
         elif isinstance(val, dict):
             out[key] = {k: f"sha1:{_fingerprint(v)}" for k, v in sorted(val.items())}
+        elif isinstance(val, (list, tuple)) and all(isinstance(x, str) for x in val):
+            out[key] = list(val)
         else:
             out[key] = f"sha1:{_fingerprint(np.asarray(val, dtype=float))}"
     return out
@@ -321,14 +360,18 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) ->
                              replay_from=replay_from)
              if isinstance(dens_spec, str) else np.asarray(dens_spec, dtype=float))
         rows = point_metrics(mdp, basis, policy, T, _targets_for(point, targets, mdp, policy,
-                                                                  basis), n)
+                                                                  basis), n,
+                             options.get("metrics"))
     except SingularSystemError:
         # a density with empty states (e.g. a greedy chain) makes every target singular
+        wanted = check_metrics(options.get("metrics"))
         rows = [dict(target=Target.parse(t).name, entropy=float(
-            normalized_entropy(policy).mean()), **{c: np.nan for c in METRIC_COLUMNS[1:]})
+            normalized_entropy(policy).mean()), **{c: np.nan for c in wanted[1:]})
             for t in targets]
         for r in rows:
-            r.update(singular=True, diverges=True)
+            r.update(singular=True)
+            if "diverges" in wanted:
+                r.update(diverges=True)
     for r in rows:
         r.update(point_index=point["index"], parameter=kind, value=float(value),
                  density=point["density"], temperature=float(T), n_states=mdp.n_states,
@@ -358,7 +401,8 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
                    seeds: Sequence[int] | None = None, mixing: float = 0.1,
                    behaviour_factor: float = 4.0, executor: Executor | None = None,
                    workers: int | None = None, results: str | os.PathLike | None = None,
-                   overwrite: bool = False, progress: bool | None = None) -> pd.DataFrame:
+                   overwrite: bool = False, progress: bool | None = None,
+                   metrics: Sequence[str] | None = None) -> pd.DataFrame:
     """Sweep the coupling and fixed-point metrics over a grid of policies.
 
     Exactly one grid is given:
@@ -406,6 +450,12 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         refusing it.
     progress : bool, optional
         A progress bar (default: on for 20 points or more).
+    metrics : sequence of str, optional
+        The metric columns to compute (names of :data:`METRIC_COLUMNS`; ``entropy`` and
+        ``singular`` are always there). Default: all. A point then costs little more
+        than its floor (the soft-optimal policy, the exact ``Q^pi`` when an error is
+        asked for, one solve per target); a results file records the list and is
+        resumed only by a sweep asking for the same.
 
     Returns
     -------
@@ -434,6 +484,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         raise ValidationError("give exactly one of temperatures, stds, cutoffs or filter_taps, "
                          f"got {sorted(grids) or 'none'}")
     (kind, values), = grids.items()
+    wanted = check_metrics(metrics)
     if kind in ("cutoff", "filter_taps") and policy is None:
         raise ValidationError(f"a {kind} sweep needs a fixed policy")
     if callable(mdp) and not isinstance(mdp, TabularMDP) and seeds is None:
@@ -461,6 +512,8 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     options = dict(temperature=float(temperature), q=q, means=means, policy=policy,
                    mixing=mixing, behaviour_factor=behaviour_factor,
                    density_arrays=density_arrays)
+    if metrics is not None:    # (absent by default: the records of earlier sweeps hold)
+        options["metrics"] = list(wanted)
     target_list = list(targets)
     config = _config_digest(mdp, basis, target_list, options)
     # the densities are part of the configuration: a file is resumed only by a sweep over
@@ -551,10 +604,11 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     if seeds is not None:
         front.insert(0, "seed")
         table["seed"] = table["seed"].astype(int)
-    rest = [c for c in METRIC_COLUMNS if c in table]
+    rest = [c for c in wanted if c in table]
     table = table[front + list(SETTING_COLUMNS) + rest].reset_index(drop=True)
     table["singular"] = table["singular"].astype(bool)
-    table["diverges"] = table["diverges"].astype(bool)
+    if "diverges" in table:
+        table["diverges"] = table["diverges"].astype(bool)
     return table
 
 
