@@ -81,9 +81,11 @@ class LinearSystem:
       call with more than :data:`~fourier_sac._limits.MANY_RHS` right-hand sides
       factorises instead, once: a dense LU up to
       :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` unknowns; above, a sparse LU only when
-      the columns number at least ``n / SPARSE_FACTOR_RHS_FRACTION`` (else BiCGSTAB on all
-      the columns at once, then the one-column route for any that did not converge). A
-      Krylov failure falls back to a sparse LU.
+      the columns number at least ``n / SPARSE_FACTOR_RHS_FRACTION`` (else block BiCGSTAB
+      on slices of :data:`~fourier_sac._limits.KRYLOV_BLOCK_COLUMNS` columns, then the
+      one-column route for any that did not converge). A Krylov failure falls back to a
+      sparse LU. Threads may share a system (it is factorised once, and LAPACK is entered
+      by one thread at a time); :attr:`info` then describes the last solve to finish.
 
     Parameters
     ----------
@@ -224,6 +226,10 @@ class LinearSystem:
         iters, worst = 0, 0.0
         for lo in range(0, B.shape[1], KRYLOV_BLOCK_COLUMNS):
             cols = slice(lo, min(B.shape[1], lo + KRYLOV_BLOCK_COLUMNS))
+            if self._factor is not None:   # a column's fallback factorised: use it
+                X[:, cols] = self._solve_factored(np.ascontiguousarray(B[:, cols]), transpose)
+                worst = np.inf
+                continue
             Bs = np.ascontiguousarray(B[:, cols])
             X0s = None if X0 is None else np.ascontiguousarray(np.asarray(X0, float)[:, cols])
             Xs, it = _block_bicgstab(A, Bs, X0s, self.tol, 2000)
@@ -303,7 +309,7 @@ class LinearSystem:
 #: once factorise it once, and enter those routines one at a time (two threads in scipy's
 #: ``dgetrs`` at once were seen to corrupt the heap). Krylov solves, whose sparse products
 #: and vector operations are thread safe, run in parallel.
-_LAPACK_LOCK = threading.Lock()
+_LAPACK_LOCK = threading.RLock()
 
 
 def _column_dots(U: np.ndarray, W: np.ndarray) -> np.ndarray:

@@ -497,13 +497,15 @@ def cmd_sweep(args) -> int:
                               f"bandlimited, got {', '.join(bad)}")
     metrics = None
     if args.metrics is not None:
-        from .analysis.sweeps import check_metrics
+        from .analysis.sweeps import METRIC_COLUMNS, check_metrics
 
         names = [m.strip() for m in args.metrics.split(",") if m.strip()]
         try:
             metrics = list(check_metrics(names))
         except ValidationError as exc:
             raise ValidationError(f"--metrics: {exc}") from None
+        if tuple(metrics) == METRIC_COLUMNS:
+            metrics = None         # all of them: the default, recorded as such
     settings = dict(command="sweep", **_mdp_settings(args), **_basis_settings(args),
                     targets=targets, density=densities, temperatures=args.temperatures)
     if metrics is not None:        # (absent by default: earlier outputs stay complete)
@@ -545,8 +547,9 @@ def cmd_sweep(args) -> int:
         record.unlink()
     if not args.quiet:
         with pd.option_context("display.width", 160, "display.max_columns", 12):
-            print(df[["value", "density", "target", "entropy", "coupling_norm", "error",
-                      "radius", "singular"]].to_string(index=False))
+            shown = [c for c in ("value", "density", "target", "entropy", "coupling_norm",
+                                 "error", "radius", "singular") if c in df]
+            print(df[shown].to_string(index=False))
     return 0
 
 

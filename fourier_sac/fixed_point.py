@@ -487,7 +487,7 @@ class ProjectedSystem:
         BLAS calls), else by a solve with the low system per product."""
         S, L = self.n_states, self.n_low
         n_high = self.basis.n_high
-        if S <= COUPLING_LOWRANK_MAX:
+        if S <= COUPLING_LOWRANK_MAX and n_high > 0:
             D, F, g = self.coupling_lowrank()
             F2 = F.reshape(S * L, S)
 

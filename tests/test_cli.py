@@ -498,5 +498,9 @@ def test_sweep_metrics_option(tmp_path):
     assert read_provenance(tmp_path / "m.csv")["settings"]["metrics"] == [
         "entropy", "coupling_norm", "radius", "singular"]
     code, _, err = run(args + ["--metrics", "coupling", "--out", str(tmp_path / "x.csv")])
-    assert code == 2 and "--metrics" in err and "coupling" in err
+    assert code == 2 and "--metrics" in err and "unknown: 'coupling'" in err
     assert "Traceback" not in err
+    # without --quiet the summary shows the columns there are
+    code, out, err = run(args[:-1] + ["--metrics", "coupling_norm", "--out",
+                                      str(tmp_path / "v.csv")])
+    assert code == 0 and "coupling_norm" in out and "Traceback" not in err

@@ -587,3 +587,17 @@ def test_coupling_lowrank_form_is_the_dense_coupling(sparse, target):
                                atol=1e-12 * scale * 10)
     norm = np.linalg.norm(G, 2)
     assert abs(fs.spectral.top_singular_value(op, tol=1e-10) - norm) < 1e-9 * norm
+
+
+def test_coupling_operator_without_high_band():
+    """A basis whose columns are all low: Gamma^LH has no columns, its products are empty."""
+    mdp = fs.garnet(10, 8, rng=1)
+    basis = fs.FourierBasis(8, 3, 3)
+    assert basis.n_high == 0
+    fp = fs.solve_fixed_point(mdp, fs.uniform_policy(10, 8), basis, 0.5, "classic")
+    op = fp.system.coupling_operator()
+    assert op.shape == (10 * basis.n_low, 0)
+    assert op.matvec(np.zeros(0)).shape == (10 * basis.n_low,)
+    assert not op.matvec(np.zeros(0)).any()
+    assert op.rmatvec(np.ones(10 * basis.n_low)).shape == (0,)
+    assert fp.coupling_norm == 0.0

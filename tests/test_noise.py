@@ -148,11 +148,18 @@ def test_threads_and_block_krylov_give_the_dense_gains(monkeypatch):
           for t in (1, 2)]
     monkeypatch.setattr(_linalg, "DENSE_SOLVE_MAX", 10)         # Krylov for this S,
     monkeypatch.setattr(_linalg, "DENSE_FACTOR_MAX", 10)        # no dense LU,
-    monkeypatch.setattr(_linalg, "SPARSE_FACTOR_RHS_FRACTION", 10**6)   # no sparse LU
+    monkeypatch.setattr(_linalg, "SPARSE_FACTOR_RHS_FRACTION", 0)      # no sparse LU
     nm = _noise_map(mdp, pi, basis, "bandlimited", None)
     assert nm.system.solver.method == "krylov"
+    calls = []
+    block = _linalg._block_bicgstab
+    monkeypatch.setattr(_linalg, "_block_bicgstab",
+                        lambda *a, **k: calls.append(a[1].shape) or block(*a, **k))
     krylov = [_vals(noise_gain(mdp, pi, basis, "bandlimited", length=0.3, threads=t))
               for t in (1, 3)]
+    assert len(calls) >= 6                      # every block by BiCGSTAB, twice over
+    nm.prepare(2)
+    assert nm.system.solver._factor is None and nm.system.solver.info.method == "bicgstab"
     np.testing.assert_array_equal(lu[0], lu[1])
     np.testing.assert_array_equal(krylov[0], krylov[1])
     # BiCGSTAB stops at a relative residual of 1e-12 (the condition number of

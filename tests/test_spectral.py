@@ -38,17 +38,23 @@ def test_top_singular_value_of_zero_and_empty_operators():
     assert top_singular_value(np.zeros((0, 3))) == 0.0
 
 
+@pytest.mark.parametrize("route", ["lowrank", "solves"])
 @pytest.mark.parametrize("target", ["classic", "bandlimited", "sinc:3"])
 @pytest.mark.parametrize("density", [None, "replay"])
-def test_coupling_norm_of_the_operator_is_the_dense_svd(monkeypatch, target, density):
-    """The route for large problems (the operator Gamma^LH, each application a solve of
-    the low system) against the SVD of the dense coupling, forced on a small problem."""
+def test_coupling_norm_of_the_operator_is_the_dense_svd(monkeypatch, target, density, route):
+    """The operator routes (Gamma^LH = D + F G^T up to COUPLING_LOWRANK_MAX states; above,
+    each application a solve of the low system) against the SVD of the dense coupling,
+    forced on a small problem."""
+    from fourier_sac import fixed_point
+
     mdp = random_mdp(30, 16, rng=4, sparse=True, sparsity=4)
     basis = fs.FourierBasis(16, 2, 6)
     pi = random_policy(30, 16, 0.5)
     fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, target, density)
     dense = np.linalg.norm(fp.coupling, 2)
     monkeypatch.setattr(_limits, "DENSE_SPECTRAL_MAX", 0)
+    if route == "solves":
+        monkeypatch.setattr(fixed_point, "COUPLING_LOWRANK_MAX", 0)
     estimate = fs.spectral.coupling_norm(fp.system)
     # stopping rule 1e-7 relative; the Krylov solves inside each application ~1e-10
     assert estimate == pytest.approx(dense, rel=1e-6)

@@ -329,11 +329,24 @@ def test_metrics_computes_only_the_columns_asked_for_with_the_same_values(setup,
         coupling_sweep(mdp, basis, temperatures=temps, progress=False, results=path)
 
 
-@pytest.mark.parametrize("bad", [["coupling"], [], "radius,error", ["radius", 3]])
-def test_unknown_metrics_are_named(setup, bad):
+@pytest.mark.parametrize("bad, says", [
+    (["coupling", "radius"], "unknown: 'coupling'$"), ([], "at least one"),
+    ("radius,error", "unknown: 'radius,error'"), (["radius", 3], "unknown: 3"),
+    (5, "a sequence of metric column names, got 5")])
+def test_bad_metrics_are_named(setup, bad, says):
     mdp, basis = setup
-    with pytest.raises(ValueError, match="metrics must name columns"):
+    with pytest.raises(ValueError, match=says):
         coupling_sweep(mdp, basis, temperatures=[1.0], progress=False, metrics=bad)
+
+
+def test_all_metrics_named_is_the_default(setup, tmp_path):
+    """Every column asked for by name is the default sweep: it resumes the default's file."""
+    mdp, basis = setup
+    path = tmp_path / "d.csv"
+    default = coupling_sweep(mdp, basis, temperatures=[0.5], progress=False, results=path)
+    named = coupling_sweep(mdp, basis, temperatures=[0.5], progress=False, results=path,
+                           metrics=list(fs.analysis.METRIC_COLUMNS))
+    pd.testing.assert_frame_equal(default, named)
 
 
 def test_metrics_of_a_singular_point(setup):

@@ -280,8 +280,9 @@ class _NoiseMap:
 
     # ---------------------------------------------------------------- solves
     def _solve(self, rhs: np.ndarray) -> np.ndarray:
-        """``(I - discount P_G)^{-1} rhs`` by the system's solver (many columns: factorised
-        once, under the toolkit's one factorisation policy)."""
+        """``(I - discount P_G)^{-1} rhs`` by the system's solver, under the toolkit's one
+        factorisation policy (a block of columns: one dense LU for small ``S``, block
+        BiCGSTAB above)."""
         return self.system.solver.solve(rhs)
 
     # -------------------------------------------------------------- the map
@@ -352,12 +353,15 @@ class _NoiseMap:
                 y[:, lo:hi] = BR[:, np.arange(lo, hi), np.arange(hi - lo)]
 
         starts = range(0, S, solve_chunk)
-        if threads == 1 or len(starts) == 1:
-            for lo_s in starts:
+        # the first block alone: it settles how the system is solved (a factorisation is
+        # then in place for every later block, whichever thread takes it)
+        block(starts[0])
+        if threads == 1 or len(starts) <= 2:
+            for lo_s in starts[1:]:
                 block(lo_s)
         else:
             with ThreadPoolExecutor(threads) as pool:
-                for done in [pool.submit(block, lo_s) for lo_s in starts]:
+                for done in [pool.submit(block, lo_s) for lo_s in starts[1:]]:
                     done.result()
         self.ed, self.y, self.Z = ed, y, Z
 
@@ -456,7 +460,8 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target=
         (``S*A`` up to :data:`~fourier_sac._limits.NOISE_DENSE_SA_MAX`).
     threads : int, >= 1
         Threads sharing the structured route's ``S`` solves (blocks of columns are
-        independent); the result does not depend on it.
+        independent). The result does not depend on it, bit for bit, unless a Krylov
+        solve fails and falls back to a factorisation part-way (then to rounding).
 
     Returns
     -------

@@ -65,11 +65,19 @@ def check_metrics(metrics) -> tuple[str, ...]:
     names given (each one of them) plus :data:`ALWAYS_COLUMNS`, in table order."""
     if metrics is None:
         return METRIC_COLUMNS
-    names = [metrics] if isinstance(metrics, str) else list(metrics)
+    try:
+        names = [metrics] if isinstance(metrics, str) else list(metrics)
+    except TypeError:
+        raise ValidationError(f"metrics must be a sequence of metric column names, got "
+                              f"{metrics!r}") from None
+    if not names:
+        raise ValidationError("metrics must name at least one metric column (or be None "
+                              "for all of them), got an empty sequence")
     unknown = [m for m in names if m not in METRIC_COLUMNS]
-    if unknown or not names:
-        raise ValidationError(f"metrics must name columns of METRIC_COLUMNS "
-                              f"({', '.join(METRIC_COLUMNS)}), got {metrics!r}")
+    if unknown:
+        raise ValidationError(f"metrics must name metric columns "
+                              f"({', '.join(METRIC_COLUMNS)}); unknown: "
+                              f"{', '.join(repr(m) for m in unknown)}")
     wanted = set(names) | set(ALWAYS_COLUMNS)
     return tuple(c for c in METRIC_COLUMNS if c in wanted)
 
@@ -512,7 +520,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     options = dict(temperature=float(temperature), q=q, means=means, policy=policy,
                    mixing=mixing, behaviour_factor=behaviour_factor,
                    density_arrays=density_arrays)
-    if metrics is not None:    # (absent by default: the records of earlier sweeps hold)
+    if wanted != METRIC_COLUMNS:   # (absent for all: the records of earlier sweeps hold)
         options["metrics"] = list(wanted)
     target_list = list(targets)
     config = _config_digest(mdp, basis, target_list, options)
