@@ -443,8 +443,10 @@ def garnet(n_states: int, n_actions, n_successors: int = 5, *, bandwidth: int | 
     rng = as_rng(rng)
     ((_, _, succ, p),) = _garnet_blocks(S, shape, k, bandwidth, grid, irreducible, rng, S)
     if use_sparse:
-        indices = np.broadcast_to(succ[:, None, :], (S, A, k)).ravel()
-        indptr = np.arange(0, S * A * k + 1, k, dtype=np.int64)
+        # 32-bit indices while they fit (scipy would convert 64-bit ones, a copy)
+        index = np.int32 if S * A * k < np.iinfo(np.int32).max else np.int64
+        indices = np.broadcast_to(succ.astype(index)[:, None, :], (S, A, k)).ravel()
+        indptr = np.arange(0, S * A * k + 1, k, dtype=index)
         P = sp.csr_matrix((p.ravel(), indices, indptr), shape=(S * A, S))
     else:
         P = np.zeros((S, A, S))
@@ -479,20 +481,24 @@ def _garnet_blocks(S: int, shape: tuple, k: int, bandwidth, grid: str, irreducib
         n = s1 - s0
         if bandwidth is None:
             g = rng.standard_gamma(1.0, size=(n, A, k))
-            p = g / g.sum(axis=2, keepdims=True)
+            p = np.moveaxis(g / g.sum(axis=2, keepdims=True), 2, 1)     # (n, k, A) view
         else:
             coef = rng.standard_normal((n, k, n_modes)) / np.sqrt(n_modes)
-            logits = np.einsum("sjm,am->saj", coef, modes)
-            p = np.exp(logits - logsumexp(logits, axis=2, keepdims=True))
+            # (n, k, A): successor-major, so the softmax over successors works on
+            # contiguous rows of actions; one BLAS product for the logits
+            p = (coef.reshape(n * k, n_modes) @ modes.T).reshape(n, k, A)
+            p -= p.max(axis=1, keepdims=True)
+            np.exp(p, out=p)
+            p /= p.sum(axis=1, keepdims=True)
         if chained:
             floor = 0.5 / k
             p *= 1.0 - floor
-            p[:, :, 0] += floor
+            p[:, 0, :] += floor
         # Canonical CSR wants sorted column indices; permute the probabilities along.
         succ = succ_all[s0:s1]
         order = np.argsort(succ, axis=1)
         succ = np.take_along_axis(succ, order, axis=1)
-        p = np.take_along_axis(p, order[:, None, :], axis=2)
+        p = np.ascontiguousarray(np.swapaxes(p[np.arange(n)[:, None], order], 1, 2))
         yield s0, s1, succ, p
 
 
