@@ -33,7 +33,6 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 from numpy.polynomial.hermite_e import hermegauss
-from scipy.special import logsumexp
 
 from ._limits import GENERATOR_DENSE_MAX_BYTES as DENSE_MAX_BYTES
 from ._validation import (
