@@ -460,7 +460,11 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         A progress bar (default: on for 20 points or more).
     metrics : sequence of str, optional
         The metric columns to compute (names of :data:`METRIC_COLUMNS`; ``entropy`` and
-        ``singular`` are always there). Default: all. A point then costs little more
+        ``singular`` are always there). Default: all. ``singular`` flags a point where a
+        fixed point, or a metric asked for (the low system behind ``coupling_norm`` and
+        ``mll_condition``), has no unique value; a low system singular where the whole
+        one is not flags every target of the point, and only when those metrics are
+        asked for. A point then costs little more
         than its floor (the soft-optimal policy, the exact ``Q^pi`` when an error is
         asked for, one solve per target); a results file records the list and is
         resumed only by a sweep asking for the same.
