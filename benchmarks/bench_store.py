@@ -6,7 +6,8 @@ Writes a Garnet (``A = 128``, 5 successors) straight to a zarr store (``garnet_s
 one block of states at a time) and as an ``.npz``, then runs ``fourier-sac solve`` on each
 (classic and band-limited targets, cutoff 2, max frequency 8) in a fresh process, and
 reports the wall time and peak resident memory of each, with the store's size on disk and
-the largest difference between the two solutions. Prints JSON.
+the largest difference between the two solutions (``--store-only``: the store alone, for
+sizes whose ``.npz`` twin would not fit). Prints JSON.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--states", type=int, default=20_000)
     ap.add_argument("--actions", type=int, default=128)
+    ap.add_argument("--store-only", action="store_true",
+                    help="skip the .npz twin and the comparison (sizes beyond memory)")
     args = ap.parse_args(argv)
     exe = [sys.executable, "-m", "fourier_sac"]
     gen = ["generate", "--states", str(args.states), "--actions", str(args.actions),
@@ -52,6 +55,9 @@ def main(argv=None):
         report["baseline_import"] = run([sys.executable, "-c", "import fourier_sac"])
         report["solve_store"] = run(exe + ["solve", str(store), *solve,
                                            "--out", f"{tmp}/a.npz"])
+        if args.store_only:
+            print(json.dumps(report, indent=2))
+            return report
         report["generate_npz"] = run(exe + gen + ["--out", str(npz)])
         report["solve_npz"] = run(exe + ["solve", str(npz), *solve, "--out", f"{tmp}/b.npz"])
         import numpy as np
