@@ -422,8 +422,8 @@ def cmd_generate(args) -> int:
 def cmd_solve(args) -> int:
     import numpy as np
 
-    from .densities import DENSITY_NAMES
-    from .fixed_point import solve_fixed_point
+    from .densities import DENSITY_NAMES, resolve_density
+    from .fixed_point import _solve, projected_system
     from .provenance import provenance
     from .targets import Target
 
@@ -449,8 +449,14 @@ def cmd_solve(args) -> int:
                 "targets": args.targets, "density": density}
     summary = {}
     arrays = {"policy": pi}
+    # the density once, and the targets share the Gram blocks, their factors and X_L (each
+    # a pass over the transitions, from disk for a store)
+    n = resolve_density(mdp, pi, density)
+    first = None
     for target in Target.parse_spec(args.targets, pi, mdp.grid, arg="--targets", **grid_shape):
-        fp = solve_fixed_point(mdp, pi, basis, args.temperature, target, density)
+        system = projected_system(mdp, pi, basis, args.temperature, target, n, like=first)
+        fp = _solve(system)
+        first = first or system
         name = fp.target.name
         arrays[f"{name}/omega"] = fp.omega
         arrays[f"{name}/q"] = fp.q

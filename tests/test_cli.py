@@ -48,8 +48,15 @@ def test_generate_solve_round_trip(tmp_path):
     assert read_provenance(out) == summary["provenance"]
     with np.load(out, allow_pickle=False) as f:
         pi = f["policy"]
-        fp = fs.solve_fixed_point(mdp, pi, fs.FourierBasis(16, 2, 5), 0.3, "bandlimited")
-        assert np.allclose(f["bandlimited__q"], fp.q, atol=1e-12)
+        # the targets share the density and the Gram factors: the same as solving apart
+        for target in ("classic", "bandlimited"):
+            fp = fs.solve_fixed_point(mdp, pi, fs.FourierBasis(16, 2, 5), 0.3, target)
+            np.testing.assert_allclose(f[f"{target}__q"], fp.q, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(f[f"{target}__omega_lowres"], fp.omega_lowres,
+                                       rtol=0, atol=1e-12)
+            assert summary[target]["coupling_norm"] == pytest.approx(fp.coupling_norm,
+                                                                     rel=1e-10)
+            assert summary[target]["radius"] == pytest.approx(fp.radius, rel=1e-10)
     assert summary["classic"]["residual"] < 1e-10
 
 
