@@ -166,6 +166,11 @@ def coupling_norm(system, dense=None) -> float:
     return top_singular_value(system.coupling_operator(), tol=1e-7)
 
 
+#: A second Gram-Schmidt pass is made when the first leaves less than this fraction of the
+#: vector's norm (Daniel, Gragg, Kaufman and Stewart 1976: ``1 / sqrt(2)``).
+DGKS_RATIO = 2 ** -0.5
+
+
 class _Basis:
     """Orthonormal vectors of length ``n`` as the rows of an array that doubles when full."""
 
@@ -186,11 +191,14 @@ class _Basis:
         return self.rows[self.size - 1]
 
     def orthogonalise(self, x: np.ndarray) -> None:
-        """Remove from ``x`` (in place) its components along the basis, twice (Kahan's
-        rule: once is not enough when ``x`` is nearly in the span)."""
+        """Remove from ``x`` (in place) its components along the basis: once, and once
+        more when that removed most of ``x`` (the Daniel-Gragg-Kaufman-Stewart test:
+        ``x`` is then nearly in the span and one pass leaves rounding errors along it)."""
         if self.size:
             Q = self.rows[:self.size]
-            for _twice in range(2):
+            before = float(np.linalg.norm(x))
+            x -= Q.T @ (Q @ x)
+            if np.linalg.norm(x) < DGKS_RATIO * before:
                 x -= Q.T @ (Q @ x)
 
 
