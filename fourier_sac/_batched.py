@@ -215,7 +215,7 @@ def cholesky_t(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _cholesky_loop(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`cholesky_t` by one loop over the columns, vectorised over the states."""
     n_features, _, S = V.shape
-    L = np.zeros_like(V)
+    L = np.zeros(V.shape)          # (zeros, not zeros_like: untouched pages cost nothing)
     piv = np.empty((n_features, S))
     for j in range(n_features):
         Lj = L[j, :j]  # (j, S)

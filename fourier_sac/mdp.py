@@ -88,8 +88,12 @@ def weighted_rows(w: np.ndarray, rows) -> sp.csr_matrix:
     :meth:`TabularMDP.state_matrix` returns (one sparse product with the block-diagonal
     matrix whose row ``(j, s)`` holds ``w[j, s, :]`` in columns ``s*A .. s*A + A - 1``)."""
     m, n, A = w.shape
-    cols = np.tile(np.arange(n * A), m)
-    indptr = np.arange(0, m * n * A + 1, A)
+    # 32-bit index arrays while they fit (scipy converts 64-bit ones to 32 bits, a copy)
+    index = np.int32 if m * n * A < np.iinfo(np.int32).max else np.int64
+    cols = np.arange(n * A, dtype=index)
+    if m > 1:
+        cols = np.tile(cols, m)
+    indptr = np.arange(0, m * n * A + 1, A, dtype=index)
     B = sp.csr_matrix((w.ravel(), cols, indptr), shape=(m * n, n * A))
     return (B @ rows).tocsr()
 
