@@ -334,12 +334,16 @@ class ProjectedSystem:
         return np.asarray(self._x_low_matrix.T @ flat)
 
     def apply_mll_inv(self, y: np.ndarray) -> np.ndarray:
-        """``M_LL^{-1} y`` for ``y`` (S, L[, m]) by Woodbury through the ``S x S`` system."""
+        """``M_LL^{-1} y`` for ``y`` (S, L[, m]) by Woodbury through the ``S x S`` system
+        (by the :meth:`coupling_lowrank` form once that has been computed)."""
         L = self.n_low
         Vi = self.gram_low_inv
         mL = self.mean_features[:, :L]
         z0 = np.einsum("skl,sl...->sk...", Vi, y)
         t = np.einsum("sk,sk...->s...", mL, z0)
+        if "_lowrank" in self.__dict__:          # M_LL^{-1} = V^{-1} + F T V^{-1}
+            F = self._lowrank[1]
+            return z0 + np.tensordot(F, t, axes=(2, 0))
         u = self._solve_low(t)
         return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, self._x_low(u))
 
@@ -349,6 +353,11 @@ class ProjectedSystem:
         Vi = self.gram_low_inv  # symmetric blocks
         mL = self.mean_features[:, :L]
         z0 = np.einsum("skl,sl...->sk...", Vi, y)
+        if "_lowrank" in self.__dict__:          # M_LL^{-T} = V^{-1} + V^{-1} T^T F^T
+            F = self._lowrank[1]
+            u = np.tensordot(F, y, axes=([0, 1], [0, 1]))          # (S[, m])
+            mu = mL[..., None] * u[:, None, ...] if u.ndim == 2 else mL * u[:, None]
+            return z0 + np.einsum("skl,sl...->sk...", Vi, mu)
         u = self._solve_low(self._x_low_t(z0), transpose=True)
         mu = mL[..., None] * u[:, None, ...] if u.ndim == 2 else mL * u[:, None]
         return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, mu)
@@ -455,6 +464,12 @@ class ProjectedSystem:
         M_LL, M_LH = self.dense_low_blocks()
         return sla.solve(M_LL, M_LH)
 
+    @property
+    def uses_lowrank(self) -> bool:
+        """Whether the spectral diagnostics use :meth:`coupling_lowrank` (``S`` up to
+        :data:`~fourier_sac._limits.COUPLING_LOWRANK_MAX` and a high band)."""
+        return self.n_states <= COUPLING_LOWRANK_MAX and self.basis.n_high > 0
+
     def coupling_lowrank(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``Gamma^LH = D + F G^T``: block diagonal plus rank ``S``, for small ``S``.
 
@@ -465,13 +480,20 @@ class ProjectedSystem:
             (G^T x)_s = g_s . x_s,   g_s = V_LH,s^T V_LL,s^{-1} m_L,s - m_H,s.
 
         Returns ``D`` (S, L, n_high) (the blocks ``V_LL,s^{-1} V_LH,s``), ``F`` (S, L, S)
-        (``discount V^{-1} X W``) and ``g`` (S, n_high). ``W`` is formed densely: refused
-        above :data:`~fourier_sac._limits.COUPLING_LOWRANK_MAX` states.
+        (``discount V^{-1} X W``) and ``g`` (S, n_high), computed once. ``W`` is formed
+        densely: refused above :data:`~fourier_sac._limits.COUPLING_LOWRANK_MAX` states.
+        The same ``F`` gives ``M_LL^{-1} = V^{-1} + F T V^{-1}`` (``(T y)_s = m_L,s . y_s``),
+        which :meth:`apply_mll_inv` then uses.
         """
-        S, L = self.n_states, self.n_low
+        S = self.n_states
         if S > COUPLING_LOWRANK_MAX:
             raise ValidationError(f"coupling_lowrank forms the S x S inverse of the low "
                                   f"system densely: S = {S} exceeds {COUPLING_LOWRANK_MAX}")
+        return self._lowrank
+
+    @cached_property
+    def _lowrank(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        S, L = self.n_states, self.n_low
         Vi = self.gram_low_inv
         VLH = self.gram[:, :L, L:]
         D = Vi @ VLH
@@ -487,7 +509,7 @@ class ProjectedSystem:
         BLAS calls), else by a solve with the low system per product."""
         S, L = self.n_states, self.n_low
         n_high = self.basis.n_high
-        if S <= COUPLING_LOWRANK_MAX and n_high > 0:
+        if self.uses_lowrank:
             D, F, g = self.coupling_lowrank()
             F2 = F.reshape(S * L, S)
 

@@ -130,6 +130,8 @@ def mll_condition(system) -> float:
     if n <= _limits.DENSE_SPECTRAL_MAX:
         M = system.apply_mll(np.eye(n).reshape(S, L, n)).reshape(n, n)
         return float(np.linalg.cond(M))
+    if getattr(system, "uses_lowrank", False):
+        system.coupling_lowrank()    # then each product with M_LL^{-1} is a few BLAS calls
 
     def op(fwd, adj):
         return spla.LinearOperator(

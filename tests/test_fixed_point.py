@@ -601,3 +601,27 @@ def test_coupling_operator_without_high_band():
     assert not op.matvec(np.zeros(0)).any()
     assert op.rmatvec(np.ones(10 * basis.n_low)).shape == (0,)
     assert fp.coupling_norm == 0.0
+
+
+@pytest.mark.parametrize("target", ["classic", "bandlimited"])
+def test_mll_inverse_by_the_lowrank_form_equals_the_solves(target):
+    """Once coupling_lowrank is computed, M_LL^{-1} and M_LL^{-T} go through it
+    (V^{-1} + F T V^{-1}): the same products as the Woodbury solves, vectors and blocks."""
+    S = 30
+    mdp = fs.garnet(S, 16, 4, rng=6, sparse=True)
+    basis = fs.FourierBasis(16, 1, 5)
+    pi = fs.boltzmann_policy(np.random.default_rng(6).standard_normal((S, 16)), 0.8)
+    system = fs.solve_fixed_point(mdp, pi, basis, 0.5, target).system
+    L = basis.n_low
+    rng = np.random.default_rng(7)
+    ys = [rng.standard_normal((S, L)), rng.standard_normal((S, L, 3))]
+    before = [(system.apply_mll_inv(y), system.apply_mll_inv_t(y)) for y in ys]
+    assert system.uses_lowrank
+    system.coupling_lowrank()
+    for y, (fwd, adj) in zip(ys, before, strict=True):
+        np.testing.assert_allclose(system.apply_mll_inv(y), fwd, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(system.apply_mll_inv_t(y), adj, rtol=0, atol=1e-11)
+        # and they invert M_LL, M_LL^T
+        np.testing.assert_allclose(system.apply_mll(system.apply_mll_inv(y)), y, atol=1e-11)
+        np.testing.assert_allclose(system.apply_mll_t(system.apply_mll_inv_t(y)), y,
+                                   atol=1e-11)
