@@ -174,34 +174,43 @@ DGKS_RATIO = 2 ** -0.5
 
 
 class _Basis:
-    """Orthonormal vectors of length ``n`` as the rows of an array that doubles when full."""
+    """Orthonormal vectors of length ``n``, kept as the rows of blocks of ``block`` rows:
+    the memory is what the steps taken need (a doubling array would copy itself and hold
+    up to twice that), and a product with the basis is one BLAS call per block."""
 
-    def __init__(self, n: int, capacity: int = 16):
-        self.rows = np.empty((capacity, n))
+    def __init__(self, n: int, block: int = 8):
+        self.n, self.block = n, block
+        self.blocks: list[np.ndarray] = []
         self.size = 0
 
     def append(self, x: np.ndarray) -> None:
-        if self.size == len(self.rows):
-            grown = np.empty((2 * len(self.rows), self.rows.shape[1]))
-            grown[:self.size] = self.rows
-            self.rows = grown
-        self.rows[self.size] = x
+        row = self.size % self.block
+        if row == 0:
+            self.blocks.append(np.empty((self.block, self.n)))
+        self.blocks[-1][row] = x
         self.size += 1
 
     @property
     def last(self) -> np.ndarray:
-        return self.rows[self.size - 1]
+        return self.blocks[-1][(self.size - 1) % self.block]
+
+    def _views(self):
+        full, rest = divmod(self.size, self.block)
+        return self.blocks[:full] + ([self.blocks[full][:rest]] if rest else [])
 
     def orthogonalise(self, x: np.ndarray) -> None:
-        """Remove from ``x`` (in place) its components along the basis: once, and once
-        more when that removed most of ``x`` (the Daniel-Gragg-Kaufman-Stewart test:
-        ``x`` is then nearly in the span and one pass leaves rounding errors along it)."""
+        """Remove from ``x`` (in place) its components along the basis, block after
+        block: once, and once more when that removed most of ``x`` (the
+        Daniel-Gragg-Kaufman-Stewart test: ``x`` is then nearly in the span and one pass
+        leaves rounding errors along it)."""
         if self.size:
-            Q = self.rows[:self.size]
+            views = self._views()
             before = float(np.linalg.norm(x))
-            x -= Q.T @ (Q @ x)
-            if np.linalg.norm(x) < DGKS_RATIO * before:
+            for Q in views:
                 x -= Q.T @ (Q @ x)
+            if np.linalg.norm(x) < DGKS_RATIO * before:
+                for Q in views:
+                    x -= Q.T @ (Q @ x)
 
 
 def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int = 0
