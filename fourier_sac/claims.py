@@ -25,7 +25,7 @@ import pandas as pd
 
 from .atlas import _BY_ID, ATLAS_CLAIMS, AXIS_NAMES, BASE, _claim_cell, atlas_verdicts, claims_atlas
 from .errors import ValidationError
-from .provenance import read_csv
+from .provenance import read_table, require_columns
 
 __all__ = ["Claim", "CLAIMS", "claims_table", "claims_markdown", "update_appendix",
            "read_appendix_table", "read_atlas", "routes_markdown"]
@@ -100,23 +100,13 @@ CLAIMS: tuple[Claim, ...] = (
 
 def read_atlas(path) -> pd.DataFrame:
     """Read an atlas CSV written by ``fourier-sac claims --atlas`` (record in ``attrs``)."""
-    p = Path(path)
-    if not p.is_file():
-        raise ValidationError(f"--from: {path} does not exist (an atlas.csv written by "
-                              "fourier-sac claims --atlas)")
-    try:
-        df = read_csv(p)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise ValidationError(f"--from: {path} is not an atlas ({type(exc).__name__})") from None
+    df = read_table(path, arg="--from", what="an atlas",
+                    written_by="fourier-sac claims --atlas")
     if "unit_key" in df.columns:
         raise ValidationError(f"--from: {path} is the record of an unfinished atlas; rerun "
                               "the fourier-sac claims --atlas command that wrote it to finish it")
-    missing = [c for c in ("claim", "holds", "value", "n_decided") + AXIS_NAMES
-               if c not in df.columns]
-    if missing:
-        raise ValidationError(f"--from: {path} is not an atlas (missing columns "
-                              f"{', '.join(missing)})")
-    return df
+    return require_columns(df, ("claim", "holds", "value", "n_decided") + AXIS_NAMES,
+                           arg="--from", path=path, what="an atlas")
 
 
 def base_row(atlas: pd.DataFrame, claim_id: str) -> pd.Series | None:

@@ -216,24 +216,10 @@ def control_verdicts(table: pd.DataFrame, *, level: float = 0.05, power: float =
 
 def read_control_table(path) -> pd.DataFrame:
     """Read a ``continuous_control.csv`` (record in ``attrs``), checking its columns."""
-    from pathlib import Path
+    from .provenance import read_table
 
-    from .provenance import read_csv
-
-    p = Path(path)
-    if not p.is_file():
-        raise ValidationError(f"control: {path} does not exist (a continuous_control.csv "
-                              "written by fourier-sac control)")
-    try:
-        df = read_csv(p)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise ValidationError(f"control: {path} is not a per-run table "
-                              f"({type(exc).__name__})") from None
-    missing = [c for c in CONTROL_COLUMNS if c not in df.columns]
-    if missing:
-        raise ValidationError(f"control: {path} is not a per-run table (missing columns "
-                              f"{', '.join(missing)})")
-    return df
+    return read_table(path, CONTROL_COLUMNS, arg="control", what="a per-run table",
+                      written_by="fourier-sac control")
 
 
 def _cell_budget(verdicts: pd.DataFrame, env: str) -> str:

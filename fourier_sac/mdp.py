@@ -126,8 +126,23 @@ def _check_rewards_match(P, reward_shape: tuple[int, int]) -> None:
     )
 
 
+class ActionGridMixin:
+    """The action-grid properties of an MDP with ``action_shape`` and ``grid`` (in memory
+    or on disk: one definition for both)."""
+
+    @property
+    def n_action_dims(self) -> int:
+        """Number of action axes ``d`` (``len(action_shape)``)."""
+        return len(self.action_shape)
+
+    @property
+    def actions(self) -> np.ndarray:
+        """Coordinates of the action grid in ``[-1, 1]``: (A,), or (A, d) on a product grid."""
+        return action_grid(self.action_shape, self.grid)
+
+
 @dataclass(frozen=True, eq=False)
-class TabularMDP:
+class TabularMDP(ActionGridMixin):
     """A finite discounted MDP whose actions sit on a grid (one axis, or a product of axes).
 
     Parameters
@@ -227,16 +242,6 @@ class TabularMDP:
     @property
     def is_sparse(self) -> bool:
         return sp.issparse(self.transitions)
-
-    @property
-    def n_action_dims(self) -> int:
-        """Number of action axes ``d`` (``len(action_shape)``)."""
-        return len(self.action_shape)
-
-    @property
-    def actions(self) -> np.ndarray:
-        """Coordinates of the action grid in ``[-1, 1]``: (A,), or (A, d) on a product grid."""
-        return action_grid(self.action_shape, self.grid)
 
     @property
     def flat_transitions(self):

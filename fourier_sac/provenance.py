@@ -125,6 +125,39 @@ def read_csv(path, **kwargs):
     return df
 
 
+
+def read_table(path, columns=(), *, arg: str, what: str, written_by: str):
+    """Read a results CSV of this toolkit (:func:`read_csv`), refusing in one line a
+    missing file, one that is no CSV and one without ``columns`` (:func:`require_columns`);
+    messages start with ``arg`` and call the table ``what`` (``written_by`` says where it
+    comes from)."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    from .errors import ValidationError
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValidationError(f"{arg}: {path} does not exist ({what} written by "
+                              f"{written_by})")
+    try:
+        df = read_csv(p)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise ValidationError(f"{arg}: {path} is not {what} ({type(exc).__name__})") from None
+    return require_columns(df, columns, arg=arg, path=path, what=what)
+
+
+def require_columns(df, columns, *, arg: str, path, what: str):
+    """``df`` if it has every one of ``columns``, else the one-line refusal naming them."""
+    from .errors import ValidationError
+
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise ValidationError(f"{arg}: {path} is not {what} (missing columns "
+                              f"{', '.join(missing)})")
+    return df
+
 def _csv_record(path) -> dict | None:
     with open(path) as fh:
         first = fh.readline()

@@ -43,6 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import ValidationError
+from .mdp import ActionGridMixin
 
 __all__ = ["ChunkedMDP", "save_zarr", "open_zarr", "garnet_store", "store_fingerprint",
            "STORE_FORMAT", "DEFAULT_CHUNK_ENTRIES"]
@@ -255,7 +256,7 @@ def _worker_store(path: str) -> ChunkedMDP:
     return _OPENED[path]
 
 
-class ChunkedMDP:
+class ChunkedMDP(ActionGridMixin):
     """A :class:`~fourier_sac.mdp.TabularMDP` whose transitions stay on disk.
 
     Has the attributes the solvers read (``n_states``, ``n_actions``, ``action_shape``,
@@ -367,17 +368,6 @@ class ChunkedMDP:
         """sha1 (16 hex digits) of the store's metadata and of the CRC32C that ends every
         chunk (a checksum of its content), without reading the chunks."""
         return store_fingerprint(self.path)
-
-    # ---------------------------------------------------------------- shape
-    @property
-    def n_action_dims(self) -> int:
-        return len(self.action_shape)
-
-    @property
-    def actions(self) -> np.ndarray:
-        from .mdp import action_grid
-
-        return action_grid(self.action_shape, self.grid)
 
     def __repr__(self) -> str:
         return (f"ChunkedMDP(n_states={self.n_states}, n_actions={self.n_actions}, "
