@@ -400,13 +400,17 @@ class ProjectedSystem:
         """``X_L`` as (L*S, S), rows ``(k, s)``: ``sum_a phi[a,k] n_s[a] p(s'|s,a)``
         (the same for every target at this density: kept in :attr:`shared`)."""
         if "x_low" not in self.shared:
-            # one weight array per low column: the (L, S, A) stack of weights would hold L
-            # times the density's memory (1 GB at S = 2e5, A = 128, L = 5); as fast in
-            # memory, L passes for a store
             low = self.basis.low
-            parts = [self.mdp.state_matrix(self.n * low[:, k]) for k in range(self.n_low)]
-            self.shared["x_low"] = (sp.vstack(parts, format="csr") if sp.issparse(parts[0])
-                                    else np.concatenate(parts, axis=0))
+            if self.mdp.is_sparse:
+                # one weight array per low column: the (L, S, A) stack of weights would
+                # hold L times the density's memory (1 GB at S = 2e5, A = 128, L = 5); as
+                # fast, L passes for a store
+                self.shared["x_low"] = sp.vstack(
+                    [self.mdp.state_matrix(self.n * low[:, k]) for k in range(self.n_low)],
+                    format="csr")
+            else:    # dense transitions hold S times more: one batched product
+                w = low.T[:, None, :] * self.n[None, :, :]  # (L, S, A)
+                self.shared["x_low"] = self.mdp.state_matrix(w)
         return self.shared["x_low"]
 
     def dense_low_blocks(self) -> tuple[np.ndarray, np.ndarray]:
