@@ -296,12 +296,18 @@ def control_markdown(verdicts: pd.DataFrame) -> str:
     lines = ["| task | reward noise | statistic | runs (plain / band-limited) | plain | "
              "band-limited | delta | Welch t (p) | smallest detectable delta | verdict |",
              "|---|---|---|---|---|---|---|---|---|---|"]
+    def spread(mean, std):  # "-" where no run, no "+- std" where one run
+        if not np.isfinite(mean):
+            return "-"
+        return f"{mean:.4g}" + (f" +- {std:.3g}" if np.isfinite(std) else "")
+
     for r in verdicts.itertuples():
         t = f"{r.t_stat:+.3g} ({r.p_value:.2g})" if np.isfinite(r.t_stat) else "-"
         mde = f"{r.detectable:.4g}" if np.isfinite(r.detectable) else "-"
+        delta = f"{r.delta:+.4g}" if np.isfinite(r.delta) else "-"
         lines.append(f"| {r.env} ({int(r.steps)} steps) | {r.noise} | "
                      f"{r.statistic.replace('_', ' ')} | {r.n_plain} / {r.n_bandlimited} | "
-                     f"{r.plain_mean:.4g} +- {r.plain_std:.3g} | "
-                     f"{r.bandlimited_mean:.4g} +- {r.bandlimited_std:.3g} | {r.delta:+.4g} | "
+                     f"{spread(r.plain_mean, r.plain_std)} | "
+                     f"{spread(r.bandlimited_mean, r.bandlimited_std)} | {delta} | "
                      f"{t} | {mde} | {r.verdict} |")
     return "\n".join(lines)

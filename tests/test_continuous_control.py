@@ -192,3 +192,15 @@ def test_a_task_without_finished_runs_is_an_undecided_cell():
     value, text = claim_verdict(v, "off")
     assert np.isnan(value) and text.startswith("undecided: A (5 seeds x 100 steps)")
     assert "B: undecided (0 of 5" in text
+
+
+def test_markdown_shows_no_spread_for_one_run_and_dashes_for_none():
+    """A cell with one run has no standard deviation, one with none no mean: the table
+    says so instead of printing NaN."""
+    two = _table([1.0, 3.0], [5.0])
+    lines = control_markdown(control_verdicts(two)).splitlines()[2:]
+    mean_row = next(line for line in lines if "mean return" in line).split(" | ")
+    assert mean_row[4] == "2 +- 1.41" and mean_row[5] == "5" and mean_row[6] == "+3"
+    none = control_verdicts(_table([1.0, 3.0], []))
+    row = control_markdown(none).splitlines()[2].split(" | ")
+    assert row[5] == "-" and row[6] == "-" and "nan" not in control_markdown(none)
