@@ -462,6 +462,51 @@ class ProjectedSystem:
         """Condition number of ``M_LL`` (:func:`fourier_sac.spectral.mll_condition`)."""
         return mll_condition(self)
 
+    def mll_norm_1(self) -> float:
+        """The exact 1-norm of ``M_LL``, from its structure (never formed).
+
+        ``M_LL[(s, l), (s', l')] = V_LL,s[l, l'] delta_ss' - discount X[(s, l), s'] m_s'[l']``
+        with ``X = X_L``: a column ``(s', l')`` holds the block column of ``V_LL,s'`` less
+        the diagonal part of ``X`` at ``s'``, and the rest of column ``s'`` of ``X``
+        scaled by ``discount |m_s'[l']|``. ``O(nnz(X_L) + S L^2)``.
+        """
+        S, L = self.n_states, self.n_low
+        X = self._x_low_matrix                                   # (L*S, S), rows (k, s)
+        if sp.issparse(X):
+            X = sp.csr_matrix(X)
+            col = np.asarray(abs(X).sum(axis=0)).ravel()         # (S,)
+            diag = np.stack([X[k * S:(k + 1) * S].diagonal() for k in range(L)], axis=1)
+        else:
+            X = np.asarray(X)
+            col = np.abs(X).sum(axis=0)
+            idx = np.arange(S)
+            diag = X.reshape(L, S, S)[:, idx, idx].T             # (S, L): X[(l, s), s]
+        mL = self.mean_features[:, :L]
+        off = self.discount * np.abs(mL) * (col - np.abs(diag).sum(axis=1))[:, None]
+        block = self.gram[:, :L, :L] - self.discount * diag[:, :, None] * mL[:, None, :]
+        return float((off + np.abs(block).sum(axis=1)).max())
+
+    def mll_inv_norm_1(self) -> float:
+        """The exact 1-norm of ``M_LL^{-1}`` from the :meth:`coupling_lowrank` form
+        ``M_LL^{-1} = V^{-1} + F T V^{-1}`` (never formed; only while :attr:`uses_lowrank`).
+
+        ``M_LL^{-1}[(s, l), (s', l')] = V_LL,s^{-1}[l, l'] delta_ss' + F[s, l, s'] tau_s'[l']``
+        with ``tau_s' = V_LL,s'^{-1} m_L,s'``, whose column sums cost ``O(S^2 L)``.
+        """
+        if not self.uses_lowrank:
+            raise ValidationError(f"mll_inv_norm_1 needs the low-rank form (at most "
+                                  f"{COUPLING_LOWRANK_MAX} states), got S = {self.n_states}")
+        S, L = self.n_states, self.n_low
+        F = self.coupling_lowrank()[1]                           # (S, L, S)
+        Vi = self.gram_low_inv
+        tau = np.einsum("slj,sj->sl", Vi, self.mean_features[:, :L])
+        idx = np.arange(S)
+        diag = F[idx, :, idx]                                    # (S, L): F[s', l, s']
+        col = np.abs(F).sum(axis=(0, 1))                         # (S,)
+        off = np.abs(tau) * (col - np.abs(diag).sum(axis=1))[:, None]
+        block = Vi + diag[:, :, None] * tau[:, None, :]
+        return float((off + np.abs(block).sum(axis=1)).max())
+
     def coupling(self) -> np.ndarray:
         """Dense ``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*n_high), state-major (refused
         above :data:`~fourier_sac._limits.DENSE_REFERENCE_MAX_BYTES`)."""

@@ -11,8 +11,9 @@ next-state map ``P_G``) and uses its operators, so large problems never form a d
   :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; above, ARPACK checked against a
   power-method growth rate.
 - :func:`mll_condition`, the condition number of ``M_LL``: exact 2-norm up to
-  :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX` rows, else a reproducible 1-norm
-  estimate from the operator and its inverse.
+  :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX` rows, else in the 1-norm: exact while
+  the low-rank form of ``M_LL^{-1}`` is available, else the exact ``|M_LL|_1`` times a
+  reproducible estimate of ``|M_LL^{-1}|_1``.
 - :func:`coupling_norm`, the spectral norm of ``Gamma^LH = M_LL^{-1} M_LH``: a dense SVD
   when small, else :func:`top_singular_value` (Golub-Kahan-Lanczos) on the operator.
 """
@@ -122,16 +123,22 @@ def mll_condition(system) -> float:
     """Condition number of ``M_LL`` of a projected system.
 
     Exact in the 2-norm for ``S * n_low`` up to
-    :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX`, else a reproducible 1-norm estimate
-    (Higham-Tisseur ``onenormest`` of ``M_LL`` and of ``M_LL^{-1}``, a lower bound).
+    :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX`. Above, in the 1-norm:
+    ``|M_LL|_1`` exactly from the structure (:meth:`ProjectedSystem.mll_norm_1
+    <fourier_sac.fixed_point.ProjectedSystem.mll_norm_1>`), and ``|M_LL^{-1}|_1`` exactly
+    from the low-rank form up to :data:`~fourier_sac._limits.COUPLING_LOWRANK_MAX` states
+    (:meth:`~fourier_sac.fixed_point.ProjectedSystem.mll_inv_norm_1`), else by a
+    reproducible Higham-Tisseur ``onenormest`` (a lower bound). A system without those
+    methods (the dense twin) gets ``onenormest`` of both.
     """
     S, L = system.n_states, system.n_low
     n = S * L
     if n <= _limits.DENSE_SPECTRAL_MAX:
         M = system.apply_mll(np.eye(n).reshape(S, L, n)).reshape(n, n)
         return float(np.linalg.cond(M))
-    if getattr(system, "uses_lowrank", False):
-        system.coupling_lowrank()    # then each product with M_LL^{-1} is a few BLAS calls
+    structured = hasattr(system, "mll_norm_1")
+    if structured and system.uses_lowrank:
+        return float(system.mll_norm_1() * system.mll_inv_norm_1())
 
     def op(fwd, adj):
         return spla.LinearOperator(
@@ -144,7 +151,8 @@ def mll_condition(system) -> float:
     state = np.random.get_state()  # noqa: NPY002
     try:
         np.random.seed(0)  # noqa: NPY002
-        a = spla.onenormest(op(system.apply_mll, system.apply_mll_t), t=4)
+        a = (system.mll_norm_1() if structured
+             else spla.onenormest(op(system.apply_mll, system.apply_mll_t), t=4))
         b = spla.onenormest(op(system.apply_mll_inv, system.apply_mll_inv_t), t=4)
     finally:
         np.random.set_state(state)  # noqa: NPY002

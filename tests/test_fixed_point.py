@@ -309,12 +309,36 @@ def test_density_scale_does_not_matter(small_mdp):
         assert np.abs(fp.q - ref.q).max() < 1e-10 * np.abs(ref.q).max()
 
 
-def test_mll_condition_estimate_is_reproducible():
-    mdp = fs.garnet(150, 16, rng=0)
+@pytest.mark.parametrize("sparse", [False, True])
+@pytest.mark.parametrize("target", ["classic", "bandlimited", "sinc:3"])
+def test_mll_one_norms_from_the_structure_equal_the_dense_ones(sparse, target):
+    # 150 states x 5 low columns: above DENSE_SPECTRAL_MAX, within the low-rank form
+    mdp = fs.garnet(150, 16, rng=0, sparse=sparse)
     pi = fs.soft_value_iteration(mdp, 0.3).policy
-    sys_ = fs.projected_system(mdp, pi, fs.FourierBasis(16, 2, 5), 0.3)
+    n = fs.resolve_density(mdp, pi, "behaviour")
+    sys_ = fs.projected_system(mdp, pi, fs.FourierBasis(16, 2, 5), 0.3, target, n)
+    M = sys_.dense_low_blocks()[0]
+    # exact in exact arithmetic; both sides are sums of ~10^3 rounded terms
+    assert sys_.mll_norm_1() == pytest.approx(np.linalg.norm(M, 1), rel=1e-12)
+    assert sys_.mll_inv_norm_1() == pytest.approx(np.linalg.norm(np.linalg.inv(M), 1),
+                                                  rel=1e-10)
+    assert sys_.mll_condition() == pytest.approx(np.linalg.cond(M, 1), rel=1e-10)
+
+
+def test_mll_condition_estimate_above_the_low_rank_form_is_reproducible():
+    from fourier_sac._limits import COUPLING_LOWRANK_MAX
+
+    S = COUPLING_LOWRANK_MAX + 10
+    mdp = fs.garnet(S, 8, 4, rng=0, sparse=True)
+    pi = fs.soft_value_iteration(mdp, 0.3).policy
+    sys_ = fs.projected_system(mdp, pi, fs.FourierBasis(8, 1, 3), 0.3)
+    with pytest.raises(ValueError, match="low-rank form"):
+        sys_.mll_inv_norm_1()
+    M = sys_.dense_low_blocks()[0]
+    assert sys_.mll_norm_1() == pytest.approx(np.linalg.norm(M, 1), rel=1e-12)
     est = [sys_.mll_condition() for _ in range(3)]
-    exact = np.linalg.cond(sys_.dense_low_blocks()[0], 1)
+    exact = np.linalg.cond(M, 1)
+    # |M_LL|_1 exact times a lower-bound estimate of |M_LL^-1|_1 (onenormest, t = 4)
     assert est[0] == est[1] == est[2] and 0.3 * exact <= est[0] <= exact * (1 + 1e-9)
 
 

@@ -109,6 +109,32 @@ def test_point_metrics_flags_singular_target():
     assert not rows[0]["singular"] and rows[1]["singular"]
 
 
+def test_temperature_points_warm_start_and_agree_with_cold_solves(monkeypatch):
+    from fourier_sac.analysis import sweeps
+
+    mdp = fs.garnet(30, 16, rng=3, discount=0.95)
+    basis = fs.FourierBasis(16, 2, 5)
+    temps = [0.2, 0.4, 0.8, 0.8]
+    starts = []
+    real = sweeps.soft_value_iteration
+
+    def spy(mdp_, T, **kw):
+        starts.append(kw.get("q0") is not None)
+        return real(mdp_, T, **kw)
+
+    monkeypatch.setattr(sweeps, "soft_value_iteration", spy)
+    df = coupling_sweep(mdp, basis, temperatures=temps, progress=False, workers=1)
+    # the first point starts cold, the next from the previous Q*, a repeat is reused
+    assert starts == [False, True, True]
+    for T in temps[:3]:
+        pi = real(mdp, T).policy
+        for target in ("classic", "bandlimited"):
+            row = df[(df.value == T) & (df.target == target)].iloc[0]
+            fp = fs.solve_fixed_point(mdp, pi, basis, T, target)
+            # soft policy iteration stops at a relative Bellman residual of 1e-10
+            assert row.coupling_norm == pytest.approx(fp.coupling_norm, rel=1e-7)
+
+
 def test_seeds_and_quantiles():
     basis = fs.FourierBasis(8, 1, 3)
     df = coupling_sweep(lambda seed: random_mdp(5, 8, rng=seed), basis, temperatures=[0.5, 2.0],

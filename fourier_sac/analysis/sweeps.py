@@ -336,7 +336,22 @@ def _targets_for(point: dict, targets, mdp, policy, basis):
     return out
 
 
-def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) -> list[dict]:
+def _soft_optimal(mdp, T: float, seed, warm: dict):
+    """The soft-optimal policy at ``T``, by soft policy iteration started from the
+    ``Q*`` of the previous temperature of the same MDP (``warm[seed]``): neighbouring
+    temperatures of a grid have close ``Q*``, and Newton's method from there takes
+    about 1.7 instead of 3.2 steps (``S = 200``, 100 temperatures). Same temperature
+    (another density), same answer: it is reused."""
+    last = warm.get(seed)
+    if last is not None and last[0] == T:
+        return last[1].policy
+    soft = soft_value_iteration(mdp, T, q0=None if last is None else last[1].q)
+    warm[seed] = (T, soft)
+    return soft.policy
+
+
+def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict,
+               warm: dict | None = None) -> list[dict]:
     kind, value = point["kind"], point["value"]
     T = options["temperature"]
     replay_from = None
@@ -344,7 +359,7 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) ->
         T = float(value)
         q = options.get("q")
         if q is None:
-            policy = soft_value_iteration(mdp, T).policy
+            policy = _soft_optimal(mdp, T, point.get("seed"), {} if warm is None else warm)
             if point["density"] == "replay":
                 replay_from = soft_policy_iteration(mdp, T).policies
         else:
@@ -390,11 +405,14 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict) ->
     return rows
 
 
-def _run_chunk(mdp, basis, points, targets, options):
+def _run_chunk(mdp, basis, points, targets, options, warm: dict | None = None):
+    """The rows of consecutive points; ``warm`` carries the last soft-optimal ``Q*`` of
+    each seed from one point to the next (a fresh one per chunk by default)."""
+    warm = {} if warm is None else warm
     out = []
     for p in points:
         m = mdp(p["seed"]) if callable(mdp) else mdp
-        out.append((_point_key(p), _run_point(m, basis, p, targets, options)))
+        out.append((_point_key(p), _run_point(m, basis, p, targets, options, warm)))
     return out
 
 
@@ -416,7 +434,11 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     Exactly one grid is given:
 
     - ``temperatures``: the Boltzmann policy of the soft-optimal ``Q*`` at each
-      temperature (or of ``q`` if given), evaluated at that temperature;
+      temperature (or of ``q`` if given), evaluated at that temperature. ``Q*`` is
+      found by soft policy iteration started from the previous temperature's ``Q*``
+      on the same worker (to the solver's tolerance, a relative Bellman residual of
+      ``1e-10``, so tables from different worker counts or resumed runs agree to about
+      that, not bit for bit);
     - ``stds``: discretised Gaussian policies with those standard deviations (means
       ``means``, default the reward's argmax per state), evaluated at ``temperature``;
     - ``cutoffs``: the fixed ``policy`` with the basis re-split at each cutoff;
@@ -583,8 +605,9 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
             own_pool = executor = ProcessPoolExecutor(n_workers)
     try:
         if executor is None:
+            warm: dict = {}
             for p in todo:
-                for key, rows in _run_chunk(mdp, basis, [p], target_list, options):
+                for key, rows in _run_chunk(mdp, basis, [p], target_list, options, warm):
                     finish(key, rows)
         else:
             n_workers = workers or getattr(executor, "_max_workers", None) or 2
