@@ -488,16 +488,14 @@ class ProjectedSystem:
 
     def mll_inv_norm_1(self) -> float:
         """The exact 1-norm of ``M_LL^{-1}`` from the :meth:`coupling_lowrank` form
-        ``M_LL^{-1} = V^{-1} + F T V^{-1}`` (never formed; only while :attr:`uses_lowrank`).
+        ``M_LL^{-1} = V^{-1} + F T V^{-1}`` (never formed; up to
+        :data:`~fourier_sac._limits.COUPLING_LOWRANK_MAX` states).
 
         ``M_LL^{-1}[(s, l), (s', l')] = V_LL,s^{-1}[l, l'] delta_ss' + F[s, l, s'] tau_s'[l']``
         with ``tau_s' = V_LL,s'^{-1} m_L,s'``, whose column sums cost ``O(S^2 L)``.
         """
-        if not self.uses_lowrank:
-            raise ValidationError(f"mll_inv_norm_1 needs the low-rank form (at most "
-                                  f"{COUPLING_LOWRANK_MAX} states), got S = {self.n_states}")
         S, L = self.n_states, self.n_low
-        F = self.coupling_lowrank()[1]                           # (S, L, S)
+        F = self.coupling_lowrank()[1]      # (S, L, S); refused above COUPLING_LOWRANK_MAX
         Vi = self.gram_low_inv
         tau = np.einsum("slj,sj->sl", Vi, self.mean_features[:, :L])
         idx = np.arange(S)

@@ -137,7 +137,7 @@ def mll_condition(system) -> float:
         M = system.apply_mll(np.eye(n).reshape(S, L, n)).reshape(n, n)
         return float(np.linalg.cond(M))
     structured = hasattr(system, "mll_norm_1")
-    if structured and system.uses_lowrank:
+    if structured and S <= _limits.COUPLING_LOWRANK_MAX:
         return float(system.mll_norm_1() * system.mll_inv_norm_1())
 
     def op(fwd, adj):

@@ -325,6 +325,15 @@ def test_mll_one_norms_from_the_structure_equal_the_dense_ones(sparse, target):
     assert sys_.mll_condition() == pytest.approx(np.linalg.cond(M, 1), rel=1e-10)
 
 
+def test_mll_condition_without_a_high_band_is_exact():
+    mdp = fs.garnet(130, 8, rng=1)      # 130 x 5 rows: above DENSE_SPECTRAL_MAX
+    pi = fs.soft_value_iteration(mdp, 0.3).policy
+    sys_ = fs.projected_system(mdp, pi, fs.FourierBasis(8, 2, 2), 0.3)
+    assert sys_.basis.n_high == 0
+    M = sys_.dense_low_blocks()[0]
+    assert sys_.mll_condition() == pytest.approx(np.linalg.cond(M, 1), rel=1e-10)
+
+
 def test_mll_condition_estimate_above_the_low_rank_form_is_reproducible():
     from fourier_sac._limits import COUPLING_LOWRANK_MAX
 
@@ -332,7 +341,7 @@ def test_mll_condition_estimate_above_the_low_rank_form_is_reproducible():
     mdp = fs.garnet(S, 8, 4, rng=0, sparse=True)
     pi = fs.soft_value_iteration(mdp, 0.3).policy
     sys_ = fs.projected_system(mdp, pi, fs.FourierBasis(8, 1, 3), 0.3)
-    with pytest.raises(ValueError, match="low-rank form"):
+    with pytest.raises(ValueError, match=f"S = {S} exceeds {COUPLING_LOWRANK_MAX}"):
         sys_.mll_inv_norm_1()
     M = sys_.dense_low_blocks()[0]
     assert sys_.mll_norm_1() == pytest.approx(np.linalg.norm(M, 1), rel=1e-12)

@@ -135,6 +135,21 @@ def test_temperature_points_warm_start_and_agree_with_cold_solves(monkeypatch):
             assert row.coupling_norm == pytest.approx(fp.coupling_norm, rel=1e-7)
 
 
+def test_warm_start_never_crosses_seeds():
+    basis = fs.FourierBasis(8, 1, 3)
+    df = coupling_sweep(lambda seed: random_mdp(6, 8, rng=seed), basis, temperatures=[0.5],
+                        seeds=[0, 1], progress=False, workers=1)
+    for seed in (0, 1):
+        mdp = random_mdp(6, 8, rng=seed)
+        pi = fs.soft_value_iteration(mdp, 0.5).policy
+        fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, "classic")
+        row = df[(df.seed == seed) & (df.target == "classic")].iloc[0]
+        assert row.coupling_norm == pytest.approx(fp.coupling_norm, rel=1e-7)
+    # (two different MDPs: their couplings differ far beyond that tolerance)
+    a, b = df[df.target == "classic"].coupling_norm
+    assert abs(a - b) > 1e-3 * max(a, b)
+
+
 def test_seeds_and_quantiles():
     basis = fs.FourierBasis(8, 1, 3)
     df = coupling_sweep(lambda seed: random_mdp(5, 8, rng=seed), basis, temperatures=[0.5, 2.0],

@@ -338,15 +338,17 @@ def _targets_for(point: dict, targets, mdp, policy, basis):
 
 def _soft_optimal(mdp, T: float, seed, warm: dict):
     """The soft-optimal policy at ``T``, by soft policy iteration started from the
-    ``Q*`` of the previous temperature of the same MDP (``warm[seed]``): neighbouring
-    temperatures of a grid have close ``Q*``, and Newton's method from there takes
-    about 1.7 instead of 3.2 steps (``S = 200``, 100 temperatures). Same temperature
-    (another density), same answer: it is reused."""
-    last = warm.get(seed)
-    if last is not None and last[0] == T:
-        return last[1].policy
-    soft = soft_value_iteration(mdp, T, q0=None if last is None else last[1].q)
-    warm[seed] = (T, soft)
+    ``Q*`` of the previous temperature of the same MDP (``warm``, the last point's
+    ``seed``, ``T`` and result): neighbouring temperatures of a grid have close ``Q*``,
+    and Newton's method from there takes about 1.7 instead of 3.2 steps (``S = 200``,
+    100 temperatures). Same seed and temperature (another density): reused. Another
+    seed (another MDP) starts cold, and only the last result is kept (points run seed
+    after seed)."""
+    same = bool(warm) and warm["seed"] == seed
+    if same and warm["T"] == T:
+        return warm["soft"].policy
+    soft = soft_value_iteration(mdp, T, q0=warm["soft"].q if same else None)
+    warm.update(seed=seed, T=T, soft=soft)
     return soft.policy
 
 
@@ -406,8 +408,8 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict,
 
 
 def _run_chunk(mdp, basis, points, targets, options, warm: dict | None = None):
-    """The rows of consecutive points; ``warm`` carries the last soft-optimal ``Q*`` of
-    each seed from one point to the next (a fresh one per chunk by default)."""
+    """The rows of consecutive points; ``warm`` carries the last soft-optimal ``Q*``
+    from one point to the next (a fresh one per chunk by default)."""
     warm = {} if warm is None else warm
     out = []
     for p in points:
