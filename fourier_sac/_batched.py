@@ -65,7 +65,7 @@ from scipy.linalg import lapack
 
 from ._limits import GRAM_STATE_MAJOR_MIN
 
-__all__ = ["gram_blocks_t", "cholesky_t", "cho_solve_t"]
+__all__ = ["gram_blocks_t", "cholesky_t", "cho_solve_t", "gram_from_factor"]
 
 #: States per chunk when the Gram entries are gathered into state-major blocks.
 _CHUNK = 256
@@ -163,13 +163,25 @@ def _gather(upper: np.ndarray, position: np.ndarray, n_features: int,
 
 
 # ---------------------------------------------------------------------- Cholesky
-def cholesky_t(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def cholesky_t(V: np.ndarray, *, overwrite: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Lower Cholesky factors of blocks ``(K, K, S)``.
+
+    Parameters
+    ----------
+    V : (K, K, S) ndarray
+        Symmetric blocks (only their lower triangle is read, and their upper one with
+        ``overwrite``).
+    overwrite : bool
+        Factorise in ``V``'s own buffer: its lower triangle (diagonal included) becomes
+        ``L`` and its strict upper triangle keeps the blocks' upper triangle, so
+        :func:`gram_from_factor` gives the blocks back from ``L`` and their diagonal
+        (half the memory of a separate factor). ``L`` is then ``V`` itself.
 
     Returns
     -------
     L : (K, K, S) ndarray
-        Lower-triangular factors (NaN columns where a pivot is not positive).
+        Lower-triangular factors (NaN columns where a pivot is not positive); their
+        strict upper triangle is zero, or the blocks' with ``overwrite``.
     pivots : (K, S) ndarray
         The squared diagonal ``L_jj^2``; a non-positive pivot means the block is not
         numerically positive definite.
@@ -189,33 +201,55 @@ def cholesky_t(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ([[2.0, 0.0], [1.0, 1.0]], [4.0, 1.0])
     >>> bool(cholesky_t(np.stack([np.eye(2), -np.eye(2)], axis=-1))[1][0, 1] < 0)
     True
+    >>> diag = np.einsum("jjs->js", V).copy()
+    >>> L, _ = cholesky_t(V.copy(), overwrite=True)         # in place: L holds V too
+    >>> bool(np.array_equal(gram_from_factor(L, diag), V))
+    True
     """
     n_features, _, S = V.shape
     if n_features < GRAM_STATE_MAJOR_MIN:
-        return _cholesky_loop(V)
+        return _cholesky_loop(V, out=V if overwrite else None)
     A = np.moveaxis(V, -1, 0)  # (S, K, K), a view (contiguous when V is state-major)
-    L = np.empty((S, n_features, n_features))
+    if overwrite and not A.flags.c_contiguous:
+        raise ValueError("cholesky_t(overwrite=True) needs state-major blocks from "
+                         f"{GRAM_STATE_MAJOR_MIN} columns on (gram_blocks_t's layout)")
+    diag = np.einsum("sjj->js", A).copy() if overwrite else None
+    L = A if overwrite else np.empty((S, n_features, n_features))
     potrf = lapack.dpotrf
     refused = []
     for s in range(S):
         block = L[s]
-        block[...] = A[s]
+        if not overwrite:
+            block[...] = A[s]
         # the C-ordered lower factor is the Fortran-ordered upper one: potrf in place
-        if potrf(block.T, lower=0, clean=1, overwrite_a=1)[1]:
+        # (clean=0 leaves the other triangle as it was: zeros, or the blocks' upper one)
+        if potrf(block.T, lower=0, clean=0, overwrite_a=1)[1]:
             refused.append(s)
+    if not overwrite:
+        L[:, *np.triu_indices(n_features, 1)] = 0.0
     piv = np.einsum("sjj->js", L) ** 2
     refused = np.union1d(refused, np.flatnonzero(~np.isfinite(piv).all(axis=0)))
     if refused.size:  # the column loop names the first non-positive pivot
-        Lr, pr = _cholesky_loop(np.ascontiguousarray(V[:, :, refused]))
+        Vt = np.moveaxis(L, 0, -1)
+        Vr = (gram_from_factor(Vt[:, :, refused], diag[:, refused]) if overwrite
+              else np.ascontiguousarray(V[:, :, refused]))
+        Lr, pr = _cholesky_loop(Vr)
         L[refused] = np.moveaxis(Lr, -1, 0)
+        if overwrite:   # the loop's strict upper triangle is zero: the blocks' goes back
+            iu = np.triu_indices(n_features, 1)
+            L[refused[:, None], iu[0], iu[1]] = np.moveaxis(Vr, -1, 0)[:, iu[0], iu[1]]
         piv[:, refused] = pr
     return np.moveaxis(L, 0, -1), piv
 
 
-def _cholesky_loop(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`cholesky_t` by one loop over the columns, vectorised over the states."""
+def _cholesky_loop(V: np.ndarray, out: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`cholesky_t` by one loop over the columns, vectorised over the states
+    (into ``out``, which may be ``V`` itself: column ``j`` of ``V`` below the diagonal is
+    read only before it is overwritten)."""
     n_features, _, S = V.shape
-    L = np.zeros(V.shape)          # (zeros, not zeros_like: untouched pages cost nothing)
+    # (zeros, not zeros_like: untouched pages cost nothing)
+    L = np.zeros(V.shape) if out is None else out
     piv = np.empty((n_features, S))
     for j in range(n_features):
         Lj = L[j, :j]  # (j, S)
@@ -226,6 +260,27 @@ def _cholesky_loop(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if j + 1 < n_features:
             L[j + 1 :, j] = (V[j + 1 :, j] - np.einsum("iks,ks->is", L[j + 1 :, :j], Lj)) / root
     return L, piv
+
+
+def gram_from_factor(L: np.ndarray, diag: np.ndarray, k: int | None = None) -> np.ndarray:
+    """The symmetric blocks ``(k, k, S)`` kept in an in-place factor (``cholesky_t(...,
+    overwrite=True)``: their strict upper triangle) and their ``diag`` ``(K, S)``; ``k``
+    (default ``K``) gives the leading blocks. Same layout as ``L`` (state-major or
+    state-last)."""
+    k = L.shape[0] if k is None else k
+    S = L.shape[2]
+    state_major = _is_state_major(L) and not L.flags.c_contiguous
+    src = np.moveaxis(L[:k, :k], -1, 0)                  # (S, k, k) views
+    out = np.empty((S, k, k))
+    iu, ju = np.triu_indices(k, 1)
+    upper = src[:, iu, ju]
+    out[:, iu, ju] = upper
+    out[:, ju, iu] = upper
+    idx = np.arange(k)
+    out[:, idx, idx] = diag[:k].T
+    if state_major:
+        return np.moveaxis(out, 0, -1)
+    return np.ascontiguousarray(np.moveaxis(out, 0, -1))
 
 
 # ---------------------------------------------------------------------- solves

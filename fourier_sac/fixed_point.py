@@ -38,7 +38,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ._batched import cho_solve_t, cholesky_t, gram_blocks_t
+from ._batched import cho_solve_t, cholesky_t, gram_blocks_t, gram_from_factor
 from ._limits import (
     COUPLING_LOWRANK_MAX,
     DENSE_REFERENCE_MAX_BYTES,
@@ -92,8 +92,11 @@ def _support_hint(density: np.ndarray, n_features: int) -> str:
             "evaluate a policy with a floor, fs.mix_policy(policy, 0.1)")
 
 
-def _gram_condition(Vt: np.ndarray, pivots: np.ndarray, what: str) -> float:
-    """Check the Gram blocks ``(K, K, S)`` and return the largest condition number.
+def _gram_condition(chol: np.ndarray, diag: np.ndarray, pivots: np.ndarray,
+                    what: str) -> float:
+    """Check the Gram blocks and return the largest condition number; ``chol`` and
+    ``diag`` hold them (``cholesky_t(..., overwrite=True)``: the factors, the blocks'
+    strict upper triangle and their diagonal).
 
     The Cholesky pivots bound each block's condition number from below,
     ``max_j p_j / min_j p_j``; the blocks with the largest bounds, and any block with a
@@ -105,7 +108,8 @@ def _gram_condition(Vt: np.ndarray, pivots: np.ndarray, what: str) -> float:
     bound = np.nan_to_num(bound, nan=np.inf)
     suspects = np.flatnonzero(~(bound < 1.0 / RCOND_SINGULAR))
     worst = np.union1d(np.argsort(bound)[-16:], suspects)
-    lam = np.linalg.eigvalsh(np.moveaxis(Vt[:, :, worst], -1, 0))
+    blocks = gram_from_factor(np.ascontiguousarray(chol[:, :, worst]), diag[:, worst])
+    lam = np.linalg.eigvalsh(np.moveaxis(blocks, -1, 0))
     with np.errstate(divide="ignore", invalid="ignore"):
         cond = np.where(lam[:, 0] > 0, lam[:, -1] / lam[:, 0], np.inf)
     # a block is singular if its exact condition, or a failed Cholesky, says so
@@ -118,7 +122,7 @@ def _gram_condition(Vt: np.ndarray, pivots: np.ndarray, what: str) -> float:
         raise SingularSystemError(
             f"{what} is singular at {bad.size} state(s) [{shown}]: condition "
             f"{cond[i]:.3g} at state {bad[0]} (the density has too little support "
-            f"on the action grid for the {Vt.shape[0]} basis columns)"
+            f"on the action grid for the {chol.shape[0]} basis columns)"
         )
     top = float(cond.max())
     if top > 1.0 / RCOND_WARN:
@@ -137,8 +141,11 @@ class ProjectedSystem:
 
     Holds the per-state pieces of the ``S x S`` formulation and applies the blocks of
     ``M(G)`` as operators; :func:`solve_fixed_point` and the analyses build on it.
-    Arrays: ``n`` (S, A) density, ``entropy`` (S,) the policy's entropy, ``gram_t``
-    (K, K, S) the blocks ``V_s`` stored state-last and ``chol_t`` their Cholesky factors,
+    Arrays: ``n`` (S, A) density, ``entropy`` (S,) the policy's entropy, ``chol_t``
+    (K, K, S) the Cholesky factors of the Gram blocks ``V_s`` (lower triangle) in one
+    buffer with the blocks' strict upper triangle, ``gram_diag`` (K, S) their diagonal
+    (so the blocks are held once: :attr:`gram_t` rebuilds them whole on first use, and
+    :attr:`gram_lh` / :attr:`gram_ll` give the parts the solvers need),
     ``mean_features`` (S, K) the vectors ``m_s``, ``gram_solved`` (S, K)
     ``V_s^{-1} m_s``; ``chain`` the ``S x S`` next-state map ``P_G`` of projected value
     iteration. The low-resolution twins
@@ -153,7 +160,7 @@ class ProjectedSystem:
     target: Target
     n: np.ndarray
     entropy: np.ndarray
-    gram_t: np.ndarray
+    gram_diag: np.ndarray
     chol_t: np.ndarray
     mean_features: np.ndarray
     gram_solved: np.ndarray
@@ -194,10 +201,29 @@ class ProjectedSystem:
         wL = self.n * (self.gram_low_solved @ self.basis.low.T)
         return self.mdp.state_matrix(wL)
 
+    @cached_property
+    def gram_t(self) -> np.ndarray:
+        """The Gram blocks ``V_s = phi^T diag(n_s) phi`` whole, (K, K, S), rebuilt on first
+        use from :attr:`chol_t` and :attr:`gram_diag` (same layout as ``chol_t``)."""
+        return gram_from_factor(self.chol_t, self.gram_diag)
+
     @property
     def gram(self) -> np.ndarray:
-        """The Gram blocks ``V_s = phi^T diag(n_s) phi``, (S, K, K) (a view)."""
+        """The Gram blocks ``V_s = phi^T diag(n_s) phi``, (S, K, K) (a view of :attr:`gram_t`)."""
         return np.moveaxis(self.gram_t, -1, 0)
+
+    @property
+    def gram_lh(self) -> np.ndarray:
+        """The off-diagonal blocks ``V_LH,s``, (S, L, n_high): a view of the strict upper
+        triangle kept in :attr:`chol_t` (nothing rebuilt)."""
+        L = self.n_low
+        return np.moveaxis(self.chol_t[:L, L:], -1, 0)
+
+    @cached_property
+    def gram_ll(self) -> np.ndarray:
+        """The low blocks ``V_LL,s``, (S, L, L), rebuilt on first use (small)."""
+        return np.ascontiguousarray(np.moveaxis(
+            gram_from_factor(self.chol_t, self.gram_diag, self.n_low), -1, 0))
 
     def solve_gram(self, b: np.ndarray, low: bool = False) -> np.ndarray:
         """``V_s^{-1} b_s`` (or ``V_LL,s^{-1} b_s``) for ``b`` (S, k[, m]) -> (S, k[, m])."""
@@ -284,7 +310,7 @@ class ProjectedSystem:
     def gram_low_inv(self) -> np.ndarray:
         """Inverses of the low Gram blocks ``V_LL,s^{-1}``, (S, L, L), built on first use."""
         L = self.n_low
-        return np.linalg.inv(np.ascontiguousarray(self.gram[:, :L, :L]))
+        return np.linalg.inv(self.gram_ll)
 
     @cached_property
     def soft_reward(self) -> np.ndarray:
@@ -365,7 +391,7 @@ class ProjectedSystem:
     def apply_mlh(self, x: np.ndarray) -> np.ndarray:
         """``M_LH x`` for ``x`` (S, n_high[, m]) -> (S, L[, m])."""
         L = self.n_low
-        VLH = self.gram[:, :L, L:]
+        VLH = self.gram_lh
         mH = self.mean_features[:, L:]
         t = np.einsum("sk,sk...->s...", mH, x)
         return np.einsum("skl,sl...->sk...", VLH, x) - self.discount * self._x_low(t)
@@ -373,7 +399,7 @@ class ProjectedSystem:
     def apply_mlh_t(self, z: np.ndarray) -> np.ndarray:
         """``M_LH^T z`` for ``z`` (S, L[, m]) -> (S, n_high[, m])."""
         L = self.n_low
-        VHL = np.swapaxes(self.gram[:, :L, L:], 1, 2)
+        VHL = np.swapaxes(self.gram_lh, 1, 2)
         mH = self.mean_features[:, L:]
         t = self._x_low_t(z)
         tm = mH[..., None] * t[:, None, ...] if t.ndim == 2 else mH * t[:, None]
@@ -384,7 +410,7 @@ class ProjectedSystem:
         L = self.n_low
         mL = self.mean_features[:, :L]
         t = np.einsum("sk,sk...->s...", mL, y)
-        return np.einsum("skl,sl...->sk...", self.gram[:, :L, :L], y) - self.discount * (
+        return np.einsum("skl,sl...->sk...", self.gram_ll, y) - self.discount * (
             self._x_low(t))
 
     def apply_mll_t(self, y: np.ndarray) -> np.ndarray:
@@ -393,7 +419,7 @@ class ProjectedSystem:
         mL = self.mean_features[:, :L]
         t = self._x_low_t(y)
         mt = mL[..., None] * t[:, None, ...] if t.ndim == 2 else mL * t[:, None]
-        return np.einsum("skl,sl...->sk...", self.gram[:, :L, :L], y) - self.discount * mt
+        return np.einsum("skl,sl...->sk...", self.gram_ll, y) - self.discount * mt
 
     @cached_property
     def _x_low_matrix(self):
@@ -439,7 +465,7 @@ class ProjectedSystem:
         """
         S, L = self.n_states, self.n_low
         X = self._x_low_matrix
-        VLH = self.gram[:, :L, L:]
+        VLH = self.gram_lh
         v2 = float((VLH**2).sum())
         X2 = X.multiply(X) if sp.issparse(X) else X**2
         # X_L[(k, s), s]: the diagonal of each of the L stacked (S, S) blocks
@@ -483,7 +509,7 @@ class ProjectedSystem:
             diag = X.reshape(L, S, S)[:, idx, idx].T             # (S, L): X[(l, s), s]
         mL = self.mean_features[:, :L]
         off = self.discount * np.abs(mL) * (col - np.abs(diag).sum(axis=1))[:, None]
-        block = self.gram[:, :L, :L] - self.discount * diag[:, :, None] * mL[:, None, :]
+        block = self.gram_ll - self.discount * diag[:, :, None] * mL[:, None, :]
         return float((off + np.abs(block).sum(axis=1)).max())
 
     def mll_inv_norm_1(self) -> float:
@@ -547,7 +573,7 @@ class ProjectedSystem:
     def _lowrank(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         S, L = self.n_states, self.n_low
         Vi = self.gram_low_inv
-        VLH = self.gram[:, :L, L:]
+        VLH = self.gram_lh
         D = Vi @ VLH
         W = self._solve_low(np.eye(S))
         F = self.discount * (Vi @ self._x_low(W))
@@ -637,14 +663,17 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
             n = resolve_density(mdp, pi, density)
             if not np.array_equal(n, like.n):
                 raise ValidationError("like: its density differs from this one")
-        Vt, chol, cond, shared = like.gram_t, like.chol_t, like.condition_blocks, like.shared
+        diag, chol, cond, shared = (like.gram_diag, like.chol_t, like.condition_blocks,
+                                    like.shared)
         ent = like.entropy
     else:
         n = resolve_density(mdp, pi, density)
-        Vt = gram_blocks_t(n, phi, basis.tensor_factors())
-        chol, pivots = cholesky_t(Vt)
+        chol = gram_blocks_t(n, phi, basis.tensor_factors())
+        diag = np.einsum("jjs->js", chol).copy()
+        chol, pivots = cholesky_t(chol, overwrite=True)   # the blocks kept once, with L
         try:
-            cond = _gram_condition(Vt, pivots, "the Gram block V_s = phi^T diag(n_s) phi")
+            cond = _gram_condition(chol, diag, pivots,
+                                   "the Gram block V_s = phi^T diag(n_s) phi")
         except SingularSystemError as exc:
             raise SingularSystemError(f"{exc}{_support_hint(n, basis.n_columns)}") from None
         shared, ent = {}, entropy(pi)
@@ -653,7 +682,7 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     Vm = cho_solve_t(chol, mt).T
     w = n * (Vm @ phi.T)
     chain = mdp.state_matrix(w)
-    return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, ent, Vt, chol, m, Vm,
+    return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, ent, diag, chol, m, Vm,
                            chain, cond, method, shared)
 
 

@@ -214,3 +214,43 @@ def test_fixed_point_on_a_product_grid_equals_the_dense_route(monkeypatch, shape
     assert fp.condition_blocks == pytest.approx(ref.condition_blocks, rel=1e-6)
     low = fp.system.gram_low_solved
     assert np.abs(low - ref.system.gram_low_solved).max() <= tol * np.abs(low).max()
+
+
+@pytest.mark.parametrize(("K", "S"), [(17, 30), (GRAM_STATE_MAJOR_MIN - 1, 5),
+                                      (GRAM_STATE_MAJOR_MIN, 9), (81, 6)])
+def test_in_place_factor_keeps_the_blocks_and_equals_the_separate_one(K, S):
+    n, phi = _wide_problem(K, S, seed=K)
+    V = gram_blocks_t(n, phi)
+    if K >= GRAM_STATE_MAJOR_MIN:   # a non-positive-definite block takes the fallback
+        V[K // 2, K // 2, 1] = -1.0
+    diag = np.einsum("jjs->js", V).copy()
+    L, piv = cholesky_t(V)
+    Li, pivi = cholesky_t(V.copy(order="K"), overwrite=True)      # the same layout
+    lower = np.tril(np.ones((K, K), bool))[:, :, None]
+    # the same arithmetic on the same numbers: the same bits, NaN where a pivot failed
+    assert np.array_equal(np.where(lower, Li, 0.0), L, equal_nan=True)
+    assert np.array_equal(pivi, piv, equal_nan=True)
+    assert np.array_equal(_batched.gram_from_factor(Li, diag), V)
+    assert np.array_equal(_batched.gram_from_factor(Li, diag, 3), V[:3, :3])
+    ok = np.isfinite(piv).all(axis=0)
+    b = np.random.default_rng(0).standard_normal((K, S))
+    assert np.array_equal(cho_solve_t(Li, b)[:, ok], cho_solve_t(L, b)[:, ok])
+
+
+def test_in_place_factor_refuses_state_last_wide_blocks():
+    n, phi = _wide_problem(GRAM_STATE_MAJOR_MIN, 3)
+    V = np.ascontiguousarray(gram_blocks_t(n, phi))       # state-last copy
+    with pytest.raises(ValueError, match="state-major"):
+        cholesky_t(V, overwrite=True)
+
+
+def test_projected_system_rebuilds_its_gram_blocks_from_the_factor():
+    mdp = fs.garnet(12, 16, rng=4)
+    basis = fs.FourierBasis(16, 2, 5)
+    pi = fs.boltzmann_policy(mdp.rewards, 0.5)
+    system = fs.projected_system(mdp, pi, basis, 0.3)
+    V = gram_blocks_t(system.n, basis.matrix)
+    L = basis.n_low
+    assert np.array_equal(system.gram_t, V)
+    assert np.array_equal(system.gram_lh, np.moveaxis(V[:L, L:], -1, 0))
+    assert np.array_equal(system.gram_ll, np.moveaxis(V[:L, :L], -1, 0))

@@ -580,7 +580,8 @@ def test_a_system_built_like_another_targets_is_the_same_system():
     for target in ("bandlimited", "sinc:2"):
         alone = fs.projected_system(mdp, pi, basis, 0.4, target, dens)
         lent = fs.projected_system(mdp, pi, basis, 0.4, target, dens, like=first)
-        assert lent.gram_t is first.gram_t and lent.shared is first.shared
+        assert lent.chol_t is first.chol_t and lent.gram_diag is first.gram_diag
+        assert lent.shared is first.shared
         assert lent._x_low_matrix is first._x_low_matrix
         a, b = fs.fixed_point._solve(alone), fs.fixed_point._solve(lent)
         np.testing.assert_array_equal(a.omega, b.omega)
