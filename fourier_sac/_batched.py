@@ -222,11 +222,9 @@ def cholesky_t(V: np.ndarray, *, overwrite: bool = False) -> tuple[np.ndarray, n
         if not overwrite:
             block[...] = A[s]
         # the C-ordered lower factor is the Fortran-ordered upper one: potrf in place
-        # (clean=0 leaves the other triangle as it was: zeros, or the blocks' upper one)
-        if potrf(block.T, lower=0, clean=0, overwrite_a=1)[1]:
+        # (clean=1 zeroes the other triangle; in place it keeps the blocks' upper one)
+        if potrf(block.T, lower=0, clean=0 if overwrite else 1, overwrite_a=1)[1]:
             refused.append(s)
-    if not overwrite:
-        L[:, *np.triu_indices(n_features, 1)] = 0.0
     piv = np.einsum("sjj->js", L) ** 2
     refused = np.union1d(refused, np.flatnonzero(~np.isfinite(piv).all(axis=0)))
     if refused.size:  # the column loop names the first non-positive pivot

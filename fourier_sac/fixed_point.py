@@ -309,7 +309,6 @@ class ProjectedSystem:
     @cached_property
     def gram_low_inv(self) -> np.ndarray:
         """Inverses of the low Gram blocks ``V_LL,s^{-1}``, (S, L, L), built on first use."""
-        L = self.n_low
         return np.linalg.inv(self.gram_ll)
 
     @cached_property
