@@ -832,6 +832,10 @@ def cmd_control(args) -> int:
             if given:
                 raise ValidationError(f"{flag} applies to running the experiment (--out), "
                                       "not to --from")
+        if Path(args.source).is_dir():
+            raise ValidationError(f"--from: {args.source} is a folder; give the "
+                                  "continuous_control.csv in it (written by fourier-sac "
+                                  "control)")
         if not Path(args.source).is_file():
             raise ValidationError(f"--from: {args.source} does not exist (a "
                                   "continuous_control.csv written by fourier-sac control)")

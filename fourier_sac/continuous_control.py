@@ -214,12 +214,62 @@ def control_verdicts(table: pd.DataFrame, *, level: float = 0.05, power: float =
     return pd.DataFrame(rows)
 
 
+#: Columns of the per-run table that hold numbers (a return may be missing: NaN), and
+#: those of them that hold whole numbers.
+_NUMERIC_COLUMNS = ("seed", "steps", "mean_return", "max_return", "final_eval_return",
+                    "episodes", "filter_taps", "reward_noise", "steps_per_s")
+_INTEGER_COLUMNS = ("seed", "steps", "episodes", "filter_taps")
+_LABELS = {"variant": ("plain", "bandlimited"), "noise": ("off", "on")}
+
+
 def read_control_table(path) -> pd.DataFrame:
-    """Read a ``continuous_control.csv`` (record in ``attrs``), checking its columns."""
+    """Read a ``continuous_control.csv`` (record in ``attrs``), checking what the
+    statistics rely on: its columns, numbers where numbers belong (whole ones for
+    ``seed``, ``steps``, ``episodes``, ``filter_taps``), the variant and noise labels,
+    one run length per task (runs of several budgets are never pooled), and a record
+    whose settings are an object. Each refusal is one line naming the file, the column
+    and the first offending row (counted from 1 after the header)."""
     from .provenance import read_table
 
-    return read_table(path, CONTROL_COLUMNS, arg="control", what="a per-run table",
-                      written_by="fourier-sac control")
+    df = read_table(path, CONTROL_COLUMNS, arg="control", what="a per-run table",
+                    written_by="fourier-sac control")
+
+    def refuse(why: str):
+        raise ValidationError(f"control: {path} is not a per-run table ({why})")
+
+    def shown(col: str, row: int) -> str:
+        value = df[col].iloc[row]
+        return repr(value.item() if isinstance(value, np.generic) else value)
+
+    record = df.attrs.get("provenance")
+    settings = record.get("settings", {}) if isinstance(record, dict) else {}
+    if not isinstance(settings, dict) or not isinstance(settings.get("experiments", {}),
+                                                         dict):
+        refuse("its fourier_sac record's settings are not an object")
+    for col in _NUMERIC_COLUMNS:
+        values = pd.to_numeric(df[col], errors="coerce")
+        bad = values.isna() & df[col].notna()
+        if col in _INTEGER_COLUMNS:
+            bad |= values.isna() | (values != values.round()) | ~np.isfinite(values)
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            refuse(f"column {col} must hold {'whole ' if col in _INTEGER_COLUMNS else ''}"
+                   f"numbers, got {shown(col, row)} in row {row + 1}")
+        df[col] = values.astype(int) if col in _INTEGER_COLUMNS else values.astype(float)
+    for col, allowed in _LABELS.items():
+        bad = ~df[col].isin(allowed)
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            refuse(f"column {col} must be one of {', '.join(allowed)}, got "
+                   f"{shown(col, row)} in row {row + 1}")
+    lengths = df.groupby("env")["steps"].unique()
+    mixed = lengths[lengths.map(len) > 1]
+    if len(mixed):
+        env = mixed.index[0]
+        refuse(f"the runs of {env} have different lengths "
+               f"({', '.join(str(int(v)) for v in sorted(mixed.iloc[0]))} steps); runs of "
+               "one task are compared at one budget, so keep one length per task")
+    return df
 
 
 def _cell_budget(verdicts: pd.DataFrame, env: str) -> str:

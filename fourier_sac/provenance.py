@@ -143,8 +143,14 @@ def read_table(path, columns=(), *, arg: str, what: str, written_by: str):
                               f"{written_by})")
     try:
         df = read_csv(p)
+    except json.JSONDecodeError:
+        raise ValidationError(f"{arg}: {path} is not {what} (its first line is not a "
+                              "fourier_sac record)") from None
     except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
         raise ValidationError(f"{arg}: {path} is not {what} ({type(exc).__name__})") from None
+    if not isinstance(df.attrs.get("provenance", {}), dict):
+        raise ValidationError(f"{arg}: {path} is not {what} (its fourier_sac record is not "
+                              "a JSON object)")
     return require_columns(df, columns, arg=arg, path=path, what=what)
 
 

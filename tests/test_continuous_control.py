@@ -120,6 +120,48 @@ def test_read_control_table_rejects_other_files(tmp_path):
         read_control_table(empty)
 
 
+def _damaged(tmp_path, name, first_line=None, column=None, value=None, row=0):
+    """A copy of the committed table with its record line or one cell replaced."""
+    lines = TABLE.read_text().splitlines(keepends=True)
+    if first_line is not None:
+        lines[0] = first_line + "\n"
+    if column is not None:
+        header = lines[1].rstrip("\n").split(",")
+        cells = lines[2 + row].rstrip("\n").split(",")
+        cells[header.index(column)] = value
+        lines[2 + row] = ",".join(cells) + "\n"
+    path = tmp_path / name
+    path.write_text("".join(lines))
+    return path
+
+
+@pytest.mark.parametrize(("damage", "message"), [
+    (dict(first_line="# fourier_sac: {not json"), "first line is not a fourier_sac record"),
+    (dict(first_line="# fourier_sac: [1, 2]"), "record is not a JSON object"),
+    (dict(first_line='# fourier_sac: {"settings": "x"}'), "settings are not an object"),
+    (dict(column="mean_return", value="abc"), r"column mean_return must hold numbers, "
+                                               r"got 'abc' in row 1"),
+    (dict(column="seed", value="x", row=3), r"column seed must hold whole numbers, got 'x' "
+                                            r"in row 4"),
+    (dict(column="seed", value="1.5"), r"whole numbers, got 1.5 in row 1"),
+    (dict(column="steps", value="100"), r"runs of HalfCheetah-v5 have different lengths "
+                                        r"\(100, 30000 steps\)"),
+    (dict(column="variant", value="plainn"), "variant must be one of plain, bandlimited"),
+    (dict(column="noise", value="maybe"), "noise must be one of off, on"),
+])
+def test_read_control_table_refuses_damaged_tables_in_one_line(tmp_path, damage, message):
+    path = _damaged(tmp_path, "t.csv", **damage)
+    with pytest.raises(ValidationError, match=message) as err:
+        read_control_table(path)
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+
+
+def test_read_control_table_keeps_a_missing_return_and_types_the_columns(tmp_path):
+    table = read_control_table(_damaged(tmp_path, "t.csv", column="max_return", value=""))
+    assert math.isnan(table.max_return.iloc[0]) and table.seed.dtype.kind == "i"
+    assert table.steps.dtype.kind == "i" and table.mean_return.dtype.kind == "f"
+
+
 def test_committed_table_is_whole_and_is_the_appendix():
     """figures/continuous_control.csv: one row per finished run, the same seeds in the
     cells of a task, and the appendix's per-cell table is what the file gives."""

@@ -294,3 +294,13 @@ def test_cli_from_an_empty_table(tmp_path):
     write_csv(pd.DataFrame(columns=CONTROL_COLUMNS), empty)
     code, _, err = run(["control", "--from", str(empty)])
     assert code == 2 and "holds no finished run" in err
+
+
+def test_cli_from_a_folder_or_a_damaged_table(tmp_path):
+    code, _, err = run(["control", "--from", str(tmp_path)])
+    assert code == 2 and "is a folder; give the continuous_control.csv in it" in err
+    bad = tmp_path / "bad.csv"
+    bad.write_text("# fourier_sac: {not json\n" + ",".join(CONTROL_COLUMNS) + "\n")
+    code, _, err = run(["control", "--from", str(bad)])
+    assert code == 2 and "first line is not a fourier_sac record" in err
+    assert len(err.strip().splitlines()) == 1
