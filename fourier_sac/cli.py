@@ -526,7 +526,17 @@ def cmd_sweep(args) -> int:
                 f"holds another sweep ({first_difference(stored, settings)})")
             raise ValidationError(f"--out: {out} exists and {what}; pass --force to replace "
                                   "it, or give another file")
-        df = read_csv(out) if out.suffix == ".csv" else pd.read_parquet(out)
+        expected = len(args.temperatures) * len(densities) * len(targets)
+        try:
+            df = read_csv(out) if out.suffix == ".csv" else pd.read_parquet(out)
+        except (pd.errors.EmptyDataError, pd.errors.ParserError, ValueError, OSError) as exc:
+            raise ValidationError(f"--out: {out} holds this sweep's settings but its table "
+                                  f"cannot be read ({type(exc).__name__}); pass --force to "
+                                  "compute it again") from None
+        if len(df) != expected:
+            raise ValidationError(f"--out: {out} holds this sweep's settings but {len(df)} of "
+                                  f"its {expected} rows (cut short or edited); pass --force "
+                                  "to compute it again")
         if not args.quiet:
             print(f"{out}: this sweep is complete (rerun with --force to recompute)",
                   file=sys.stderr)
@@ -550,7 +560,16 @@ def cmd_sweep(args) -> int:
             write_csv(df, out, settings)
         else:
             write_parquet(df, out, settings)
-        record.unlink()
+        # the record goes only when --out holds all it holds: points of another grid
+        # (an interrupted sweep over other temperatures) are kept for that sweep
+        kept = pd.read_csv(record, comment="#", usecols=["point_key"]).point_key.nunique()
+        ours = len(args.temperatures) * len(densities)
+        if kept > ours:
+            print(f"{record}: kept, it holds {kept - ours} finished point(s) of another "
+                  "temperature grid (rerun that sweep to finish it, or delete the file)",
+                  file=sys.stderr)
+        else:
+            record.unlink()
     if not args.quiet:
         with pd.option_context("display.width", 160, "display.max_columns", 12):
             shown = [c for c in ("value", "density", "target", "entropy", "coupling_norm",

@@ -120,6 +120,38 @@ def test_sweep_resumes_an_interrupted_record_only_for_its_configuration(tmp_path
     assert not record.exists()
 
 
+def test_sweep_keeps_a_record_holding_points_of_another_grid(tmp_path):
+    out = tmp_path / "s.csv"
+    record = tmp_path / "s.csv.partial.csv"
+    mdp, basis = fs.garnet(8, 8, 5, bandwidth=2, reward="smooth", discount=0.9, rng=0), \
+        fs.FourierBasis(8, 1, 3)
+    # an interrupted sweep over three temperatures left its record
+    fs.coupling_sweep(mdp, basis, temperatures=[0.5, 1.0, 2.0], results=record,
+                      progress=False)
+    args = ["sweep", "--states", "8", "--actions", "8", "--max-frequency", "3", "--cutoff",
+            "1", "--temperatures", "0.5", "--out", str(out)]
+    code, _, err = run(args + ["--quiet"])
+    assert code == 0 and len(read_csv(out)) == 2
+    assert record.exists() and "kept, it holds 2 finished point(s) of another" in err
+    assert pd.read_csv(record, comment="#").point_key.nunique() == 3
+
+
+@pytest.mark.parametrize("damage", ["header only", "rows cut"])
+def test_a_damaged_finished_sweep_is_refused_not_read(tmp_path, damage):
+    out = tmp_path / "s.csv"
+    args = ["sweep", "--states", "8", "--actions", "8", "--max-frequency", "3", "--cutoff",
+            "1", "--temperatures", "0.5", "1.0", "--quiet", "--out", str(out)]
+    assert run(args)[0] == 0
+    lines = out.read_text().splitlines(keepends=True)
+    out.write_text("".join(lines[:1] if damage == "header only" else lines[:-1]))
+    before = out.read_bytes()
+    code, _, err = run(args)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "--force" in err
+    assert ("cannot be read" in err) if damage == "header only" else ("3 of its 4 rows" in err)
+    assert out.read_bytes() == before
+    assert run(args + ["--force"])[0] == 0 and len(read_csv(out)) == 4
+
+
 def test_filter_response_matches_closed_form_on_grid(tmp_path):
     out = tmp_path / "f.csv"
     # std = 0.25 with A = 32, K = 2: shifts 2 std k / K = 0.25 k land on the grid (spacing 1/16)
