@@ -195,8 +195,25 @@ def _sha1(path) -> str:
 
 
 # -------------------------------------------------------------------- MDP
+class _GeneratorOption(argparse._StoreAction):
+    """Stores an MDP-generator option and notes that it was given (an MDP file makes
+    such options meaningless: they are refused then, not silently ignored)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        super().__call__(parser, namespace, values, option_string)
+        given = getattr(namespace, "generator_options_given", None) or []
+        namespace.generator_options_given = sorted({*given, self.option_strings[0]})
+
+
 def _add_mdp_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("MDP (when no MDP file is given)")
+    add = g.add_argument
+
+    def add_generator_option(*names, **kw):
+        return add(*names, action=_GeneratorOption, **kw)
+
+    g.add_argument = add_generator_option
+    p.set_defaults(generator_options_given=[])
     g.add_argument("--kind", choices=GENERATORS, default="garnet",
                    help="generator (pendulum: a square angle x velocity grid of about "
                         "--states states on an interval action grid; point-mass: an "
@@ -217,6 +234,7 @@ def _add_mdp_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--discount", type=float, default=0.9, help="discount (the paper's gamma)")
     g.add_argument("--grid", choices=("periodic", "interval"), default="periodic",
                    help="action-grid geometry")
+    g.add_argument = add
 
 
 def _mdp_settings(args) -> dict:
@@ -253,6 +271,13 @@ def _make_mdp(args):
     if getattr(args, "mdp", None):
         from .mdp import TabularMDP
 
+        given = getattr(args, "generator_options_given", [])
+        if given:
+            raise ValidationError(
+                f"{', '.join(given)}: the MDP is read from {args.mdp}, so the generator "
+                f"option{'s' if len(given) > 1 else ''} would be ignored; drop "
+                f"{'them' if len(given) > 1 else 'it'} (a file keeps its own discount, "
+                "sizes and grid)")
         if str(args.mdp).rstrip("/").endswith(".zarr"):
             return TabularMDP.open(args.mdp)   # streamed: the transitions stay on disk
         if Path(args.mdp).is_dir():
@@ -260,7 +285,10 @@ def _make_mdp(args):
                                   "file or a .zarr store")
         if not Path(args.mdp).is_file():
             raise ValidationError(f"mdp: no such file {args.mdp!r}")
-        return TabularMDP.load(args.mdp)
+        try:
+            return TabularMDP.load(args.mdp)
+        except ValidationError as exc:   # the file's fault, not an option's: name the file
+            raise ValidationError(f"mdp: {args.mdp}: {exc}") from None
     if args.kind == "point-mass":
         shape = args.actions if isinstance(args.actions, tuple) else (args.actions,) * 2
         if len(shape) != 2 or shape[0] != shape[1]:

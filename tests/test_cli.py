@@ -120,6 +120,28 @@ def test_sweep_resumes_an_interrupted_record_only_for_its_configuration(tmp_path
     assert not record.exists()
 
 
+@pytest.mark.parametrize("command", ["solve", "sweep"])
+def test_generator_options_with_an_mdp_file_are_refused(tmp_path, command):
+    path = tmp_path / "m.npz"
+    assert run(["generate", "--states", "6", "--actions", "8", "--out", str(path)])[0] == 0
+    extra = ["--temperatures", "1", "--out", str(tmp_path / "s.csv")] if command == "sweep" \
+        else []
+    code, _, err = run([command, str(path), "--discount", "0.5", "--states", "99",
+                        "--cutoff", "1", "--max-frequency", "3", *extra])
+    assert code == 2 and err.count("\n") == 1
+    assert "--discount, --states: the MDP is read from" in err and "ignored" in err
+    assert not (tmp_path / "s.csv").exists()
+
+
+def test_a_bad_mdp_file_is_named_not_an_option(tmp_path):
+    mdp = fs.garnet(6, 8, rng=0)
+    path = tmp_path / "bad.npz"
+    np.savez(path, transitions=mdp.transitions, rewards=mdp.rewards, discount=1.5)
+    code, _, err = run(["solve", str(path), "--cutoff", "1", "--max-frequency", "3"])
+    assert code == 2 and f"mdp: {path}: discount must lie in [0, 1), got 1.5" in err
+    assert "--discount" not in err
+
+
 def test_sweep_keeps_a_record_holding_points_of_another_grid(tmp_path):
     out = tmp_path / "s.csv"
     record = tmp_path / "s.csv.partial.csv"
