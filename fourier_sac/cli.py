@@ -1147,7 +1147,8 @@ _FLAGS = {"n_successors": "--successors", "n_states": "--states", "n_actions": "
           "targets": "--targets", "density": "--density", "actor_from": "--actor-from",
           "filter_taps": "--filter-taps", "critic": "--critic", "steps": "--steps",
           "alpha": "--alpha", "q_lr": "--q-lr", "batch_size": "--batch-size",
-          "learning_starts": "--learning-starts", "axes": "--axis", "control": "--control"}
+          "learning_starts": "--learning-starts", "axes": "--axis", "control": "--control",
+          "every": "--every"}
 
 
 def _in_flags(message: str, flags: dict = _FLAGS) -> str:

@@ -197,3 +197,14 @@ def test_bad_inputs(garnet_file, tmp_path):
     gram, counts = buffer_gram(other)
     assert counts.sum() == len(other.buffer)
     np.testing.assert_allclose(gram.sum(axis=(1, 2))[counts > 0], 1.0, atol=1e-9)
+
+
+def test_a_resumed_crosscheck_keeps_its_evaluation_spacing(garnet_file, tmp_path):
+    cfg = _config(garnet_file, steps=1300, checkpoint_every=100)
+    first = linear_crosscheck(cfg, every=100, out=tmp_path / "run")
+    assert list(first.step) == [1100, 1200, 1300]
+    with pytest.raises(fs.ValidationError, match="evaluated every 100 steps, not 200"):
+        linear_crosscheck(cfg, every=200, out=tmp_path / "run")
+    again = linear_crosscheck(cfg, every=100, out=tmp_path / "run")   # finished: the rows
+    assert list(again.step) == list(first.step)
+    np.testing.assert_array_equal(again.rel_error, first.rel_error)

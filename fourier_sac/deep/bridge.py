@@ -356,8 +356,16 @@ def linear_crosscheck(config, *, every: int = 1000, out: str | os.PathLike | Non
     rows_file = None if out is None else Path(out) / "crosscheck_rows.json"
     if rows_file is not None and rows_file.exists():
         # a resumed run: the rows up to its checkpoint were computed before; the trainer
-        # restarts from that checkpoint and recomputes the later ones exactly
+        # restarts from that checkpoint and recomputes the later ones exactly. They were
+        # taken every `every` steps: a resume at another spacing would mix two tables.
         saved = json.loads(rows_file.read_text())
+        if isinstance(saved, dict):
+            if saved.get("every") != every:
+                raise ValidationError(
+                    f"every: {out} holds a run evaluated every {saved.get('every')} steps, "
+                    f"not {every}; resume it with the same spacing, or start the new one "
+                    "in another folder")
+            saved = saved["rows"]
         rows = [r for r in saved if r["step"] <= trainer.step]
     for _ in _train_in_stretches(trainer, config, every):
         moments = buffer_moments(trainer)
@@ -382,7 +390,7 @@ def linear_crosscheck(config, *, every: int = 1000, out: str | os.PathLike | Non
         rows.append(row)
         if rows_file is not None:
             tmp = rows_file.with_suffix(".tmp")
-            tmp.write_text(json.dumps(rows))
+            tmp.write_text(json.dumps(dict(every=every, rows=rows)))
             os.replace(tmp, rows_file)
         if progress:
             print(f"[crosscheck] step {trainer.step}: rel_error {row['rel_error']:.4f}",
