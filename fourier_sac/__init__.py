@@ -58,7 +58,12 @@ from .densities import (
     stationary_density,
     stationary_state_distribution,
 )
-from .errors import SingularSystemError, ValidationError, ValidationTypeError
+from .errors import (
+    SingularSystemError,
+    TrainingDivergedError,
+    ValidationError,
+    ValidationTypeError,
+)
 from .filters import (
     filter_taps,
     frequency_response,
@@ -123,8 +128,8 @@ __all__ = [
     "tensor_sinc_response", "product_gaussian_response",
     "FixedPoint", "ProjectedSystem", "projected_system", "solve_fixed_point", "ProjectedBlocks",
     "projected_blocks", "dense_fixed_point", "block_closed_form", "chain_radius",
-    "SingularSystemError", "IllConditionedWarning", "SolveInfo", "ValidationError",
-    "ValidationTypeError", "read_provenance", "read_csv",
+    "SingularSystemError", "TrainingDivergedError", "IllConditionedWarning", "SolveInfo",
+    "ValidationError", "ValidationTypeError", "read_provenance", "read_csv",
     "coupling_sweep", "point_metrics", "aggregate_quantiles",
     "soft_policy_iteration", "SoftPolicyIteration",
     "mean_path_td", "td_rates", "sampled_td", "SampledTD",

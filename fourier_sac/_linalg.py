@@ -258,7 +258,9 @@ class LinearSystem:
 
     def _residual(self, x, b, transpose) -> float:
         A = self._matrix(transpose)
-        return float(np.linalg.norm(A @ x - b) / (np.linalg.norm(b) or 1.0))
+        # BLAS nrm2 (scaled): no overflow for values near the float range
+        return float(sla.norm(A @ x - b, check_finite=False)
+                     / (sla.norm(b, check_finite=False) or 1.0))
 
     def _solve_factored(self, b, transpose):
         kind = self._factor[0]

@@ -64,6 +64,18 @@ def _choice(flag: str, value: str, known) -> str:
     raise ValidationError(f"{flag}: unknown value {value!r}{hint}; known: {', '.join(known)}")
 
 
+def _bandwidth(text: str) -> int:
+    """``--bandwidth``: an integer >= -1 (-1: transition logits independent per action)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an int, got {text!r}") from None
+    if value < -1:
+        raise argparse.ArgumentTypeError(f"must be >= 0, or -1 for independent logits, got "
+                                         f"{text}")
+    return value
+
+
 def _positive(kind):
     """An argparse type: ``kind`` (int or float) and > 0, with a one-line message."""
     def parse(text: str):
@@ -225,7 +237,7 @@ def _add_mdp_options(p: argparse.ArgumentParser) -> None:
                         "such as 16x16 or 4x4x2 (garnet; point-mass takes N or NxN)")
     g.add_argument("--successors", type=_positive(int), default=5,
                    help="Garnet successors per state")
-    g.add_argument("--bandwidth", type=int, default=2,
+    g.add_argument("--bandwidth", type=_bandwidth, default=2,
                    help="Garnet: highest frequency of the transition logits along the action "
                         "axis (-1: independent per action)")
     g.add_argument("--reward", default=None,

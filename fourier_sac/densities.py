@@ -230,7 +230,12 @@ def density_norm(x: np.ndarray, density: np.ndarray) -> float:
     >>> density_norm(np.array([[3.0, 4.0]]), np.array([[0.5, 0.5]]))
     3.5355339059327378
     """
-    return float(np.sqrt((density * np.asarray(x, dtype=float) ** 2).sum()))
+    x = np.asarray(x, dtype=float)
+    scale = float(np.abs(x).max(initial=0.0))
+    if scale == 0.0 or not np.isfinite(scale):
+        return 0.0 if scale == 0.0 else scale
+    # scaled by the largest entry, so values near the float range do not overflow
+    return scale * float(np.sqrt((density * (x / scale) ** 2).sum()))
 
 
 def check_density_name(name) -> str:

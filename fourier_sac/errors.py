@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ValidationError", "ValidationTypeError", "SingularSystemError", "USER_ERRORS"]
+__all__ = ["ValidationError", "ValidationTypeError", "SingularSystemError",
+           "TrainingDivergedError", "USER_ERRORS"]
 
 
 class ValidationError(ValueError):
@@ -37,6 +38,15 @@ class SingularSystemError(np.linalg.LinAlgError, ValidationError):
     It is a :class:`ValidationError` too: the system is singular because of the problem
     given (a density without support, a hard-greedy policy), and the message says how
     to give one that is not.
+    """
+
+
+class TrainingDivergedError(ValidationError, FloatingPointError):
+    """A learner's losses became non-finite: the step sizes, temperature or rewards given
+    make it diverge (the message names the step, the loss and the settings to change).
+
+    It is a :class:`ValidationError` too: the run's settings caused it, and the command
+    line reports it as one line.
     """
 
 

@@ -872,8 +872,9 @@ def _solve(system: ProjectedSystem) -> FixedPoint:
     # the block equations leave the residual discount * phi^T (n_s * E[v' - v]), whose norm
     # is at most discount * max|v' - v| * |n|_F because every E[.] is an average.
     dv = float(np.abs(np.einsum("sk,sk->s", m, omega) - v).max())
-    scale = np.linalg.norm(rhs) or 1.0
-    residual = float(gamma * dv * np.linalg.norm(n) / scale)
+    # (BLAS nrm2, scaled: no overflow for values near the float range)
+    scale = sla.norm(rhs.ravel(), check_finite=False) or 1.0
+    residual = float(gamma * dv * sla.norm(n.ravel(), check_finite=False) / scale)
     if not np.isfinite(residual) or residual > 1e-6:
         raise SingularSystemError(
             f"the projected fixed point failed its residual check: relative residual "

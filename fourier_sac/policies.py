@@ -157,9 +157,10 @@ def _gaussian_1d(mean, std, n_actions: int, grid: str) -> np.ndarray:
     if grid == "periodic":
         d = (d + 1.0) % 2.0 - 1.0
     d2 = d**2
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
         logw = -d2 / (2.0 * std[:, None] ** 2)
-    sharp = std == 0
+    # std = 0, or so small that its square underflows: the limit, the nearest grid point
+    sharp = (std == 0) | ~np.isfinite(logw).any(axis=1)
     if sharp.any():
         nearest = np.argmin(d2[sharp], axis=1)
         logw[sharp] = -np.inf

@@ -133,6 +133,12 @@ def test_generator_options_with_an_mdp_file_are_refused(tmp_path, command):
     assert not (tmp_path / "s.csv").exists()
 
 
+def test_bandwidth_below_minus_one_is_refused(tmp_path):
+    code, _, err = run(["generate", "--bandwidth", "-5", "--out", str(tmp_path / "m.npz")])
+    assert code == 2 and "--bandwidth: must be >= 0, or -1 for independent logits" in err
+    assert not (tmp_path / "m.npz").exists()
+
+
 def test_a_bad_mdp_file_is_named_not_an_option(tmp_path):
     mdp = fs.garnet(6, 8, rng=0)
     path = tmp_path / "bad.npz"

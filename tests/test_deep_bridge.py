@@ -208,3 +208,10 @@ def test_a_resumed_crosscheck_keeps_its_evaluation_spacing(garnet_file, tmp_path
     again = linear_crosscheck(cfg, every=100, out=tmp_path / "run")   # finished: the rows
     assert list(again.step) == list(first.step)
     np.testing.assert_array_equal(again.rel_error, first.rel_error)
+
+
+def test_a_diverging_run_stops_with_one_clear_error(garnet_file):
+    cfg = _config(garnet_file, steps=1400, q_lr=1e300)
+    with pytest.raises(fs.TrainingDivergedError, match=r"qf_loss is (nan|inf) at step \d+: "
+                                                      r"training diverged \(q_lr 1e\+300"):
+        Trainer(cfg).run()

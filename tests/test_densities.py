@@ -120,3 +120,15 @@ def test_discounted_density_validates_initial():
         fs.discounted_density(mdp, pi, initial=np.ones(3) / 3)
     with pytest.raises(ValueError, match=r"initial\[0\] is -0.5, expected >= 0"):
         fs.discounted_density(mdp, pi, initial=np.array([-0.5, 1.5, 0, 0, 0]))
+
+
+def test_density_norm_does_not_overflow_near_the_float_range():
+    from fourier_sac.densities import density_norm
+
+    n = np.array([[0.25, 0.75]])
+    x = np.array([[3.0, -4.0]])
+    for scale in (1.0, 1e300, 1e-300):
+        exact = scale * np.sqrt(0.25 * 9 + 0.75 * 16)
+        assert density_norm(scale * x, n) == pytest.approx(exact, rel=1e-15)
+    assert density_norm(np.zeros((1, 2)), n) == 0.0
+    assert density_norm(np.array([[np.inf, 1.0]]), n) == np.inf

@@ -82,3 +82,15 @@ def test_product_gaussian_policy_and_per_axis_std():
 def test_one_axis_gaussian_policy_refuses_multi_column_means():
     with pytest.raises(fs.ValidationError, match=r"one-axis grid of 16 actions.*\(3, 2\)"):
         fs.gaussian_policy(np.zeros((3, 2)), 0.1, 16)
+
+
+@pytest.mark.parametrize("std", [1e-160, 1e-200, 1e-300, 5e-324])
+def test_a_std_too_small_to_square_is_the_zero_std_limit(std):
+    # std^2 underflows: the weights' exponents are -inf (or 0/0): the limit is the
+    # nearest grid point, exactly what std = 0 gives, never NaN
+    mean = np.array([0.1, -0.3, 0.0])
+    with np.errstate(all="raise"):
+        p = fs.gaussian_policy(mean, np.full(3, std), 8)
+    np.testing.assert_array_equal(p, fs.gaussian_policy(mean, np.zeros(3), 8))
+    grid = fs.gaussian_policy([[0.1, -0.3]], std, (4, 4))
+    np.testing.assert_array_equal(grid, fs.gaussian_policy([[0.1, -0.3]], 0.0, (4, 4)))

@@ -150,6 +150,16 @@ def test_warm_start_never_crosses_seeds():
     assert abs(a - b) > 1e-3 * max(a, b)
 
 
+def test_a_temperature_near_the_float_range_gives_finite_metrics():
+    # soft values ~ temperature log A / (1 - discount) = 4e300: finite, and so must be
+    # every metric (sums of their squares would overflow)
+    mdp = fs.garnet(6, 8, rng=0)
+    df = coupling_sweep(mdp, fs.FourierBasis(8, 1, 3), temperatures=[1e300], progress=False)
+    numeric = df.select_dtypes("number")
+    assert np.isfinite(numeric.to_numpy()).all() and not df.singular.any()
+    assert (df.error < 1e-12).all() and (df.value_error < 1e-12).all()
+
+
 def test_seeds_and_quantiles():
     basis = fs.FourierBasis(8, 1, 3)
     df = coupling_sweep(lambda seed: random_mdp(5, 8, rng=seed), basis, temperatures=[0.5, 2.0],

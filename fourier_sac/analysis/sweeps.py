@@ -147,8 +147,9 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
             values["error"] = density_norm(fp.q - exact, n) / qn
         if "value_error" in wanted:
             dv = (policy * fp.q).sum(axis=1) - ref_value
-            values["value_error"] = float(np.sqrt((d * dv**2).sum()
-                                                  / max((d * ref_value**2).sum(), 1e-300)))
+            # (norms, not sums of squares: values near the float range do not overflow)
+            values["value_error"] = density_norm(dv, d) / max(density_norm(ref_value, d),
+                                                              1e-150)
         if "policy_error" in wanted:
             pol = boltzmann_policy(fp.q, temperature)
             values["policy_error"] = float(

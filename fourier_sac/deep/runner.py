@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ..errors import ValidationError
+from ..errors import TrainingDivergedError, ValidationError
 from .config import SACConfig
 from .envs import make_env
 from .sac import ReplayBuffer, SACAgent
@@ -56,6 +56,10 @@ METRIC_COLUMNS = ["event", "step", "episode", "episode_return", "episode_return_
                   "eval_return", "eval_std", "qf_loss", "qf_mean", "actor_loss",
                   "alpha_loss", "temperature", "sps", "wall_time"]
 _TIMING = ("sps", "wall_time")
+
+#: Updates between checks that the losses are finite (a check reads four scalars, a
+#: diverged run is caught within this many steps of its first non-finite loss).
+_FINITE_CHECK_EVERY = 100
 
 
 def evaluate(agent: SACAgent, env, episodes: int, seed: int) -> np.ndarray:
@@ -192,6 +196,8 @@ class Trainer:
             self.step += 1
             if self.step > cfg.learning_starts:
                 losses = self._losses = agent.update(buf.sample(cfg.batch_size))
+                if self.step % _FINITE_CHECK_EVERY == 0:
+                    self._check_finite(losses)
 
             if cfg.eval_episodes and self.step % cfg.eval_every == 0:
                 now = time.perf_counter()
@@ -228,12 +234,26 @@ class Trainer:
                 t_progress, step_progress = now, self.step
                 self._progress(sps)
         self._ep_time += time.perf_counter() - t_start
+        if losses:
+            self._check_finite(losses)
         if (self.step >= cfg.steps and cfg.eval_episodes and not self.stopped
                 and self.step % cfg.eval_every):
             self._evaluate()  # every run ends with an evaluation of its final policy
         if self.done and self.out is not None:
             self._finish()
         return self.metrics()
+
+    def _check_finite(self, losses) -> None:
+        """Stop with a one-line error once a loss is not finite (the parameters are then
+        NaN or infinite, and every later number would be too)."""
+        bad = [k for k, v in losses.items() if not math.isfinite(float(v))]
+        if bad:
+            cfg = self.config
+            raise TrainingDivergedError(
+                f"{cfg.label} seed {cfg.seed}: {bad[0]} is {float(losses[bad[0]])} at step "
+                f"{self.step}: training diverged (q_lr {cfg.q_lr:g}, policy_lr "
+                f"{cfg.policy_lr:g}, alpha {self.agent.alpha:g}); lower the learning rates "
+                "or the temperature")
 
     def _evaluate(self) -> None:
         cfg = self.config
