@@ -226,7 +226,8 @@ def cholesky_t(V: np.ndarray, *, overwrite: bool = False) -> tuple[np.ndarray, n
         if potrf(block.T, lower=0, clean=0 if overwrite else 1, overwrite_a=1)[1]:
             refused.append(s)
     piv = np.einsum("sjj->js", L) ** 2
-    refused = np.union1d(refused, np.flatnonzero(~np.isfinite(piv).all(axis=0)))
+    refused = np.union1d(np.asarray(refused, dtype=np.intp),
+                         np.flatnonzero(~np.isfinite(piv).all(axis=0)))
     if refused.size:  # the column loop names the first non-positive pivot
         Vt = np.moveaxis(L, 0, -1)
         Vr = (gram_from_factor(Vt[:, :, refused], diag[:, refused]) if overwrite

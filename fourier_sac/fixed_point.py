@@ -217,7 +217,9 @@ class ProjectedSystem:
         """The off-diagonal blocks ``V_LH,s``, (S, L, n_high): a view of the strict upper
         triangle kept in :attr:`chol_t` (nothing rebuilt)."""
         L = self.n_low
-        return np.moveaxis(self.chol_t[:L, L:], -1, 0)
+        view = np.moveaxis(self.chol_t[:L, L:], -1, 0)
+        view.flags.writeable = False     # the buffer is shared by systems built alike
+        return view
 
     @cached_property
     def gram_ll(self) -> np.ndarray:

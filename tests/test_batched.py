@@ -254,3 +254,21 @@ def test_projected_system_rebuilds_its_gram_blocks_from_the_factor():
     assert np.array_equal(system.gram_t, V)
     assert np.array_equal(system.gram_lh, np.moveaxis(V[:L, L:], -1, 0))
     assert np.array_equal(system.gram_ll, np.moveaxis(V[:L, :L], -1, 0))
+
+
+def test_a_nan_that_potrf_lets_through_is_refused_to_the_column_loop():
+    # potrf accepts a NaN below the diagonal; the pivots then carry it and the block is
+    # factorised again by the column loop (an integer index, even when potrf refused none)
+    K, S = GRAM_STATE_MAJOR_MIN, 4
+    A = np.random.default_rng(0).standard_normal((S, K, K + 3))
+    blocks = np.einsum("sij,skj->sik", A, A)
+    blocks[1, 10, 3] = np.nan
+    L, piv = cholesky_t(np.moveaxis(blocks, 0, -1))
+    assert np.isfinite(piv[:, [0, 2, 3]]).all() and not np.isfinite(piv[:, 1]).all()
+
+
+def test_the_shared_gram_view_is_read_only():
+    mdp = fs.garnet(5, 16, rng=0)
+    system = fs.projected_system(mdp, fs.uniform_policy(5, 16), fs.FourierBasis(16, 2, 6), 0.3)
+    with pytest.raises(ValueError, match="read-only"):
+        system.gram_lh[0, 0, 0] = 1.0
