@@ -10,6 +10,7 @@ from __future__ import annotations
 import numbers
 
 import numpy as np
+import scipy.sparse as sp
 
 from ._linalg import SingularSystemError
 from .errors import ValidationError, ValidationTypeError
@@ -25,7 +26,24 @@ KINDS = ("dft", "dct")
 
 
 def as_float_array(x, name: str, ndim: int | tuple[int, ...] | None = None) -> np.ndarray:
-    """Convert ``x`` to a float64 array, checking its dimension and finiteness."""
+    """Convert ``x`` to a float64 array, checking its dimension and finiteness.
+
+    Real numbers only: complex values (whose imaginary part a conversion would drop) and
+    text (which numpy would parse) are refused, as is anything that is no array.
+    """
+    raw = x if isinstance(x, np.ndarray) else None
+    if raw is None and not sp.issparse(x):
+        try:
+            raw = np.asarray(x)
+        except (TypeError, ValueError):
+            raw = None        # ragged: the conversion below names it
+    if raw is not None:
+        kind = raw.dtype.kind
+        if kind == "c":
+            raise ValidationTypeError(f"{name} must be real, got complex values")
+        if kind in "USa" or (kind == "O" and any(isinstance(v, (str, bytes))
+                                                 for v in raw.flat)):
+            raise ValidationTypeError(f"{name} must be a numeric array, got text")
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -77,7 +95,8 @@ def check_row_stochastic(sums: np.ndarray, name: str, tol: float = STOCHASTIC_TO
     if bad.any():
         idx = np.argwhere(bad)[0]
         raise ValidationError(
-            f"{name}[{_index_str(idx)}] sums to {sums[tuple(idx)]:.6g}, expected 1"
+            f"{name}[{_index_str(idx)}] sums to {sums[tuple(idx)]:.15g}, expected 1 "
+            f"(within {tol:g})"
         )
 
 
@@ -290,7 +309,10 @@ def as_rng(rng) -> np.random.Generator:
     """Normalise ``rng: int | np.random.Generator | None`` to a Generator."""
     if isinstance(rng, np.random.Generator):
         return rng
-    if rng is None or isinstance(rng, numbers.Integral):
+    if rng is None or (isinstance(rng, numbers.Integral) and not isinstance(rng, bool)):
+        if rng is not None and rng < 0:
+            raise ValidationError(f"rng must be a seed >= 0, a numpy Generator or None, "
+                                  f"got {rng}")
         return np.random.default_rng(rng)
     raise ValidationTypeError(
         f"rng must be an int, a numpy Generator or None, got {type(rng).__name__}")

@@ -17,7 +17,15 @@ from scipy.special import logsumexp
 
 from ._linalg import solve_linear
 from ._repr import one_line
-from ._validation import as_float_array, check_int, check_policy, check_temperature
+from ._validation import (
+    as_float_array,
+    check_int,
+    check_mdp,
+    check_policy,
+    check_real,
+    check_shape,
+    check_temperature,
+)
 from .errors import ValidationError
 from .mdp import TabularMDP
 from .policies import boltzmann_policy, entropy
@@ -57,9 +65,27 @@ def soft_bellman(mdp: TabularMDP, policy: np.ndarray, temperature: float, q: np.
     """
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
-    q = as_float_array(q, "q", ndim=2)
+    q = _check_q(q, mdp)
     v = (pi * q).sum(axis=1) + temperature * entropy(pi)
     return mdp.rewards + mdp.discount * mdp.expect_next(v)
+
+
+def _check_q(q, mdp, name: str = "q") -> np.ndarray:
+    """A finite ``(S, A)`` critic of ``mdp``."""
+    q = as_float_array(q, name, ndim=2)
+    check_shape(q, (mdp.n_states, mdp.n_actions), name)
+    return q
+
+
+def _check_values_finite(v: np.ndarray, mdp, temperature: float) -> np.ndarray:
+    """``v`` if finite, else the one-line report that the values overflow."""
+    if not np.isfinite(v).all():
+        r = float(np.abs(mdp.rewards).max())
+        raise ValidationError(
+            f"the soft values overflow the float range (rewards up to {r:.3g}, temperature "
+            f"{temperature:g}, discount {mdp.discount:g}: values about max|r| / (1 - "
+            "discount)); rescale the rewards or the temperature")
+    return v
 
 
 def exact_soft_v(mdp: TabularMDP, policy: np.ndarray, temperature: float) -> np.ndarray:
@@ -67,14 +93,16 @@ def exact_soft_v(mdp: TabularMDP, policy: np.ndarray, temperature: float) -> np.
 
     ``(I - discount * P_pi) V = pi . r + temperature * H``; never an ``SA x SA`` system.
     """
+    check_mdp(mdp)
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
     S = mdp.n_states
     Ppi = mdp.state_matrix(pi)
     Id = sp.identity(S, format="csr") if sp.issparse(Ppi) else np.eye(S)
     rhs = (pi * mdp.rewards).sum(axis=1) + temperature * entropy(pi)
-    v, _ = solve_linear(Id - mdp.discount * Ppi, rhs, "I - discount * P_pi")
-    return v
+    with np.errstate(over="ignore", invalid="ignore"):
+        v, _ = solve_linear(Id - mdp.discount * Ppi, rhs, "I - discount * P_pi")
+    return _check_values_finite(v, mdp, temperature)
 
 
 def exact_soft_q(mdp: TabularMDP, policy: np.ndarray, temperature: float) -> np.ndarray:
@@ -99,7 +127,9 @@ def exact_soft_q(mdp: TabularMDP, policy: np.ndarray, temperature: float) -> np.
     array([[4.]])
     """
     v = exact_soft_v(mdp, policy, temperature)
-    return mdp.rewards + mdp.discount * mdp.expect_next(v)
+    with np.errstate(over="ignore", invalid="ignore"):
+        q = mdp.rewards + mdp.discount * mdp.expect_next(v)
+    return _check_values_finite(q, mdp, temperature)
 
 
 def soft_state_value(q: np.ndarray, temperature: float) -> np.ndarray:
@@ -127,6 +157,7 @@ def soft_state_value(q: np.ndarray, temperature: float) -> np.ndarray:
 def soft_optimal_bellman(mdp: TabularMDP, temperature: float, q: np.ndarray) -> np.ndarray:
     """``(T* q)(s, a) = r + discount * E_{s'}[temperature * logsumexp(q(s', .) / temperature)]``."""
     temperature = check_temperature(temperature)
+    q = _check_q(q, mdp)
     return mdp.rewards + mdp.discount * mdp.expect_next(soft_state_value(q, temperature))
 
 
@@ -199,11 +230,13 @@ def soft_value_iteration(mdp: TabularMDP, temperature: float, *, tol: float = 1e
     >>> bool(abs(vi.v[0] - closed) < 1e-9)
     True
     """
+    check_mdp(mdp)
     temperature = check_temperature(temperature)
     max_iter = check_int(max_iter, "max_iter", minimum=1)
+    tol = check_real(tol, "tol", low=0.0, low_open=True)
     if method not in ("newton", "value"):
         raise ValidationError(f"method must be 'newton' or 'value', got {method!r}")
-    q = np.zeros((mdp.n_states, mdp.n_actions)) if q0 is None else as_float_array(q0, "q0", 2)
+    q = np.zeros((mdp.n_states, mdp.n_actions)) if q0 is None else _check_q(q0, mdp, "q0")
     residual = np.inf
     prev_pi = None
     it = 0

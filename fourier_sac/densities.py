@@ -17,6 +17,7 @@ from ._validation import (
     check_density,
     check_distribution,
     check_policy,
+    check_real,
 )
 from .errors import ValidationError, ValidationTypeError
 from .mdp import TabularMDP
@@ -280,8 +281,10 @@ def behaviour_policy(policy: np.ndarray, factor: float) -> np.ndarray:
                                   f"{type(factor).__name__}")
     if not (np.isfinite(factor) and factor > 0):
         raise ValidationError(f"behaviour_factor must be finite and > 0, got {factor}")
+    pi = as_float_array(policy, "policy", ndim=2)
+    check_policy(pi, *pi.shape)
     with np.errstate(divide="ignore"):
-        logp = np.log(np.asarray(policy, dtype=float))
+        logp = np.log(pi)
     return boltzmann_policy(np.where(np.isfinite(logp), logp, -1e300), float(factor))
 
 
@@ -328,6 +331,7 @@ def density_by_name(mdp: TabularMDP, policy: np.ndarray, name, *, mixing: float 
     if name == "discounted":
         return discounted_density(mdp, policy)
     if name == "mixed":
+        mixing = check_real(mixing, "mixing", low=0.0, high=1.0)
         return stationary_density(mdp, mix_policy(policy, mixing))
     if name == "behaviour":
         return stationary_density(mdp, behaviour_policy(policy, behaviour_factor))

@@ -573,6 +573,7 @@ def chain_world(n_states: int, n_actions: int, *, ring: bool = False, max_step: 
         goal = S // 2 if ring else S - 1
     goal = check_int(goal, "goal", minimum=0, maximum=S - 1)
     use_sparse = _want_sparse(S, A, sparse)
+    rng = as_rng(rng)     # checked even when the goal reward draws nothing
 
     v = action_grid(A, grid) * max_step
     # The slack keeps exact halves (x * max_step = 0.5 up to rounding) rounding outward.

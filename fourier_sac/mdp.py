@@ -29,6 +29,7 @@ from ._validation import (
     check_distribution,
     check_finite,
     check_grid,
+    check_int,
     check_nonnegative,
     check_row_stochastic,
     check_shape,
@@ -76,6 +77,7 @@ def action_grid(n_actions, grid: str = "periodic") -> np.ndarray:
         axes = [action_grid(n, grid) for n in shape]
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.stack([m.ravel() for m in mesh], axis=1)
+    n_actions = check_int(n_actions, "n_actions", minimum=1)
     a = np.arange(n_actions)
     if grid == "periodic":
         return -1.0 + 2.0 * a / n_actions

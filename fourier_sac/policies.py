@@ -9,7 +9,10 @@ from ._validation import (
     as_float_array,
     check_action_shape,
     check_grid,
+    check_int,
+    check_nonnegative,
     check_policy,
+    check_row_stochastic,
     check_temperature,
 )
 from .errors import ValidationError
@@ -34,6 +37,8 @@ def uniform_policy(n_states: int, n_actions: int) -> np.ndarray:
     >>> uniform_policy(1, 4)
     array([[0.25, 0.25, 0.25, 0.25]])
     """
+    n_states = check_int(n_states, "n_states", minimum=1)
+    n_actions = check_int(n_actions, "n_actions", minimum=1)
     return np.full((n_states, n_actions), 1.0 / n_actions)
 
 
@@ -63,6 +68,9 @@ def boltzmann_policy(q: np.ndarray, temperature: float) -> np.ndarray:
     array([[0. , 0.5, 0.5]])
     """
     q = as_float_array(q, "q", ndim=2)
+    if 0 in q.shape:
+        raise ValidationError(f"q must have at least one state and one action, got shape "
+                              f"{q.shape}")
     temperature = check_temperature(temperature)
     qmax = q.max(axis=1, keepdims=True)
     if temperature == 0.0:
@@ -148,6 +156,9 @@ def _gaussian_1d(mean, std, n_actions: int, grid: str) -> np.ndarray:
     check_grid(grid)
     mean = np.atleast_1d(as_float_array(mean, "mean"))
     std = np.atleast_1d(as_float_array(std, "std"))
+    if std.size != 1 and mean.size != 1 and std.shape != mean.shape:
+        raise ValidationError(f"std must be a number or one per state like mean "
+                              f"{mean.shape}, got shape {std.shape}")
     mean, std = np.broadcast_arrays(mean, std)
     if (std < 0).any():
         i = int(np.flatnonzero(std < 0)[0])
@@ -193,12 +204,22 @@ def entropy(policy: np.ndarray) -> np.ndarray:
     >>> entropy(np.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]]))
     array([0.69314718, 0.        ])
     """
-    return entr(np.asarray(policy, dtype=float)).sum(axis=-1) + 0.0  # -0.0 -> 0.0
+    return entr(_check_distributions(policy)).sum(axis=-1) + 0.0  # -0.0 -> 0.0
+
+
+def _check_distributions(policy, name: str = "policy") -> np.ndarray:
+    """Finite, nonnegative rows that sum to 1 (any leading shape), as float64."""
+    pi = as_float_array(policy, name)
+    if pi.ndim == 0 or pi.shape[-1] == 0:
+        raise ValidationError(f"{name} must have a last axis of actions, got shape {pi.shape}")
+    check_nonnegative(pi, name)
+    check_row_stochastic(pi.sum(axis=-1), name)
+    return pi
 
 
 def normalized_entropy(policy: np.ndarray) -> np.ndarray:
     """Entropy per state divided by ``log A`` (1 for uniform, 0 for deterministic)."""
-    pi = np.asarray(policy, dtype=float)
+    pi = _check_distributions(policy)
     A = pi.shape[-1]
     return entropy(pi) / np.log(A) if A > 1 else np.zeros(pi.shape[:-1])
 
@@ -217,7 +238,7 @@ def policy_std(policy: np.ndarray, grid: str = "periodic",
     >>> policy_std(pi, "interval", (32, 32)).round(2)
     array([[0.1, 0.3]])
     """
-    pi = np.asarray(policy, dtype=float)
+    pi = _check_distributions(policy)
     if action_shape is not None:
         shape = check_action_shape(action_shape)
         if int(np.prod(shape)) != pi.shape[-1]:

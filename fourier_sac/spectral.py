@@ -25,6 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _limits
+from .errors import ValidationError
 
 __all__ = ["chain_radius", "mll_condition", "coupling_norm", "growth_rate",
            "top_singular_value"]
@@ -98,6 +99,10 @@ def chain_radius(chain, discount: float) -> float:
     ...                 0.5 * np.sqrt(2)))
     True
     """
+    values = chain.data if sp.issparse(chain) else np.asarray(chain, dtype=float)
+    if not np.isfinite(values).all():
+        raise ValidationError("chain has a NaN or infinite entry: its spectral radius is "
+                              "undefined")
     perron = _perron_radius(chain)
     if perron is not None:
         return float(discount * perron)

@@ -14,6 +14,7 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from ._repr import one_line, shape
 from ._validation import as_float_array, check_action_shape
@@ -116,6 +117,10 @@ class Target:
                 raise ValidationError(f"target must name one target, got {spec!r}")
             t = parsed[0]
         elif isinstance(spec, str):
+            if spec == "gaussian" or spec.startswith("sinc:"):
+                raise ValidationError(
+                    f"target {spec!r} adapts to the policy: give policy= (the filter's width "
+                    "is the policy's std per state); the form is sinc:TAPS or gaussian")
             if spec not in ("classic", "bandlimited"):
                 raise ValidationError(
                     f"target must be 'classic', 'bandlimited', an (A, A) or (S, A, A) filter "
@@ -128,6 +133,10 @@ class Target:
                 f"target must be 'classic', 'bandlimited', an (A, A) or (S, A, A) filter "
                 f"array or a Target, got the number {spec!r}"
             )
+        elif spec is None or sp.issparse(spec):
+            raise ValidationTypeError(
+                f"target must be 'classic', 'bandlimited', an (A, A) or (S, A, A) filter "
+                f"array (dense) or a Target, got {type(spec).__name__}")
         else:
             t = cls("filtered", np.asarray(spec))
         if t.kind == "filtered":

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from .._linalg import SingularSystemError
-from .._validation import check_temperature
+from .._validation import check_int, check_mdp, check_real, check_temperature
 from ..basis import FourierBasis
 from ..bellman import exact_soft_q, soft_value_iteration
 from ..densities import DENSITY_NAMES, check_density_name, density_by_name, density_norm
@@ -408,6 +408,17 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict,
     return rows
 
 
+def _check_grid_values(kind: str, values) -> list:
+    """The grid of a sweep: a non-empty list of numbers; temperatures and stds finite and
+    >= 0, cutoffs and filter lengths integers >= 0 (a 1.5 is refused, not truncated)."""
+    if isinstance(values, (str, bytes)) or np.ndim(values) != 1 or len(values) == 0:
+        raise ValidationError(f"{kind}s must be a non-empty list of numbers, got {values!r}")
+    if kind in ("cutoff", "filter_taps"):
+        return [check_int(v, f"{kind}s", minimum=0 if kind == "cutoff" else 1)
+                for v in values]
+    return [check_real(v, f"{kind}s", low=0.0) for v in values]
+
+
 def _run_chunk(mdp, basis, points, targets, options, warm: dict | None = None):
     """The rows of consecutive points; ``warm`` carries the last soft-optimal ``Q*``
     from one point to the next (a fresh one per chunk by default)."""
@@ -521,6 +532,29 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
         raise ValidationError("give exactly one of temperatures, stds, cutoffs or filter_taps, "
                          f"got {sorted(grids) or 'none'}")
     (kind, values), = grids.items()
+    values = _check_grid_values(kind, values)
+    if callable(mdp) and not isinstance(mdp, TabularMDP):
+        pass                                   # a factory: each MDP is checked when built
+    else:
+        check_mdp(mdp)
+    if isinstance(targets, (str, Target)) or not (targets := list(targets)):
+        raise ValidationError(f"targets must be a non-empty list of targets, e.g. "
+                              f"['classic', 'bandlimited'], got {targets!r}")
+    if not isinstance(density, str) and not hasattr(density, "shape"):
+        density = list(density)
+        if not density:
+            raise ValidationError("density must be a density name, an (S, A) array or a "
+                                  "non-empty list of them, got an empty list")
+    if seeds is not None:
+        if isinstance(seeds, (str, bytes)) or not (seeds := list(seeds)):
+            raise ValidationError(f"seeds must be a non-empty list of integers >= 0, got "
+                                  f"{seeds!r}")
+        seeds = [check_int(s, "seeds", minimum=0) for s in seeds]
+    if workers is not None:
+        workers = check_int(workers, "workers", minimum=1)
+    if executor is not None and not callable(getattr(executor, "submit", None)):
+        raise ValidationError(f"executor must be a concurrent.futures Executor (with "
+                              f"submit), got {type(executor).__name__}")
     wanted = check_metrics(metrics)
     if kind in ("cutoff", "filter_taps") and policy is None:
         raise ValidationError(f"a {kind} sweep needs a fixed policy")
