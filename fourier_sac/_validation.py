@@ -17,6 +17,9 @@ from .errors import ValidationError, ValidationTypeError
 
 #: Tolerance on row sums of stochastic arrays (transitions, policies).
 STOCHASTIC_TOL = 1e-8
+#: Row sums of a policy summarised (entropy, std) rather than solved with: a float32
+#: softmax over a few hundred actions sums to 1 within about 1e-7.
+SINGLE_PRECISION_STOCHASTIC_TOL = 1e-6
 
 #: The two action-grid geometries: a circle (wrap-around) or a closed interval.
 GRIDS = ("periodic", "interval")
@@ -41,9 +44,15 @@ def as_float_array(x, name: str, ndim: int | tuple[int, ...] | None = None) -> n
         kind = raw.dtype.kind
         if kind == "c":
             raise ValidationTypeError(f"{name} must be real, got complex values")
-        if kind in "USa" or (kind == "O" and any(isinstance(v, (str, bytes))
-                                                 for v in raw.flat)):
+        if kind in "USa":
             raise ValidationTypeError(f"{name} must be a numeric array, got text")
+        if kind == "O":
+            for v in raw.flat:
+                if isinstance(v, (str, bytes)):
+                    raise ValidationTypeError(f"{name} must be a numeric array, got text")
+                if isinstance(v, numbers.Complex) and not isinstance(v, numbers.Real):
+                    raise ValidationTypeError(f"{name} must be real, got complex values")
+        x = raw               # converted once
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:

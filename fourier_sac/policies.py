@@ -6,6 +6,7 @@ import numpy as np
 from scipy.special import entr, logsumexp
 
 from ._validation import (
+    SINGLE_PRECISION_STOCHASTIC_TOL,
     as_float_array,
     check_action_shape,
     check_grid,
@@ -208,12 +209,14 @@ def entropy(policy: np.ndarray) -> np.ndarray:
 
 
 def _check_distributions(policy, name: str = "policy") -> np.ndarray:
-    """Finite, nonnegative rows that sum to 1 (any leading shape), as float64."""
+    """Finite, nonnegative rows that sum to 1 (any leading shape), as float64; the sums
+    within :data:`~fourier_sac._validation.SINGLE_PRECISION_STOCHASTIC_TOL` (a float32
+    softmax, from a network, is a policy too)."""
     pi = as_float_array(policy, name)
     if pi.ndim == 0 or pi.shape[-1] == 0:
         raise ValidationError(f"{name} must have a last axis of actions, got shape {pi.shape}")
     check_nonnegative(pi, name)
-    check_row_stochastic(pi.sum(axis=-1), name)
+    check_row_stochastic(pi.sum(axis=-1), name, tol=SINGLE_PRECISION_STOCHASTIC_TOL)
     return pi
 
 

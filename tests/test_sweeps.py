@@ -160,6 +160,19 @@ def test_a_temperature_near_the_float_range_gives_finite_metrics():
     assert (df.error < 1e-12).all() and (df.value_error < 1e-12).all()
 
 
+def test_an_adaptive_target_spec_follows_each_points_policy():
+    mdp = fs.chain_world(8, 8, rng=0)
+    basis = fs.FourierBasis(8, cutoff=1, max_frequency=3)
+    df = coupling_sweep(mdp, basis, temperatures=[0.0, 0.5], targets=["classic", "sinc:2"],
+                        progress=False, workers=1)
+    assert list(df.target) == ["classic", "sinc:2"] * 2
+    assert df[df.value == 0.0].singular.all()            # the greedy chain: named rows
+    pi = fs.soft_value_iteration(mdp, 0.5).policy
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, fs.Target.sinc(pi, mdp.grid, 2))
+    row = df[(df.value == 0.5) & (df.target == "sinc:2")].iloc[0]
+    assert row.coupling_norm == pytest.approx(fp.coupling_norm, rel=1e-7)
+
+
 def test_seeds_and_quantiles():
     basis = fs.FourierBasis(8, 1, 3)
     df = coupling_sweep(lambda seed: random_mdp(5, 8, rng=seed), basis, temperatures=[0.5, 2.0],

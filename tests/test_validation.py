@@ -106,8 +106,8 @@ BAD_INPUTS = [
      "chain has a NaN or infinite entry"),
     (_sweep(temperatures=None, cutoffs=[1.5], policy=_PI), TypeError,
      "cutoffs must be an integer, got 1.5"),
-    (_sweep(temperatures=[]), ValueError, "temperatures must be a non-empty list"),
-    (_sweep(temperatures=0.1), ValueError, "temperatures must be a non-empty list"),
+    (_sweep(temperatures=[]), ValueError, "temperatures must be a non-empty sequence"),
+    (_sweep(temperatures=0.1), ValueError, "temperatures must be a non-empty sequence"),
     (_sweep(temperatures=[-0.1]), ValueError, "temperatures must be >= 0.0"),
     (_sweep(targets="classic"), ValueError, "targets must be a non-empty list of targets"),
     (_sweep(density=[]), ValueError, "non-empty list of them, got an empty list"),
@@ -127,3 +127,19 @@ def test_bad_input_gets_a_named_one_line_error(call, kind, message):
     with pytest.raises(fs.ValidationError, match=message) as err:
         call()
     assert isinstance(err.value, kind) and "\n" not in str(err.value)
+
+
+def test_inputs_the_checks_still_take():
+    rng = np.random.default_rng(0)
+    x = rng.random((5, 64)).astype(np.float32)
+    soft = x / x.sum(axis=1, keepdims=True)              # a float32 softmax: sums off 1e-7
+    assert np.isfinite(fs.entropy(soft)).all() and fs.Target.sinc(soft, "periodic", 2)
+    with pytest.raises(fs.ValidationError, match="x must be real, got complex values"):
+        v.as_float_array(np.array([1 + 1j], dtype=object), "x")
+    pi = fs.uniform_policy(7, 6)
+    whole = fs.coupling_sweep(_MDP, _BASIS, cutoffs=np.linspace(0, 2, 3), policy=pi,
+                              progress=False)
+    assert sorted(whole.cutoff.unique()) == [0, 1, 2]
+    gen = fs.coupling_sweep(_MDP, _BASIS, temperatures=(t for t in [0.5, 1.0]),
+                            progress=False)
+    assert sorted(gen.value.unique()) == [0.5, 1.0]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import numbers
 import os
 import pickle
 from collections.abc import Callable, Sequence
@@ -111,7 +112,9 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
     first = None
     rows = []
     for target in targets:
-        tgt = Target.parse(target, mdp.n_states, mdp.n_actions)
+        # a spec such as "sinc:2" adapts to this point's policy
+        tgt = Target.parse(target, mdp.n_states, mdp.n_actions, policy=policy, grid=mdp.grid,
+                           action_shape=mdp.action_shape)
         row = dict(target=tgt.name, entropy=entropy)
         try:
             # the targets of a point share the Gram blocks, their factors and X_L
@@ -259,10 +262,12 @@ def _sweep_settings(mdp, basis, targets, options) -> dict:
     out = dict(m, basis=basis.kind, basis_actions=basis.n_actions, cutoff=basis.cutoff,
                max_frequency=basis.max_frequency, band=basis.band,
                action_shape=list(basis.action_shape),
-               targets=[t.name for t in Target.parse_many(targets)] if targets else [],
+               targets=[_target_name(t) for t in targets] if targets else [],
+               # (a spec string such as "sinc:2" builds its filter per point: none here)
                target_filters=_fingerprint([np.asarray(t.filter) for t in
-                                            Target.parse_many(targets) if t.filter is not None]
-                                           ) if targets else None)
+                                            (Target.parse(x) for x in targets
+                                             if not isinstance(x, str))
+                                            if t.filter is not None]) if targets else None)
     for key in sorted(options):
         val = options[key]
         if isinstance(val, (int, float, str)) or val is None:
@@ -391,7 +396,7 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict,
     except SingularSystemError:
         # a density with empty states (e.g. a greedy chain) makes every target singular
         wanted = check_metrics(options.get("metrics"))
-        rows = [dict(target=Target.parse(t).name, entropy=float(
+        rows = [dict(target=_target_name(t), entropy=float(
             normalized_entropy(policy).mean()), **{c: np.nan for c in wanted[1:]})
             for t in targets]
         for r in rows:
@@ -408,14 +413,30 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict,
     return rows
 
 
+def _target_name(target) -> str:
+    """The name a target's rows carry (a spec string is its own name)."""
+    if isinstance(target, Target):
+        return target.name
+    if isinstance(target, str):
+        return target
+    return Target.parse(target).name
+
+
 def _check_grid_values(kind: str, values) -> list:
     """The grid of a sweep: a non-empty list of numbers; temperatures and stds finite and
     >= 0, cutoffs and filter lengths integers >= 0 (a 1.5 is refused, not truncated)."""
+    if not isinstance(values, (str, bytes)) and hasattr(values, "__iter__") and not hasattr(
+            values, "__len__"):
+        values = list(values)                   # a generator
     if isinstance(values, (str, bytes)) or np.ndim(values) != 1 or len(values) == 0:
-        raise ValidationError(f"{kind}s must be a non-empty list of numbers, got {values!r}")
+        raise ValidationError(f"{kind}s must be a non-empty sequence of numbers, got "
+                              f"{values!r}")
     if kind in ("cutoff", "filter_taps"):
+        # whole numbers (2.0 is 2); 1.5 is refused, never truncated
+        whole = [int(v) if isinstance(v, numbers.Real) and not isinstance(v, bool)
+                 and float(v).is_integer() else v for v in values]
         return [check_int(v, f"{kind}s", minimum=0 if kind == "cutoff" else 1)
-                for v in values]
+                for v in whole]
     return [check_real(v, f"{kind}s", low=0.0) for v in values]
 
 
