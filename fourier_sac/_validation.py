@@ -293,6 +293,25 @@ def check_policy(policy, n_states: int, n_actions: int, name: str = "policy") ->
     return pi
 
 
+def check_distributions(policy, name: str = "policy") -> np.ndarray:
+    """Finite, nonnegative rows ``(..., A)`` that sum to 1 within
+    :data:`SINGLE_PRECISION_STOCHASTIC_TOL` (a policy summarised, not solved with: a
+    float32 softmax from a network is one too), as float64."""
+    pi = as_float_array(policy, name)
+    if pi.ndim == 0 or pi.shape[-1] == 0:
+        raise ValidationError(f"{name} must have a last axis of actions, got shape {pi.shape}")
+    check_nonnegative(pi, name)
+    check_row_stochastic(pi.sum(axis=-1), name, tol=SINGLE_PRECISION_STOCHASTIC_TOL)
+    return pi
+
+
+def check_critic(q, n_states: int, n_actions: int, name: str = "q") -> np.ndarray:
+    """A finite ``(S, A)`` critic, as float64."""
+    q = as_float_array(q, name, ndim=2)
+    check_shape(q, (n_states, n_actions), name)
+    return q
+
+
 def check_density(density, n_states: int, n_actions: int, name: str = "density") -> np.ndarray:
     """Validate an ``(S, A)`` state-action density: finite, >= 0, positive on every state.
 

@@ -18,12 +18,11 @@ from scipy.special import logsumexp
 from ._linalg import solve_linear
 from ._repr import one_line
 from ._validation import (
-    as_float_array,
+    check_critic,
     check_int,
     check_mdp,
     check_policy,
     check_real,
-    check_shape,
     check_temperature,
 )
 from .errors import ValidationError
@@ -65,16 +64,9 @@ def soft_bellman(mdp: TabularMDP, policy: np.ndarray, temperature: float, q: np.
     """
     pi = check_policy(policy, mdp.n_states, mdp.n_actions)
     temperature = check_temperature(temperature)
-    q = _check_q(q, mdp)
+    q = check_critic(q, mdp.n_states, mdp.n_actions)
     v = (pi * q).sum(axis=1) + temperature * entropy(pi)
     return mdp.rewards + mdp.discount * mdp.expect_next(v)
-
-
-def _check_q(q, mdp, name: str = "q") -> np.ndarray:
-    """A finite ``(S, A)`` critic of ``mdp``."""
-    q = as_float_array(q, name, ndim=2)
-    check_shape(q, (mdp.n_states, mdp.n_actions), name)
-    return q
 
 
 def _check_values_finite(v: np.ndarray, mdp, temperature: float) -> np.ndarray:
@@ -157,7 +149,7 @@ def soft_state_value(q: np.ndarray, temperature: float) -> np.ndarray:
 def soft_optimal_bellman(mdp: TabularMDP, temperature: float, q: np.ndarray) -> np.ndarray:
     """``(T* q)(s, a) = r + discount * E_{s'}[temperature * logsumexp(q(s', .) / temperature)]``."""
     temperature = check_temperature(temperature)
-    q = _check_q(q, mdp)
+    q = check_critic(q, mdp.n_states, mdp.n_actions)
     return mdp.rewards + mdp.discount * mdp.expect_next(soft_state_value(q, temperature))
 
 
@@ -236,7 +228,8 @@ def soft_value_iteration(mdp: TabularMDP, temperature: float, *, tol: float = 1e
     tol = check_real(tol, "tol", low=0.0, low_open=True)
     if method not in ("newton", "value"):
         raise ValidationError(f"method must be 'newton' or 'value', got {method!r}")
-    q = np.zeros((mdp.n_states, mdp.n_actions)) if q0 is None else _check_q(q0, mdp, "q0")
+    S, A = mdp.n_states, mdp.n_actions
+    q = np.zeros((S, A)) if q0 is None else check_critic(q0, S, A, "q0")
     residual = np.inf
     prev_pi = None
     it = 0

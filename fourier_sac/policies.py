@@ -6,14 +6,12 @@ import numpy as np
 from scipy.special import entr, logsumexp
 
 from ._validation import (
-    SINGLE_PRECISION_STOCHASTIC_TOL,
     as_float_array,
     check_action_shape,
+    check_distributions,
     check_grid,
     check_int,
-    check_nonnegative,
     check_policy,
-    check_row_stochastic,
     check_temperature,
 )
 from .errors import ValidationError
@@ -205,24 +203,12 @@ def entropy(policy: np.ndarray) -> np.ndarray:
     >>> entropy(np.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]]))
     array([0.69314718, 0.        ])
     """
-    return entr(_check_distributions(policy)).sum(axis=-1) + 0.0  # -0.0 -> 0.0
-
-
-def _check_distributions(policy, name: str = "policy") -> np.ndarray:
-    """Finite, nonnegative rows that sum to 1 (any leading shape), as float64; the sums
-    within :data:`~fourier_sac._validation.SINGLE_PRECISION_STOCHASTIC_TOL` (a float32
-    softmax, from a network, is a policy too)."""
-    pi = as_float_array(policy, name)
-    if pi.ndim == 0 or pi.shape[-1] == 0:
-        raise ValidationError(f"{name} must have a last axis of actions, got shape {pi.shape}")
-    check_nonnegative(pi, name)
-    check_row_stochastic(pi.sum(axis=-1), name, tol=SINGLE_PRECISION_STOCHASTIC_TOL)
-    return pi
+    return entr(check_distributions(policy)).sum(axis=-1) + 0.0  # -0.0 -> 0.0
 
 
 def normalized_entropy(policy: np.ndarray) -> np.ndarray:
     """Entropy per state divided by ``log A`` (1 for uniform, 0 for deterministic)."""
-    pi = _check_distributions(policy)
+    pi = check_distributions(policy)
     A = pi.shape[-1]
     return entropy(pi) / np.log(A) if A > 1 else np.zeros(pi.shape[:-1])
 
@@ -241,7 +227,7 @@ def policy_std(policy: np.ndarray, grid: str = "periodic",
     >>> policy_std(pi, "interval", (32, 32)).round(2)
     array([[0.1, 0.3]])
     """
-    pi = _check_distributions(policy)
+    pi = check_distributions(policy)
     if action_shape is not None:
         shape = check_action_shape(action_shape)
         if int(np.prod(shape)) != pi.shape[-1]:

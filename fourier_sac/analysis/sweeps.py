@@ -554,9 +554,7 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
                          f"got {sorted(grids) or 'none'}")
     (kind, values), = grids.items()
     values = _check_grid_values(kind, values)
-    if callable(mdp) and not isinstance(mdp, TabularMDP):
-        pass                                   # a factory: each MDP is checked when built
-    else:
+    if not callable(mdp) or isinstance(mdp, TabularMDP):   # (a factory's MDPs: when built)
         check_mdp(mdp)
     if isinstance(targets, (str, Target)) or not (targets := list(targets)):
         raise ValidationError(f"targets must be a non-empty list of targets, e.g. "
