@@ -219,34 +219,31 @@ class _GeneratorOption(argparse._StoreAction):
 
 def _add_mdp_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("MDP (when no MDP file is given)")
-    add = g.add_argument
-
-    def add_generator_option(*names, **kw):
-        return add(*names, action=_GeneratorOption, **kw)
-
-    g.add_argument = add_generator_option
     p.set_defaults(generator_options_given=[])
-    g.add_argument("--kind", choices=GENERATORS, default="garnet",
-                   help="generator (pendulum: a square angle x velocity grid of about "
-                        "--states states on an interval action grid; point-mass: an "
-                        "(x, y, vx, vy) grid of side about --states ** (1/4), at least 3, "
-                        "with an NxN interval force grid; both deterministic)")
-    g.add_argument("--states", type=_positive(int), default=50, help="number of states S")
-    g.add_argument("--actions", type=_action_shape, default=32,
-                   help="action grid: A (one axis) or the axis sizes of a product grid "
-                        "such as 16x16 or 4x4x2 (garnet; point-mass takes N or NxN)")
-    g.add_argument("--successors", type=_positive(int), default=5,
-                   help="Garnet successors per state")
-    g.add_argument("--bandwidth", type=_bandwidth, default=2,
-                   help="Garnet: highest frequency of the transition logits along the action "
-                        "axis (-1: independent per action)")
-    g.add_argument("--reward", default=None,
-                   help="reward shape: smooth, rough, smooth+noise, multipeak (default: "
-                        "smooth for garnet, the goal reward for chain/ring)")
-    g.add_argument("--discount", type=float, default=0.9, help="discount (the paper's gamma)")
-    g.add_argument("--grid", choices=("periodic", "interval"), default="periodic",
-                   help="action-grid geometry")
-    g.add_argument = add
+
+    def option(*names, **kw):           # each notes that it was given (_GeneratorOption)
+        g.add_argument(*names, action=_GeneratorOption, **kw)
+
+    option("--kind", choices=GENERATORS, default="garnet",
+           help="generator (pendulum: a square angle x velocity grid of about "
+                "--states states on an interval action grid; point-mass: an "
+                "(x, y, vx, vy) grid of side about --states ** (1/4), at least 3, "
+                "with an NxN interval force grid; both deterministic)")
+    option("--states", type=_positive(int), default=50, help="number of states S")
+    option("--actions", type=_action_shape, default=32,
+           help="action grid: A (one axis) or the axis sizes of a product grid "
+                "such as 16x16 or 4x4x2 (garnet; point-mass takes N or NxN)")
+    option("--successors", type=_positive(int), default=5,
+           help="Garnet successors per state")
+    option("--bandwidth", type=_bandwidth, default=2,
+           help="Garnet: highest frequency of the transition logits along the action "
+                "axis (-1: independent per action)")
+    option("--reward", default=None,
+           help="reward shape: smooth, rough, smooth+noise, multipeak (default: "
+                "smooth for garnet, the goal reward for chain/ring)")
+    option("--discount", type=float, default=0.9, help="discount (the paper's gamma)")
+    option("--grid", choices=("periodic", "interval"), default="periodic",
+           help="action-grid geometry")
 
 
 def _mdp_settings(args) -> dict:
