@@ -57,7 +57,7 @@ from ._validation import check_basis, check_mdp, check_policy, check_temperature
 from .basis import FourierBasis
 from .bellman import soft_reward
 from .densities import resolve_density
-from .errors import ValidationError
+from .errors import ValidationError, ValidationTypeError
 from .mdp import TabularMDP
 from .policies import entropy
 from .spectral import chain_radius, coupling_norm, mll_condition
@@ -654,6 +654,9 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                        action_shape=mdp.action_shape)
     phi = basis.matrix
     if like is not None:
+        if not isinstance(like, ProjectedSystem):
+            raise ValidationTypeError(f"like must be a ProjectedSystem (another target's), "
+                                      f"got {type(like).__name__}")
         if (like.mdp is not mdp or like.basis is not basis
                 or not (like.policy is policy or np.array_equal(like.policy, pi))
                 or like.temperature != temperature):

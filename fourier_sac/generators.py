@@ -147,6 +147,11 @@ def _assemble(rows, cols, vals, n_states: int, n_actions: int, sparse: bool):
 def _rewards_for(reward, n_states: int, n_actions: int, grid: str, rng, reward_kwargs: dict,
                  action_shape: tuple[int, ...] | None = None):
     if isinstance(reward, str):
+        unknown = sorted(set(reward_kwargs) - set(REWARD_OPTIONS))
+        if unknown:
+            raise ValidationTypeError(
+                f"{', '.join(unknown)}: not a reward option (the reward shapes take "
+                f"{', '.join(REWARD_OPTIONS)}; see reward_shape)")
         if action_shape is not None and len(action_shape) > 1:
             reward_kwargs = dict(reward_kwargs, action_shape=action_shape)
         return reward_shape(reward, n_states, n_actions, grid=grid, rng=rng, **reward_kwargs)
@@ -161,6 +166,10 @@ def _rewards_for(reward, n_states: int, n_actions: int, grid: str, rng, reward_k
 
 
 # ---------------------------------------------------------------------- reward_shape
+#: The keyword options of :func:`reward_shape` a generator passes on (``reward_kwargs``).
+REWARD_OPTIONS = ("noise", "bandwidth", "n_peaks", "peak_width")
+
+
 def reward_shape(kind: str, n_states: int, n_actions, *, grid: str = "periodic",
                  noise: float = 0.1, bandwidth: int = 2, n_peaks: int = 3,
                  peak_width: float = 0.05, rng=None,

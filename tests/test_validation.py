@@ -118,6 +118,9 @@ BAD_INPUTS = [
     (lambda: fs.Target.parse("sinc:3", n_actions=6), ValueError,
      "'sinc:3' adapts to the policy: give policy="),
     (lambda: fs.Target.parse(None), TypeError, "got NoneType"),
+    (lambda: fs.garnet(7, 6, scale=1), TypeError, "scale: not a reward option"),
+    (lambda: fs.projected_system(_MDP, _PI, _BASIS, 0.1, like="x"), TypeError,
+     "like must be a ProjectedSystem"),
 ]
 
 
