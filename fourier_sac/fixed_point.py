@@ -92,6 +92,18 @@ def _support_hint(density: np.ndarray, n_features: int) -> str:
             "evaluate a policy with a floor, fs.mix_policy(policy, 0.1)")
 
 
+def _block_plus_rank_norm_1(blocks: np.ndarray, diag: np.ndarray, col: np.ndarray,
+                            weights: np.ndarray) -> float:
+    """The 1-norm of ``B[(s, l), (s', l')] = blocks_s[l, l'] delta_ss' + C[(s, l), s']
+    weights_s'[l']`` without forming it: ``diag`` (S, L) is ``C[(s', l), s']`` and ``col``
+    (S,) the column sums of ``|C|``, so column ``(s', l')`` sums to
+    ``|weights_s'[l']| (col_s' - sum_l |diag_s'[l]|) + sum_l |blocks_s'[l, l'] +
+    diag_s'[l] weights_s'[l']|`` (``M_LL`` and its low-rank inverse have this form)."""
+    off = np.abs(weights) * (col - np.abs(diag).sum(axis=1))[:, None]
+    block = blocks + diag[:, :, None] * weights[:, None, :]
+    return float((off + np.abs(block).sum(axis=1)).max())
+
+
 def _gram_condition(chol: np.ndarray, diag: np.ndarray, pivots: np.ndarray,
                     what: str) -> float:
     """Check the Gram blocks and return the largest condition number; ``chol`` and
@@ -464,14 +476,12 @@ class ProjectedSystem:
         forming the blocks: ``|X_L diag(|y_H|) |^2`` plus a cross term on the diagonal
         state pairs.
         """
-        S, L = self.n_states, self.n_low
+        L = self.n_low
         X = self._x_low_matrix
         VLH = self.gram_lh
         v2 = float((VLH**2).sum())
         X2 = X.multiply(X) if sp.issparse(X) else X**2
-        # X_L[(k, s), s]: the diagonal of each of the L stacked (S, S) blocks
-        diag = np.stack([(X[k * S:(k + 1) * S].diagonal() if sp.issparse(X)
-                          else np.diagonal(X[k * S:(k + 1) * S])) for k in range(L)], axis=1)
+        diag = self._x_low_diagonal
 
         def off_diagonal(features):
             """|discount X_L Y_H|_F and |V_LH - discount X_L Y_H|_F for mean features Y."""
@@ -497,21 +507,12 @@ class ProjectedSystem:
         the diagonal part of ``X`` at ``s'``, and the rest of column ``s'`` of ``X``
         scaled by ``discount |m_s'[l']|``. ``O(nnz(X_L) + S L^2)``.
         """
-        S, L = self.n_states, self.n_low
         X = self._x_low_matrix                                   # (L*S, S), rows (k, s)
-        if sp.issparse(X):
-            X = sp.csr_matrix(X)
-            col = np.asarray(abs(X).sum(axis=0)).ravel()         # (S,)
-            diag = np.stack([X[k * S:(k + 1) * S].diagonal() for k in range(L)], axis=1)
-        else:
-            X = np.asarray(X)
-            col = np.abs(X).sum(axis=0)
-            idx = np.arange(S)
-            diag = X.reshape(L, S, S)[:, idx, idx].T             # (S, L): X[(l, s), s]
-        mL = self.mean_features[:, :L]
-        off = self.discount * np.abs(mL) * (col - np.abs(diag).sum(axis=1))[:, None]
-        block = self.gram_ll - self.discount * diag[:, :, None] * mL[:, None, :]
-        return float((off + np.abs(block).sum(axis=1)).max())
+        col = np.asarray(abs(X).sum(axis=0)).ravel()             # (S,)
+        mL = self.mean_features[:, :self.n_low]
+        # C = -discount X_L, weights m_L
+        return _block_plus_rank_norm_1(self.gram_ll, -self.discount * self._x_low_diagonal,
+                                       self.discount * col, mL)
 
     def mll_inv_norm_1(self) -> float:
         """The exact 1-norm of ``M_LL^{-1}`` from the :meth:`coupling_lowrank` form
@@ -521,16 +522,19 @@ class ProjectedSystem:
         ``M_LL^{-1}[(s, l), (s', l')] = V_LL,s^{-1}[l, l'] delta_ss' + F[s, l, s'] tau_s'[l']``
         with ``tau_s' = V_LL,s'^{-1} m_L,s'``, whose column sums cost ``O(S^2 L)``.
         """
-        S, L = self.n_states, self.n_low
         F = self.coupling_lowrank()[1]      # (S, L, S); refused above COUPLING_LOWRANK_MAX
         Vi = self.gram_low_inv
-        tau = np.einsum("slj,sj->sl", Vi, self.mean_features[:, :L])
-        idx = np.arange(S)
-        diag = F[idx, :, idx]                                    # (S, L): F[s', l, s']
-        col = np.abs(F).sum(axis=(0, 1))                         # (S,)
-        off = np.abs(tau) * (col - np.abs(diag).sum(axis=1))[:, None]
-        block = Vi + diag[:, :, None] * tau[:, None, :]
-        return float((off + np.abs(block).sum(axis=1)).max())
+        tau = np.einsum("slj,sj->sl", Vi, self.mean_features[:, :self.n_low])
+        idx = np.arange(self.n_states)
+        return _block_plus_rank_norm_1(Vi, F[idx, :, idx], np.abs(F).sum(axis=(0, 1)), tau)
+
+    @cached_property
+    def _x_low_diagonal(self) -> np.ndarray:
+        """``X_L[(k, s), s]``, the diagonal of each of the L stacked (S, S) blocks, (S, L)."""
+        S, X = self.n_states, self._x_low_matrix
+        return np.stack([(X[k * S:(k + 1) * S].diagonal() if sp.issparse(X)
+                          else np.diagonal(X[k * S:(k + 1) * S])) for k in range(self.n_low)],
+                        axis=1)
 
     def coupling(self) -> np.ndarray:
         """Dense ``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*n_high), state-major (refused
