@@ -42,6 +42,7 @@ from .bellman import (
     exact_soft_v,
     soft_bellman,
     soft_optimal_bellman,
+    soft_optimal_policy,
     soft_reward,
     soft_value_iteration,
 )
@@ -118,7 +119,7 @@ __all__ = [
     "behaviour_density", "replay_density", "resolve_density", "DENSITY_NAMES", "density_by_name",
     "behaviour_policy",
     "soft_reward", "soft_bellman", "exact_soft_v", "exact_soft_q", "soft_optimal_bellman",
-    "soft_value_iteration", "SoftValueIteration",
+    "soft_value_iteration", "soft_optimal_policy", "SoftValueIteration",
     "Target",
     "sinc_weights", "sinc_shifts", "filter_taps", "sinc_filter", "gaussian_kernel_filter",
     "ideal_lowpass",

@@ -19,13 +19,17 @@ __all__ = [
     "TD_DENSE_SA_MAX",
     "DENSE_FACTOR_MAX",
     "GRAM_STATE_MAJOR_MIN",
+    "GRAM_HOLD_MAX_BYTES",
+    "GRAM_BLOCK_STATES",
     "MANY_RHS",
     "SPARSE_FACTOR_RHS_FRACTION",
     "NOISE_DENSE_SA_MAX",
     "NOISE_CHUNK_ELEMENTS",
     "NOISE_SOLVE_COLUMNS",
     "KRYLOV_BLOCK_COLUMNS",
+    "LANCZOS_BASIS_MAX_BYTES",
     "SAMPLE_CHUNK",
+    "ROW_BLOCK_ELEMENTS",
     "GENERATOR_DENSE_MAX_BYTES",
     "TO_DENSE_MAX_BYTES",
     "DENSE_REFERENCE_MAX_BYTES",
@@ -79,6 +83,19 @@ DENSE_FACTOR_MAX = 4000
 #: S = 200 .. 10^4: 0.4-0.6x at K = 17-24, 0.75x at 33, 0.9-1.1x at 48-56, 1.15-1.5x at
 #: 64 and 1.25-1.55x at 81 (state-major over state-last time).
 GRAM_STATE_MAJOR_MIN = 64
+
+#: A projected system holds its Gram blocks ``V_s`` with their Cholesky factors (one
+#: ``8 K^2 S``-byte buffer) up to this many bytes. Above, it keeps only ``O(S K)`` pieces
+#: and rebuilds the blocks where they are used, :data:`GRAM_BLOCK_STATES` states at a
+#: time (a fixed point uses them twice; at ``K = 17`` a rebuild costs about 2 ms per
+#: 1000 states): at ``S = 2 x 10^5, K = 17`` they would take 462 MB, more than the
+#: density and policy together. 256 MB keeps them held for every in-memory benchmark
+#: (``S = 10^5, A = 256, K = 17``: 231 MB).
+GRAM_HOLD_MAX_BYTES = 2**28
+
+#: States per block when the Gram blocks are rebuilt (``8 K^2`` bytes each: 19 MB at
+#: ``K = 17``, with the ``K (K + 1) / 2`` products and the factor in cache-sized pieces).
+GRAM_BLOCK_STATES = 8192
 #: A solve with more right-hand sides than this factorises a large sparse system once
 #: instead of running one Krylov solve per column: a factorisation costs about as much as
 #: a few dozen Krylov solves at the sizes where Krylov is chosen, and is then reused.
@@ -93,6 +110,13 @@ SPARSE_FACTOR_RHS_FRACTION = 10
 #: ``(I - 0.9 P_G)^{-1}`` of a 10^4-state Garnet, per column: 12 ms in slices of 512,
 #: 7.6 ms of 128, 4.5-4.9 ms of 16-64, 5.3 ms of 8.
 KRYLOV_BLOCK_COLUMNS = 32
+
+#: The Golub-Kahan-Lanczos bases of ``spectral.top_singular_value`` (``coupling_norm``)
+#: hold at most this many bytes (both sides) before a thick restart: 6 vectors a side
+#: (the fewest) at ``S = 2 x 10^5`` with 5 low and 12 high columns (27 MB a pair), so a
+#: streamed store's coupling norm fits beside its density and policy in 1 GB; a run of a
+#: few tens of steps restarts only from ``~5 x 10^4`` states on.
+LANCZOS_BASIS_MAX_BYTES = 160 * 1024**2
 #: The dense route of ``noise_gain`` forms several ``SA x SA`` matrices (200 MB each at
 #: 5000); above, only the structured route.
 NOISE_DENSE_SA_MAX = 5000
@@ -108,6 +132,10 @@ NOISE_SOLVE_COLUMNS = 64
 #: indices, large enough to amortise the vectorised inverse-CDF draw, small enough that a
 #: short run draws nothing it does not use.
 SAMPLE_CHUNK = 4096
+
+#: Entries of an ``(S, A)`` array turned into a temporary at a time (``entropy``'s
+#: ``x log x``: 8 MB), where a whole temporary would double a large policy's memory.
+ROW_BLOCK_ELEMENTS = 2**20
 
 # ------------------------------------------------------------------ memory (bytes)
 #: Generators build dense ``(S, A, S)`` transitions up to this size and CSR above

@@ -26,7 +26,7 @@ from ._validation import (
     check_temperature,
 )
 from .errors import ValidationError
-from .mdp import TabularMDP
+from .mdp import TabularMDP, block_state_rows
 from .policies import boltzmann_policy, entropy
 
 __all__ = [
@@ -36,6 +36,7 @@ __all__ = [
     "exact_soft_q",
     "soft_optimal_bellman",
     "soft_value_iteration",
+    "soft_optimal_policy",
     "SoftValueIteration",
     "soft_state_value",
 ]
@@ -222,38 +223,142 @@ def soft_value_iteration(mdp: TabularMDP, temperature: float, *, tol: float = 1e
     >>> bool(abs(vi.v[0] - closed) < 1e-9)
     True
     """
-    check_mdp(mdp)
-    temperature = check_temperature(temperature)
-    max_iter = check_int(max_iter, "max_iter", minimum=1)
-    tol = check_real(tol, "tol", low=0.0, low_open=True)
-    if method not in ("newton", "value"):
-        raise ValidationError(f"method must be 'newton' or 'value', got {method!r}")
+    temperature, max_iter, tol = _check_soft_iteration(mdp, temperature, max_iter, tol, method)
     S, A = mdp.n_states, mdp.n_actions
-    q = np.zeros((S, A)) if q0 is None else check_critic(q0, S, A, "q0")
+    q = None if q0 is None else check_critic(q0, S, A, "q0")
+    if method == "newton":
+        u, it, residual = _soft_newton(mdp, temperature, tol, max_iter, q)
+        q, v, pi = _soft_optimal_blocks(mdp, u, temperature, keep_q=True)
+        return SoftValueIteration(q, v, pi, it, residual, method)
+    q = np.zeros((S, A)) if q is None else q
     residual = np.inf
-    prev_pi = None
     it = 0
     while it < max_iter:
         it += 1
         tq = soft_optimal_bellman(mdp, temperature, q)
         residual = float(np.abs(tq - q).max())
         scale = 1.0 + float(np.abs(tq).max())
+        q = tq
         if residual <= tol * scale:
-            q = tq
             break
-        if method == "value":
-            q = tq
-        else:
-            pi = boltzmann_policy(q, temperature)
-            if prev_pi is not None and temperature == 0.0 and np.array_equal(pi, prev_pi):
-                q = tq  # greedy policy iteration has converged; finish with value steps
-            else:
-                q = exact_soft_q(mdp, pi, temperature)
-            prev_pi = pi
     else:  # while-else: the loop ran out of iterations
-        raise RuntimeError(
-            f"soft_value_iteration ({method}) did not converge in {max_iter} iterations: "
-            f"Bellman residual {residual:.3g} > tol {tol:.3g}"
-        )
+        _no_convergence(method, max_iter, residual, tol)
     v = soft_state_value(q, temperature)
     return SoftValueIteration(q, v, boltzmann_policy(q, temperature), it, residual, method)
+
+
+def soft_optimal_policy(mdp: TabularMDP, temperature: float, *, tol: float = 1e-10,
+                        max_iter: int = 100_000) -> np.ndarray:
+    """The soft-optimal (Boltzmann) policy, (S, A): :func:`soft_value_iteration`'s
+    ``policy`` (Newton), holding no other ``(S, A)`` array.
+
+    Soft policy iteration carries state values only (every iterate is
+    ``q = r + discount E[u]`` for an ``S``-vector ``u``) and touches the transitions block
+    by block (:meth:`TabularMDP.blocks`), so on a store
+    (:class:`~fourier_sac.store.ChunkedMDP`) its memory is the policy, a few
+    ``S``-vectors and the ``S x S`` chain ``P_pi``.
+
+    Examples
+    --------
+    >>> from fourier_sac.generators import garnet
+    >>> mdp = garnet(30, 8, rng=0)
+    >>> pi = soft_optimal_policy(mdp, 0.5)
+    >>> bool(np.abs(pi - soft_value_iteration(mdp, 0.5).policy).max() < 1e-12)
+    True
+    """
+    temperature, max_iter, tol = _check_soft_iteration(mdp, temperature, max_iter, tol,
+                                                       "newton")
+    u, _, _ = _soft_newton(mdp, temperature, tol, max_iter, None)
+    return _soft_optimal_blocks(mdp, u, temperature, keep_q=False)[2]
+
+
+def _check_soft_iteration(mdp, temperature, max_iter, tol, method):
+    check_mdp(mdp)
+    temperature = check_temperature(temperature)
+    max_iter = check_int(max_iter, "max_iter", minimum=1)
+    tol = check_real(tol, "tol", low=0.0, low_open=True)
+    if method not in ("newton", "value"):
+        raise ValidationError(f"method must be 'newton' or 'value', got {method!r}")
+    return temperature, max_iter, tol
+
+
+def _no_convergence(method: str, max_iter: int, residual: float, tol: float):
+    raise RuntimeError(
+        f"soft_value_iteration ({method}) did not converge in {max_iter} iterations: "
+        f"Bellman residual {residual:.3g} > tol {tol:.3g}"
+    )
+
+
+def _block_q(mdp, s0: int, s1: int, rows, u, q0) -> np.ndarray:
+    """The iterate ``q`` on states ``s0 .. s1 - 1``: ``r + discount E[u]``, or the start
+    ``q0`` (zeros when None) before the first evaluation (``u`` None)."""
+    if u is None:
+        return np.zeros((s1 - s0, mdp.n_actions)) if q0 is None else q0[s0:s1]
+    e = np.asarray(rows @ u).reshape(s1 - s0, mdp.n_actions)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return mdp.reward_rows(s0, s1) + mdp.discount * e
+
+
+def _soft_newton(mdp, temperature: float, tol: float, max_iter: int, q0):
+    """Soft policy iteration (Newton's method on the smooth Bellman equation) in state
+    values: returns ``u`` with ``Q* = r + discount E[u]`` (``u = V*``), the iterations and
+    the residual ``max |T* q - q|`` of the last iterate.
+
+    Each iteration makes two passes over the transitions, block by block: the Boltzmann
+    policy of ``q``, its chain ``P_pi`` and reward ``pi . r + temperature H``, and the
+    state values ``lse(q)``; then ``T* q = r + discount E[lse(q)]`` for the residual. At
+    temperature 0 a greedy policy met twice ends the policy steps (greedy policy
+    iteration has converged) and value steps finish.
+    """
+    S, A = mdp.n_states, mdp.n_actions
+    gamma = mdp.discount
+    u, residual, it = None, np.inf, 0
+    prev_support = None
+    while it < max_iter:
+        it += 1
+        lse, rhs, chain = np.empty(S), np.empty(S), []
+        support = np.empty((S, A), dtype=bool) if temperature == 0.0 else None
+        for s0, s1, rows in mdp.blocks():
+            q = _block_q(mdp, s0, s1, rows, u, q0)
+            lse[s0:s1] = soft_state_value(q, temperature)
+            pi = boltzmann_policy(q, temperature)
+            rhs[s0:s1] = (pi * mdp.reward_rows(s0, s1)).sum(axis=1) + temperature * entropy(pi)
+            chain.append(block_state_rows(pi, rows))
+            if support is not None:
+                support[s0:s1] = pi > 0      # a greedy policy: uniform on its support
+        residual, top = 0.0, 0.0
+        for s0, s1, rows in mdp.blocks():
+            q = _block_q(mdp, s0, s1, rows, u, q0)
+            tq = _block_q(mdp, s0, s1, rows, lse, None)
+            residual = max(residual, float(np.abs(tq - q).max()))
+            top = max(top, float(np.abs(tq).max()))
+        if not np.isfinite(residual):
+            _check_values_finite(np.array([residual]), mdp, temperature)
+        if residual <= tol * (1.0 + top):
+            return lse, it, residual            # q* = T* q = r + discount E[lse(q)]
+        if support is not None and prev_support is not None and np.array_equal(
+                support, prev_support):
+            u = lse                             # a value step: q <- T* q
+            continue
+        prev_support = support
+        Ppi = sp.vstack(chain, format="csr") if sp.issparse(chain[0]) else np.vstack(chain)
+        Id = sp.identity(S, format="csr") if sp.issparse(Ppi) else np.eye(S)
+        with np.errstate(over="ignore", invalid="ignore"):
+            u, _ = solve_linear(Id - gamma * Ppi, rhs, "I - discount * P_pi")
+        u = _check_values_finite(u, mdp, temperature)
+    _no_convergence("newton", max_iter, residual, tol)
+
+
+def _soft_optimal_blocks(mdp, u: np.ndarray, temperature: float, *, keep_q: bool):
+    """``(Q*, V*, pi*)`` from ``u`` (``Q* = r + discount E[u]``), one pass block by block;
+    ``Q*`` is None unless ``keep_q``."""
+    S, A = mdp.n_states, mdp.n_actions
+    q_all = np.empty((S, A)) if keep_q else None
+    v, pi = np.empty(S), np.empty((S, A))
+    for s0, s1, rows in mdp.blocks():
+        q = _check_values_finite(_block_q(mdp, s0, s1, rows, u, None), mdp, temperature)
+        v[s0:s1] = soft_state_value(q, temperature)
+        pi[s0:s1] = boltzmann_policy(q, temperature)
+        if keep_q:
+            q_all[s0:s1] = q
+    return q_all, v, pi

@@ -388,13 +388,13 @@ def _basis_settings(args) -> dict:
 def _policy(args, mdp):
     import numpy as np
 
-    from .bellman import soft_value_iteration
+    from .bellman import soft_optimal_policy
     from .policies import gaussian_policy, uniform_policy
 
     if args.policy == "uniform":
         return uniform_policy(mdp.n_states, mdp.n_actions)
     if args.policy == "soft-optimal":
-        return soft_value_iteration(mdp, args.temperature).policy
+        return soft_optimal_policy(mdp, args.temperature)
     means = mdp.actions[np.argmax(mdp.rewards, axis=1)]
     if mdp.n_action_dims > 1:          # (S, d) means, the same std on every axis
         return gaussian_policy(means, np.full((mdp.n_states, 1), args.std), mdp.action_shape,
@@ -459,7 +459,7 @@ def cmd_generate(args) -> int:
 def cmd_solve(args) -> int:
     import numpy as np
 
-    from .densities import DENSITY_NAMES, resolve_density
+    from .densities import DENSITY_NAMES
     from .fixed_point import _solve, projected_system
     from .provenance import provenance
     from .targets import Target
@@ -485,30 +485,98 @@ def cmd_solve(args) -> int:
                 "temperature": args.temperature, "basis_kind": basis.kind,
                 "targets": args.targets, "density": density}
     summary = {}
-    arrays = {"policy": pi}
-    # the density once, and the targets share the Gram blocks, their factors and X_L (each
-    # a pass over the transitions, from disk for a store)
-    n = resolve_density(mdp, pi, density)
-    first = None
-    for target in Target.parse_spec(args.targets, pi, mdp.grid, arg="--targets", **grid_shape):
-        system = projected_system(mdp, pi, basis, args.temperature, target, n, like=first)
-        fp = _solve(system)
-        first = first or system
-        name = fp.target.name
-        arrays[f"{name}/omega"] = fp.omega
-        arrays[f"{name}/q"] = fp.q
-        arrays[f"{name}/omega_lowres"] = fp.omega_lowres
-        summary[name] = dict(residual=fp.residual, condition_blocks=fp.condition_blocks,
-                             coupling_norm=fp.coupling_norm, radius=fp.radius,
-                             diverges=fp.diverges, solver=fp.solve_info.method)
     record = provenance(settings)
-    if npz is not None:
-        arrays["provenance"] = np.array(json.dumps(record, sort_keys=True))
-        with open(_create_parent(npz), "wb") as fh:
-            np.savez_compressed(fh, **{k.replace("/", "__"): v for k, v in arrays.items()})
+    with _NpzWriter(npz) as out:
+        out.add("policy", pi)
+        # the density once, and the targets share the Gram blocks, their factors and X_L
+        # (each a pass over the transitions, from disk for a store); each target's arrays
+        # are written as soon as they are solved, then dropped
+        first = None
+        for target in Target.parse_spec(args.targets, pi, mdp.grid, arg="--targets",
+                                        **grid_shape):
+            system = projected_system(mdp, pi, basis, args.temperature, target,
+                                      density if first is None else first.n, like=first)
+            fp = _solve(system)
+            first = first or system
+            name = fp.target.name
+            out.add(f"{name}__omega", fp.omega)
+            out.add_rows(f"{name}__q", (mdp.n_states, mdp.n_actions),
+                         (fp.q_rows(s0, s1)
+                          for s0, s1 in _row_blocks(mdp.n_states, mdp.n_actions)))
+            out.add(f"{name}__omega_lowres", fp.omega_lowres)
+            summary[name] = dict(residual=fp.residual, condition_blocks=fp.condition_blocks,
+                                 coupling_norm=fp.coupling_norm, radius=fp.radius,
+                                 diverges=fp.diverges, solver=fp.solve_info.method)
+            del fp, system
+        out.add("provenance", np.array(json.dumps(record, sort_keys=True)))
+    if json_path is not None:
         json_path.write_text(json.dumps(dict(summary, provenance=record), indent=2))
     print(json.dumps(summary, indent=2))
     return 0
+
+
+def _row_blocks(n_rows: int, n_cols: int) -> list[tuple[int, int]]:
+    """Blocks of rows of an ``(n_rows, n_cols)`` array, ``ROW_BLOCK_ELEMENTS`` entries each."""
+    from ._limits import ROW_BLOCK_ELEMENTS
+
+    size = max(1, ROW_BLOCK_ELEMENTS // max(n_cols, 1))
+    return [(s0, min(n_rows, s0 + size)) for s0 in range(0, n_rows, size)]
+
+
+class _NpzWriter:
+    """A compressed ``.npz`` written one array at a time (``numpy.load`` reads it as
+    ``savez_compressed``'s), into a temporary file beside ``path`` that replaces it only
+    once whole; ``path`` None writes nothing."""
+
+    def __init__(self, path: Path | None):
+        self.path = path
+
+    def __enter__(self):
+        import zipfile
+
+        if self.path is not None:
+            self.tmp = _create_parent(self.path).with_name(
+                f"{self.path.name}.{os.getpid()}.partial")
+            self.zip = zipfile.ZipFile(self.tmp, "w", compression=zipfile.ZIP_DEFLATED,
+                                       allowZip64=True)
+        return self
+
+    def add(self, name: str, array) -> None:
+        import numpy as np
+
+        if self.path is not None:
+            with self.zip.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(array), allow_pickle=False)
+
+    def add_rows(self, name: str, shape: tuple[int, int], blocks) -> None:
+        """A float64 ``shape`` array written from its blocks of rows, in order (never
+        whole in memory)."""
+        import numpy as np
+
+        if self.path is None:
+            for _ in blocks:
+                pass
+            return
+        with self.zip.open(f"{name}.npy", "w", force_zip64=True) as fh:
+            np.lib.format.write_array_header_1_0(
+                fh, {"descr": np.dtype(float).str, "fortran_order": False,
+                     "shape": tuple(shape)})
+            rows = 0
+            for block in blocks:
+                fh.write(np.ascontiguousarray(block, dtype=float).tobytes())
+                rows += len(block)
+            if rows != shape[0]:
+                raise RuntimeError(f"{name}: {rows} rows written, expected {shape[0]}")
+
+    def __exit__(self, kind, value, tb):
+        if self.path is None:
+            return False
+        self.zip.close()
+        if kind is None:
+            os.replace(self.tmp, self.path)
+        else:
+            self.tmp.unlink(missing_ok=True)
+        return False
 
 
 def cmd_sweep(args) -> int:

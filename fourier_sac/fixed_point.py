@@ -42,6 +42,8 @@ from ._batched import cho_solve_t, cholesky_t, gram_blocks_t, gram_from_factor
 from ._limits import (
     COUPLING_LOWRANK_MAX,
     DENSE_REFERENCE_MAX_BYTES,
+    GRAM_BLOCK_STATES,
+    GRAM_HOLD_MAX_BYTES,
 )
 from ._linalg import (
     RCOND_SINGULAR,
@@ -105,14 +107,16 @@ def _block_plus_rank_norm_1(blocks: np.ndarray, diag: np.ndarray, col: np.ndarra
 
 
 def _gram_condition(chol: np.ndarray, diag: np.ndarray, pivots: np.ndarray,
-                    what: str) -> float:
+                    what: str, offset: int = 0) -> tuple[float, int]:
     """Check the Gram blocks and return the largest condition number; ``chol`` and
     ``diag`` hold them (``cholesky_t(..., overwrite=True)``: the factors, the blocks'
     strict upper triangle and their diagonal).
 
     The Cholesky pivots bound each block's condition number from below,
     ``max_j p_j / min_j p_j``; the blocks with the largest bounds, and any block with a
-    non-positive pivot, get an exact eigenvalue check. Singular blocks are named.
+    non-positive pivot, get an exact eigenvalue check. Singular blocks are named (as
+    states ``offset + j`` for a block of states starting there). Returns the largest
+    condition and its state (:func:`_warn_ill_conditioned` reports it).
     """
     with np.errstate(divide="ignore", invalid="ignore"):
         bound = np.where(pivots.min(axis=0) > 0, pivots.max(axis=0) / pivots.min(axis=0),
@@ -128,7 +132,7 @@ def _gram_condition(chol: np.ndarray, diag: np.ndarray, pivots: np.ndarray,
     singular = ~(cond < 1.0 / RCOND_SINGULAR) | np.isin(worst, suspects)
     cond = np.where(singular & (cond < 1.0 / RCOND_SINGULAR), np.inf, cond)
     if singular.any():
-        bad = worst[singular]
+        bad = worst[singular] + offset
         shown = ", ".join(map(str, bad[:8])) + (", ..." if bad.size > 8 else "")
         i = int(np.flatnonzero(singular)[0])
         raise SingularSystemError(
@@ -136,14 +140,14 @@ def _gram_condition(chol: np.ndarray, diag: np.ndarray, pivots: np.ndarray,
             f"{cond[i]:.3g} at state {bad[0]} (the density has too little support "
             f"on the action grid for the {chol.shape[0]} basis columns)"
         )
-    top = float(cond.max())
+    return float(cond.max()), int(worst[cond.argmax()]) + offset
+
+
+def _warn_ill_conditioned(top: float, state: int, what: str) -> float:
+    """Warn when the largest Gram condition ``top`` (at ``state``) passes ``1 / RCOND_WARN``."""
     if top > 1.0 / RCOND_WARN:
-        warnings.warn(
-            f"{what} is ill-conditioned: condition {top:.3g} at state "
-            f"{int(worst[cond.argmax()])}",
-            IllConditionedWarning,
-            stacklevel=4,
-        )
+        warnings.warn(f"{what} is ill-conditioned: condition {top:.3g} at state {state}",
+                      IllConditionedWarning, stacklevel=4)
     return top
 
 
@@ -157,7 +161,9 @@ class ProjectedSystem:
     (K, K, S) the Cholesky factors of the Gram blocks ``V_s`` (lower triangle) in one
     buffer with the blocks' strict upper triangle, ``gram_diag`` (K, S) their diagonal
     (so the blocks are held once: :attr:`gram_t` rebuilds them whole on first use, and
-    :attr:`gram_lh` / :attr:`gram_ll` give the parts the solvers need),
+    :attr:`gram_lh` / :attr:`gram_ll` give the parts the solvers need); both None above
+    :data:`~fourier_sac._limits.GRAM_HOLD_MAX_BYTES`, where :meth:`solve_gram` rebuilds
+    and factorises the blocks one block of states at a time,
     ``mean_features`` (S, K) the vectors ``m_s``, ``gram_solved`` (S, K)
     ``V_s^{-1} m_s``; ``chain`` the ``S x S`` next-state map ``P_G`` of projected value
     iteration. The low-resolution twins
@@ -213,10 +219,37 @@ class ProjectedSystem:
         wL = self.n * (self.gram_low_solved @ self.basis.low.T)
         return self.mdp.state_matrix(wL)
 
+    @property
+    def holds_gram(self) -> bool:
+        """Whether the Gram blocks and their factors are held (:attr:`chol_t`), or rebuilt
+        where used (above :data:`~fourier_sac._limits.GRAM_HOLD_MAX_BYTES`)."""
+        return self.chol_t is not None
+
+
+    def gram_factor(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(chol_t, gram_diag)`` whole: the held ones, or rebuilt (all ``8 K^2 S``
+        bytes) when the system does not hold them."""
+        if self.holds_gram:
+            return self.chol_t, self.gram_diag
+        V = gram_blocks_t(self.n, self.basis.matrix, self.basis.tensor_factors())
+        diag = np.einsum("jjs->js", V).copy()
+        return cholesky_t(V, overwrite=True)[0], diag
+
+    def _gram_part(self, rows: slice, cols: slice) -> np.ndarray:
+        """``V_s[rows, cols]`` for every state, (S, r, c), from the density (one product
+        over the actions; used when the blocks are not held)."""
+        phi = self.basis.matrix
+        a, b = phi[:, rows], phi[:, cols]
+        Z = (a[:, :, None] * b[:, None, :]).reshape(phi.shape[0], -1)
+        return (self.n @ Z).reshape(self.n_states, a.shape[1], b.shape[1])
+
     @cached_property
     def gram_t(self) -> np.ndarray:
         """The Gram blocks ``V_s = phi^T diag(n_s) phi`` whole, (K, K, S), rebuilt on first
-        use from :attr:`chol_t` and :attr:`gram_diag` (same layout as ``chol_t``)."""
+        use from :attr:`chol_t` and :attr:`gram_diag` (same layout as ``chol_t``), or from
+        the density when they are not held."""
+        if not self.holds_gram:
+            return gram_blocks_t(self.n, self.basis.matrix, self.basis.tensor_factors())
         return gram_from_factor(self.chol_t, self.gram_diag)
 
     @property
@@ -229,20 +262,44 @@ class ProjectedSystem:
         """The off-diagonal blocks ``V_LH,s``, (S, L, n_high): a view of the strict upper
         triangle kept in :attr:`chol_t` (nothing rebuilt)."""
         L = self.n_low
+        if not self.holds_gram:
+            return self._gram_lh_built
         view = np.moveaxis(self.chol_t[:L, L:], -1, 0)
         view.flags.writeable = False     # the buffer is shared by systems built alike
         return view
 
     @cached_property
+    def _gram_lh_built(self) -> np.ndarray:
+        L = self.n_low
+        if "gram_lh" not in self.shared:
+            part = self._gram_part(slice(0, L), slice(L, None))
+            part.flags.writeable = False
+            self.shared["gram_lh"] = part
+        return self.shared["gram_lh"]
+
+    @property
     def gram_ll(self) -> np.ndarray:
-        """The low blocks ``V_LL,s``, (S, L, L), rebuilt on first use (small)."""
-        return np.ascontiguousarray(np.moveaxis(
-            gram_from_factor(self.chol_t, self.gram_diag, self.n_low), -1, 0))
+        """The low blocks ``V_LL,s``, (S, L, L), rebuilt on first use (small; kept in
+        :attr:`shared`)."""
+        if "gram_ll" not in self.shared:
+            L = self.n_low
+            part = (self._gram_part(slice(0, L), slice(0, L)) if not self.holds_gram
+                    else np.ascontiguousarray(np.moveaxis(
+                        gram_from_factor(self.chol_t, self.gram_diag, L), -1, 0)))
+            part.flags.writeable = False
+            self.shared["gram_ll"] = part
+        return self.shared["gram_ll"]
 
     def solve_gram(self, b: np.ndarray, low: bool = False) -> np.ndarray:
         """``V_s^{-1} b_s`` (or ``V_LL,s^{-1} b_s``) for ``b`` (S, k[, m]) -> (S, k[, m])."""
         k = self.n_low if low else self.basis.n_columns
-        out = cho_solve_t(self.chol_t, np.ascontiguousarray(np.moveaxis(b, 1, 0)), k)
+        bt = np.ascontiguousarray(np.moveaxis(b, 1, 0))
+        if self.holds_gram:
+            return np.moveaxis(cho_solve_t(self.chol_t, bt, k), 0, 1)
+        out = np.empty_like(bt)
+        for s0, s1 in _gram_ranges(self.n_states):    # (checked when the system was built)
+            factor = _factor_states(self.n, self.basis, s0, s1, k)[0]
+            out[:, s0:s1] = cho_solve_t(factor, np.ascontiguousarray(bt[:, s0:s1]))
         return np.moveaxis(out, 0, 1)
 
     # ------------------------------------------------------------- S x S systems
@@ -320,10 +377,15 @@ class ProjectedSystem:
                                   self.target, self.n)
         return DenseProjectedSystem(blocks)
 
-    @cached_property
+    @property
     def gram_low_inv(self) -> np.ndarray:
-        """Inverses of the low Gram blocks ``V_LL,s^{-1}``, (S, L, L), built on first use."""
-        return np.linalg.inv(self.gram_ll)
+        """Inverses of the low Gram blocks ``V_LL,s^{-1}``, (S, L, L), built on first use
+        (kept in :attr:`shared`)."""
+        if "gram_low_inv" not in self.shared:
+            inv = np.linalg.inv(self.gram_ll)
+            inv.flags.writeable = False
+            self.shared["gram_low_inv"] = inv
+        return self.shared["gram_low_inv"]
 
     @cached_property
     def soft_reward(self) -> np.ndarray:
@@ -342,12 +404,12 @@ class ProjectedSystem:
         mdp, n = self.mdp, self.n
         gamma, alpha = self.discount, self.temperature
         low = self.basis.low
-        c = (n * mdp.rewards) @ low
+        c = _reward_features(mdp, n, low)
         b = np.einsum("sk,sk->s", self.gram_low_solved, c)
         if alpha > 0:
             b = b + gamma * alpha * (self.chain_low @ self.entropy)
         vL = self.solver_low.solve(b)
-        rhs = c + gamma * ((n * mdp.expect_next(alpha * self.entropy + vL)) @ low)
+        rhs = c + gamma * _project_next(mdp, alpha * self.entropy + vL, n, low)
         return self.solve_gram(rhs, low=True)
 
     # ------------------------------------------------- solves of the S x S form
@@ -441,12 +503,13 @@ class ProjectedSystem:
         if "x_low" not in self.shared:
             low = self.basis.low
             if self.mdp.is_sparse:
-                # one weight array per low column: the (L, S, A) stack of weights would
-                # hold L times the density's memory (1 GB at S = 2e5, A = 128, L = 5); as
-                # fast, L passes for a store
+                # one pass per low column, its weights made per block of states: the
+                # (L, S, A) stack of weights would hold L times the density's memory (1 GB
+                # at S = 2e5, A = 128, L = 5); as fast, L passes for a store
+                n = self.n
                 self.shared["x_low"] = sp.vstack(
-                    [self.mdp.state_matrix(self.n * low[:, k]) for k in range(self.n_low)],
-                    format="csr")
+                    [self.mdp.state_matrix(lambda s0, s1, k=k: n[s0:s1] * low[:, k])
+                     for k in range(self.n_low)], format="csr")
             else:    # dense transitions hold S times more: one batched product
                 w = low.T[:, None, :] * self.n[None, :, :]  # (L, S, A)
                 self.shared["x_low"] = self.mdp.state_matrix(w)
@@ -666,32 +729,72 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                 or like.temperature != temperature):
             raise ValidationError("like: a system of the same mdp, policy, basis and "
                                   "temperature (another target's), got another problem")
-        n = like.n if density is None or density is like.n else None
-        if n is None:
-            n = resolve_density(mdp, pi, density)
-            if not np.array_equal(n, like.n):
+        if density is not None and density is not like.n:
+            if not np.array_equal(resolve_density(mdp, pi, density), like.n):
                 raise ValidationError("like: its density differs from this one")
+        n = like.n        # (one array for all the systems built alike)
         diag, chol, cond, shared = (like.gram_diag, like.chol_t, like.condition_blocks,
                                     like.shared)
         ent = like.entropy
     else:
         n = resolve_density(mdp, pi, density)
-        chol = gram_blocks_t(n, phi, basis.tensor_factors())
-        diag = np.einsum("jjs->js", chol).copy()
-        chol, pivots = cholesky_t(chol, overwrite=True)   # the blocks kept once, with L
-        try:
-            cond = _gram_condition(chol, diag, pivots,
-                                   "the Gram block V_s = phi^T diag(n_s) phi")
-        except SingularSystemError as exc:
-            raise SingularSystemError(f"{exc}{_support_hint(n, basis.n_columns)}") from None
         shared, ent = {}, entropy(pi)
+        chol = diag = cond = None
+        if 8.0 * basis.n_columns**2 * mdp.n_states <= GRAM_HOLD_MAX_BYTES:
+            chol = gram_blocks_t(n, phi, basis.tensor_factors())
+            diag = np.einsum("jjs->js", chol).copy()
+            chol, pivots = cholesky_t(chol, overwrite=True)   # the blocks kept once, with L
+            cond = _warn_ill_conditioned(*_checked_condition(n, basis, chol, diag, pivots),
+                                         _GRAM)
     m = tgt.mean_features(pi, basis)
     mt = np.ascontiguousarray(m.T)
-    Vm = cho_solve_t(chol, mt).T
-    w = n * (Vm @ phi.T)
-    chain = mdp.state_matrix(w)
+    if chol is not None:
+        Vm = cho_solve_t(chol, mt).T
+    else:       # the blocks one block of states at a time, factorised and dropped
+        Vm, worst = np.empty_like(m), (0.0, 0)
+        for s0, s1 in _gram_ranges(mdp.n_states):
+            factor, d, pivots = _factor_states(n, basis, s0, s1, basis.n_columns)
+            if cond is None:        # (a lender's blocks were checked when it was built)
+                worst = max(worst, _checked_condition(n, basis, factor, d, pivots, s0))
+            Vm[s0:s1] = cho_solve_t(factor, np.ascontiguousarray(mt[:, s0:s1])).T
+        if cond is None:
+            cond = _warn_ill_conditioned(*worst, _GRAM)
+
+    def weights(s0, s1):     # the chain's (S, A) weights, one block of states at a time
+        return n[s0:s1] * (Vm[s0:s1] @ phi.T)
+
+    chain = mdp.state_matrix(weights)
     return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, ent, diag, chol, m, Vm,
                            chain, cond, method, shared)
+
+
+_GRAM = "the Gram block V_s = phi^T diag(n_s) phi"
+
+
+def _gram_ranges(n_states: int) -> list[tuple[int, int]]:
+    """The blocks of states in which Gram blocks that are not held are rebuilt."""
+    return [(s0, min(n_states, s0 + GRAM_BLOCK_STATES))
+            for s0 in range(0, n_states, GRAM_BLOCK_STATES)]
+
+
+def _factor_states(n: np.ndarray, basis: FourierBasis, s0: int, s1: int, k: int):
+    """``(factor, diag, pivots)`` of the leading ``k x k`` Gram blocks of states
+    ``s0 .. s1 - 1``, built from the density ``n`` and factorised in place
+    (:func:`~fourier_sac._batched.cholesky_t`)."""
+    full = k == basis.n_columns
+    V = gram_blocks_t(n[s0:s1], basis.matrix[:, :k], basis.tensor_factors() if full else None)
+    diag = np.einsum("jjs->js", V).copy()
+    factor, pivots = cholesky_t(V, overwrite=True)
+    return factor, diag, pivots
+
+
+def _checked_condition(n, basis, chol, diag, pivots, offset: int = 0) -> tuple[float, int]:
+    """:func:`_gram_condition` of the factorised blocks of states ``offset ..``; a
+    singular block raises with the density's support hint."""
+    try:
+        return _gram_condition(chol, diag, pivots, _GRAM, offset)
+    except SingularSystemError as exc:
+        raise SingularSystemError(f"{exc}{_support_hint(n, basis.n_columns)}") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -703,7 +806,7 @@ class FixedPoint:
     omega : (S, K) ndarray
         Coefficients, columns ``[low | high]``.
     q : (S, A) ndarray
-        The critic ``Phi omega``.
+        The critic ``Phi omega`` (formed on first access).
     n_low : int
     target : Target
     residual : float
@@ -726,7 +829,6 @@ class FixedPoint:
     """
 
     omega: np.ndarray
-    q: np.ndarray
     n_low: int
     target: Target
     residual: float
@@ -745,6 +847,16 @@ class FixedPoint:
                         residual=self.residual, method=self.solve_info.method,
                         condition_blocks=self.condition_blocks,
                         condition_system=self.condition_system, **lazy)
+
+    @cached_property
+    def q(self) -> np.ndarray:
+        """The critic ``Phi omega``, (S, A), formed on first access (an ``(S, A)`` array:
+        :meth:`q_rows` gives it a block of states at a time)."""
+        return self.omega @ self.system.basis.matrix.T
+
+    def q_rows(self, s0: int, s1: int) -> np.ndarray:
+        """The critic on states ``s0 .. s1 - 1``, (s1 - s0, A)."""
+        return self.omega[s0:s1] @ self.system.basis.matrix.T
 
     @cached_property
     def omega_lowres(self) -> np.ndarray:
@@ -859,24 +971,34 @@ def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     return _solve(system)
 
 
+def _reward_features(mdp, n: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """``phi^T (n_s * r_s)`` per state, (S, k), for ``features`` (A, k): block by block of
+    states (:meth:`~fourier_sac.mdp.TabularMDP.state_ranges`; no (S, A) product)."""
+    return np.concatenate([(n[s0:s1] * mdp.reward_rows(s0, s1)) @ features
+                           for s0, s1 in mdp.state_ranges()])
+
+
+def _project_next(mdp, values: np.ndarray, n: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """``phi^T (n_s * E[values](s, .))`` per state, (S, k): one pass, reduced per block."""
+    return mdp.expect_next(values, reduce=lambda s0, s1, e: (n[s0:s1] * e) @ features)
+
+
 def _solve(system: ProjectedSystem) -> FixedPoint:
     mdp, basis, n = system.mdp, system.basis, system.n
     gamma, alpha = mdp.discount, system.temperature
     phi, L = basis.matrix, basis.n_low
     m = system.mean_features
-    r = mdp.rewards
     # The entropy term enters through the chain: w_s . E[entropy](s) = (P_G entropy)(s), so
     # the soft reward r - discount P_pi Omega = r + discount alpha E[entropy] needs no pass.
-    c = (n * r) @ phi
+    c = _reward_features(mdp, n, phi)
     b = np.einsum("sk,sk->s", system.gram_solved, c)
     if alpha > 0:
         b = b + gamma * alpha * (system.chain @ system.entropy)
     v = system.solver.solve(b)
     info = system.solver.info
     aH = alpha * system.entropy
-    rhs = c + gamma * ((n * mdp.expect_next(aH + v)) @ phi)
+    rhs = c + gamma * _project_next(mdp, aH + v, n, phi)
     omega = system.solve_gram(rhs)
-    q = omega @ phi.T
     # A-posteriori check of Phi^T N (T_G q - q) = 0 from omega alone: with v' = m . omega
     # the block equations leave the residual discount * phi^T (n_s * E[v' - v]), whose norm
     # is at most discount * max|v' - v| * |n|_F because every E[.] is an average.
@@ -890,7 +1012,7 @@ def _solve(system: ProjectedSystem) -> FixedPoint:
             f"{residual:.3g} (condition of the Gram blocks {system.condition_blocks:.3g})"
         )
     cond_sys = None if info.rcond is None else 1.0 / info.rcond
-    return FixedPoint(omega, q, L, system.target, residual, system.condition_blocks,
+    return FixedPoint(omega, L, system.target, residual, system.condition_blocks,
                       cond_sys, info, system)
 
 

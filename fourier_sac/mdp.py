@@ -100,6 +100,17 @@ def weighted_rows(w: np.ndarray, rows) -> sp.csr_matrix:
     return (B @ rows).tocsr()
 
 
+def block_state_rows(weights: np.ndarray, rows):
+    """``W[s, s'] = sum_a weights[s, a] p(s'|s, a)`` for the states of one block: ``weights``
+    ``(n, A)`` and the block's transition rows ``(n*A, S)`` (CSR, or a dense array), as
+    :meth:`TabularMDP.blocks` and :meth:`ChunkedMDP.blocks
+    <fourier_sac.store.ChunkedMDP.blocks>` yield them -> ``(n, S)`` (CSR or dense)."""
+    n, A = weights.shape
+    if sp.issparse(rows):
+        return weighted_rows(weights[None], rows)
+    return np.matmul(weights[:, None, :], np.reshape(rows, (n, A, -1)))[:, 0]
+
+
 def _transition_sizes(P) -> tuple[int, int] | None:
     """``(S, A)`` implied by the transitions alone (``None`` when they are malformed)."""
     shape = getattr(P, "shape", None)
@@ -270,20 +281,50 @@ class TabularMDP(ActionGridMixin):
                         discount=self.discount, grid=self.grid, **shape)
 
     # ---------------------------------------------------- the streaming operations
-    def expect_next(self, values: np.ndarray) -> np.ndarray:
+    def blocks(self):
+        """``(s0, s1, rows)`` for each block of states, as a store yields them
+        (:meth:`ChunkedMDP.blocks <fourier_sac.store.ChunkedMDP.blocks>`): in memory one
+        block, ``(0, S, flat_transitions)``. Computations written block by block run in
+        bounded memory on a store and whole here."""
+        yield 0, self.n_states, self._flat
+
+    def reward_rows(self, s0: int, s1: int) -> np.ndarray:
+        """The rewards of states ``s0 .. s1 - 1``, (s1 - s0, A) (a view)."""
+        return self.rewards[s0:s1]
+
+    def state_ranges(self) -> list[tuple[int, int]]:
+        """The blocks of states ``(s0, s1)`` of :meth:`blocks`: in memory ``[(0, S)]``."""
+        return [(0, self.n_states)]
+
+    def expect_next(self, values: np.ndarray, reduce=None) -> np.ndarray:
         """``E[values(s') | s, a]`` for every state-action pair.
 
         Parameters
         ----------
         values : (S,) or (S, m) ndarray
+        reduce : callable, optional
+            ``reduce(s0, s1, e)`` of each block of states' expectations ``e``
+            ``(s1 - s0, A[, m])``, returning an array of ``s1 - s0`` rows: the result is
+            then these stacked (on a store, no ``(S, A)`` array is ever formed; in memory
+            one block, all the states).
 
         Returns
         -------
-        (S, A) or (S, A, m) ndarray
+        (S, A) or (S, A, m) ndarray, or the stacked reductions
+
+        Examples
+        --------
+        >>> from fourier_sac.generators import garnet
+        >>> mdp = garnet(5, 3, rng=0)
+        >>> v = np.arange(5.0)
+        >>> total = mdp.expect_next(v, reduce=lambda s0, s1, e: e.sum(axis=1))
+        >>> bool(np.allclose(total, mdp.expect_next(v).sum(axis=1)))
+        True
         """
         values = np.asarray(values, dtype=float)
         out = self._flat @ values
-        return np.asarray(out).reshape((self.n_states, self.n_actions) + values.shape[1:])
+        out = np.asarray(out).reshape((self.n_states, self.n_actions) + values.shape[1:])
+        return out if reduce is None else reduce(0, self.n_states, out)
 
     def propagate(self, weights: np.ndarray) -> np.ndarray:
         """``u(s') = sum_{s,a} weights[s, a] p(s' | s, a)``: the adjoint of :meth:`expect_next`.
@@ -317,11 +358,16 @@ class TabularMDP(ActionGridMixin):
         shape ``(m, S, A)`` give ``m`` such matrices from one pass over the transitions,
         returned stacked as an ``(m*S, S)`` matrix.
 
+        ``weights`` may also be a function ``weights(s0, s1) -> (s1 - s0, A)`` of a block
+        of states (:meth:`state_ranges`; a store makes them one block at a time).
+
         Returns
         -------
         (S, S) or (m*S, S) ndarray or CSR matrix
             Sparse when the transitions are sparse.
         """
+        if callable(weights):
+            weights = weights(0, self.n_states)
         w = np.asarray(weights, dtype=float)
         S, A = self.n_states, self.n_actions
         w = w.reshape(-1, S, A)

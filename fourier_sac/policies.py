@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import entr, logsumexp
 
+from ._limits import ROW_BLOCK_ELEMENTS
 from ._validation import (
     as_float_array,
     check_action_shape,
@@ -203,7 +204,15 @@ def entropy(policy: np.ndarray) -> np.ndarray:
     >>> entropy(np.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]]))
     array([0.69314718, 0.        ])
     """
-    return entr(check_distributions(policy)).sum(axis=-1) + 0.0  # -0.0 -> 0.0
+    p = check_distributions(policy)
+    if p.ndim != 2:
+        return entr(p).sum(axis=-1) + 0.0  # -0.0 -> 0.0
+    # rows in blocks: no second (S, A) array (205 MB at S = 2e5, A = 128)
+    step = max(1, ROW_BLOCK_ELEMENTS // max(p.shape[1], 1))
+    out = np.empty(p.shape[0])
+    for s0 in range(0, p.shape[0], step):
+        out[s0:s0 + step] = entr(p[s0:s0 + step]).sum(axis=-1)
+    return out + 0.0
 
 
 def normalized_entropy(policy: np.ndarray) -> np.ndarray:

@@ -211,28 +211,53 @@ class _Basis:
         full, rest = divmod(self.size, self.block)
         return self.blocks[:full] + ([self.blocks[full][:rest]] if rest else [])
 
-    def orthogonalise(self, x: np.ndarray) -> None:
+    def orthogonalise(self, x: np.ndarray) -> np.ndarray:
         """Remove from ``x`` (in place) its components along the basis, block after
         block: once, and once more when that removed most of ``x`` (the
         Daniel-Gragg-Kaufman-Stewart test: ``x`` is then nearly in the span and one pass
-        leaves rounding errors along it)."""
+        leaves rounding errors along it). Returns the components removed, (size,)."""
+        coef = np.zeros(self.size)
         if self.size:
             views = self._views()
             before = float(np.linalg.norm(x))
-            for Q in views:
-                x -= Q.T @ (Q @ x)
-            if np.linalg.norm(x) < DGKS_RATIO * before:
+            for again in (False, True):
+                if again and np.linalg.norm(x) >= DGKS_RATIO * before:
+                    break
+                start = 0
                 for Q in views:
-                    x -= Q.T @ (Q @ x)
+                    c = Q @ x
+                    x -= Q.T @ c
+                    coef[start:start + len(c)] += c
+                    start += len(c)
+        return coef
+
+    def combine(self, weights: np.ndarray) -> _Basis:
+        """A new basis of the ``weights.shape[1]`` vectors ``sum_i weights[i, j] b_i``."""
+        out = _Basis(self.n, self.block)
+        combined = np.zeros((weights.shape[1], self.n))
+        start = 0
+        for Q in self._views():
+            combined += weights[start:start + len(Q)].T @ Q
+            start += len(Q)
+        for row in combined:
+            out.append(row)
+        return out
 
 
-def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int = 0
-                       ) -> float:
+def _lanczos_basis_size(m: int, n: int) -> int:
+    """Vectors per side that :func:`top_singular_value` keeps before it restarts:
+    :data:`~fourier_sac._limits.LANCZOS_BASIS_MAX_BYTES` over ``8 (m + n)``, at least 6."""
+    return max(6, int(_limits.LANCZOS_BASIS_MAX_BYTES // (8 * (m + n))))
+
+
+def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int = 0,
+                       max_basis: int | None = None) -> float:
     """The largest singular value of a linear operator by Golub-Kahan-Lanczos
-    bidiagonalisation with full reorthogonalisation.
+    bidiagonalisation with full reorthogonalisation and thick restarts.
 
-    Each step applies ``op`` and its adjoint once. After ``k`` steps the bidiagonal
-    ``B_k`` has the Ritz values of ``op``; the top one is returned once its residual
+    Each step applies ``op`` and its adjoint once. After ``k`` steps the projected
+    ``B_k = U_k^T op V_k`` (upper triangular: bidiagonal, with a restart's arrow column)
+    has the Ritz values of ``op``; the top one is returned once its residual
     ``||op^T u - sigma v|| = beta_k |e_k^T x|`` (``x`` the top left singular vector of
     ``B_k``; ``op v = sigma u`` holds exactly) is at most ``tol * sigma``. The estimate
     never exceeds the top singular value and lies within ``tol * sigma`` of a singular
@@ -244,6 +269,12 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     ARPACK's ``svds`` needs for the same accuracy, since each one is a Krylov solve of the
     low system.
 
+    The bases hold at most ``max_basis`` vectors a side (default: what
+    :data:`~fourier_sac._limits.LANCZOS_BASIS_MAX_BYTES` holds, so only very long vectors
+    restart; 6 at ``2 x 10^5`` states, 5 low and 12 high columns): when full, they restart
+    from the top 3 Ritz pairs and the next Lanczos vector (Baglama and Reichel's thick
+    restart, 2005), which keeps the Krylov information of the top triplet.
+
     Parameters
     ----------
     op : scipy.sparse.linalg.LinearOperator or array, (m, n)
@@ -254,6 +285,8 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
         residual is above ``tol``, with a warning).
     seed : int
         Seed of the random start (the result is reproducible).
+    max_basis : int, optional
+        Vectors a side before a restart (at least 5).
 
     Returns
     -------
@@ -264,6 +297,9 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     >>> A = np.random.default_rng(1).standard_normal((300, 200))
     >>> bool(abs(top_singular_value(A) - np.linalg.norm(A, 2)) < 1e-10 * np.linalg.norm(A, 2))
     True
+    >>> bool(abs(top_singular_value(A, max_basis=6) - np.linalg.norm(A, 2))
+    ...      < 1e-10 * np.linalg.norm(A, 2))
+    True
     """
     import warnings
 
@@ -271,50 +307,54 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     m, n = op.shape
     if min(m, n) == 0:
         return 0.0
+    size = _lanczos_basis_size(m, n) if max_basis is None else int(max_basis)
+    if size < 5:
+        raise ValidationError(f"max_basis must be at least 5, got {max_basis!r}")
+    # (the Krylov spaces are exhausted after min(m, n) steps: no larger basis is needed)
+    size = max(5, min(size, max_steps + 1, min(m, n) + 1))
+    keep = 3
     v = np.random.default_rng(seed).standard_normal(n)
     v /= np.linalg.norm(v)
-    # the Lanczos bases, one vector per row, in arrays that double when full (rebuilding
-    # them from lists at every step cost more than the operator at 10^4 states)
     V, U = _Basis(n), _Basis(m)
     V.append(v)
-    alphas, betas = [], []
-    u = np.asarray(op.matvec(v), dtype=float).ravel()
+    # B = U^T op V, recorded from the Gram-Schmidt coefficients of each forward step
+    B = np.zeros((size + 1, size + 1))
     sigma, scale = 0.0, 0.0
     breakdown = 1e-13           # a new direction this small (relative): the space is exhausted
     for _ in range(max_steps):
-        U.orthogonalise(u)
+        j = V.size - 1
+        u = np.asarray(op.matvec(V.last), dtype=float).ravel()
+        coef = U.orthogonalise(u)
         alpha = float(np.linalg.norm(u))
         scale = max(scale, alpha)
         if alpha <= breakdown * scale:
-            # op's range is exhausted: the k x (k+1) bidiagonal [B_k | beta_k e_k] holds
-            # op's singular values on the Krylov space exactly
-            k = len(alphas)
-            if k == 0:
-                return 0.0
-            B = np.zeros((k, k + 1))
-            B[np.arange(k), np.arange(k)] = alphas
-            B[np.arange(k), np.arange(1, k + 1)] = betas
-            return float(np.linalg.svd(B, compute_uv=False)[0])
-        alphas.append(alpha)
-        u /= alpha
-        U.append(u)
-        w = np.asarray(op.rmatvec(u), dtype=float).ravel() - alpha * V.last
+            # op's range is exhausted: the k x (k+1) projection U^T op V holds op's
+            # singular values on the Krylov space exactly
+            B[:U.size, j] = coef
+            k = U.size
+            return 0.0 if k == 0 else float(np.linalg.svd(B[:k, :k + 1], compute_uv=False)[0])
+        B[:U.size, j] = coef
+        B[U.size, j] = alpha
+        U.append(u / alpha)
+        w = np.asarray(op.rmatvec(U.last), dtype=float).ravel()
         V.orthogonalise(w)
         beta = float(np.linalg.norm(w))
         scale = max(scale, beta)
-        # the upper bidiagonal of alphas (diagonal) and the betas so far (above it)
-        Bk = np.diag(alphas) + np.diag(betas, 1)
+        k = U.size
         # B_k = X diag(s) Y^T: op V_k y = sigma U_k x exactly, and
         # op^T U_k x = sigma V_k y + beta_k (e_k^T x) v_{k+1}
-        x, svals, _ = np.linalg.svd(Bk)
+        x, svals, yt = np.linalg.svd(B[:k, :k])
         sigma = float(svals[0])
         residual = beta * abs(x[-1, 0])
         if beta <= breakdown * scale or residual <= tol * sigma:
             return sigma
-        betas.append(beta)
-        v = w / beta
-        V.append(v)
-        u = np.asarray(op.matvec(v), dtype=float).ravel() - beta * u
+        if k == size:           # thick restart: the top Ritz pairs and the next vector
+            U, V = U.combine(x[:, :keep]), V.combine(yt[:keep].T)
+            B[:] = 0.0
+            B[np.arange(keep), np.arange(keep)] = svals[:keep]
+            # (column keep, op v_next = sum_i beta x[-1, i] u_i + ..., is recorded by the
+            # next forward step's coefficients)
+        V.append(w / beta)
     warnings.warn(f"top_singular_value: no convergence in {max_steps} steps (relative "
                   f"residual above {tol:g}); returning the estimate", RuntimeWarning,
                   stacklevel=2)

@@ -2,9 +2,11 @@
 
 The solvers touch transitions only through three passes, :meth:`~ChunkedMDP.expect_next`,
 :meth:`~ChunkedMDP.propagate` and :meth:`~ChunkedMDP.state_matrix`, each a sum over the
-rows ``(s, a)`` of the ``(S*A, S)`` transition matrix. A :class:`ChunkedMDP` does each pass
-one block of states at a time from a Zarr store, so the transitions are never all in
-memory; the rewards ``(S, A)`` and the ``S x S`` results are. :func:`save_zarr` writes an
+rows ``(s, a)`` of the ``(S*A, S)`` transition matrix, and through loops over its blocks of
+states (:meth:`~ChunkedMDP.blocks`, :meth:`~ChunkedMDP.reward_rows`). A
+:class:`ChunkedMDP` does each pass one block of states at a time from a Zarr store, so the
+transitions, their row pointers and the rewards are never all in memory; the policy, the
+density and the ``S x S`` results are. :func:`save_zarr` writes an
 MDP (``TabularMDP.save(path)`` with a ``.zarr`` path), :func:`garnet_store` generates a
 Garnet straight into one, :func:`open_zarr` opens one (``TabularMDP.open``); opened with an
 executor (``TabularMDP.open(path, executor=client.get_executor())`` for a dask cluster),
@@ -317,15 +319,16 @@ class ChunkedMDP(ActionGridMixin):
                 raise ValidationError(f"{self.path}: array {name} has shape "
                                       f"{tuple(arrays[name].shape)}, expected {shape}")
         self._check_chunks_present()
-        self.rewards = self._read("rewards", slice(None))
         self.initial = self._read("initial", slice(None))
-        self._indptr = self._read("indptr", slice(None))
-        if (self._indptr[0] != 0 or self._indptr[-1] != self.nnz
-                or (np.diff(self._indptr) < 0).any()):
+        # the (S*A + 1,) row pointers and the (S, A) rewards stay on disk (each as large as
+        # the density): checked here one block at a time, read per block by the passes
+        first, last = self._read("indptr", slice(0, 1)), self._read("indptr", slice(S * A, None))
+        if first[0] != 0 or last[0] != self.nnz:
             raise ValidationError(f"{self.path}: its row pointers are damaged (not "
                                   f"increasing from 0 to nnz = {self.nnz})")
-        if not np.isfinite(self.rewards).all():
-            raise ValidationError(f"{self.path}: rewards are not all finite")
+        for s0, s1 in self._ranges():
+            self._row_pointers(s0, s1)
+            self.reward_rows(s0, s1)
         if (self.initial < 0).any() or not np.isclose(self.initial.sum(), 1.0, atol=1e-9):
             raise ValidationError(f"{self.path}: initial is not a distribution")
 
@@ -338,6 +341,31 @@ class ChunkedMDP(ActionGridMixin):
             if have != n_chunks:
                 raise ValidationError(f"{self.path}: array {name} has {have} of its "
                                       f"{n_chunks} chunks on disk (the store is truncated)")
+
+    @property
+    def rewards(self) -> np.ndarray:
+        """The rewards, (S, A), read whole from the store at each access (the solvers read
+        them per block: :meth:`reward_rows`)."""
+        return np.concatenate([self.reward_rows(s0, s1) for s0, s1 in self._ranges()])
+
+    def reward_rows(self, s0: int, s1: int) -> np.ndarray:
+        """The rewards of states ``s0 .. s1 - 1``, (s1 - s0, A), checked finite."""
+        r = self._read("rewards", slice(s0, s1))
+        if not np.isfinite(r).all():
+            raise ValidationError(f"{self.path}: rewards are not all finite (states "
+                                  f"{s0}..{s1 - 1})")
+        return r
+
+    def _row_pointers(self, s0: int, s1: int) -> np.ndarray:
+        """The row pointers of states ``s0 .. s1 - 1``, (A (s1 - s0) + 1,), checked
+        nondecreasing within ``[0, nnz]`` (neighbouring blocks share their end, so the
+        blocks' checks make the whole array's)."""
+        A = self.n_actions
+        ptr = self._read("indptr", slice(s0 * A, s1 * A + 1))
+        if ptr[0] < 0 or ptr[-1] > self.nnz or (np.diff(ptr) < 0).any():
+            raise ValidationError(f"{self.path}: its row pointers are damaged (not "
+                                  f"increasing from 0 to nnz = {self.nnz})")
+        return ptr
 
     def _read(self, name: str, sel) -> np.ndarray:
         try:
@@ -384,10 +412,11 @@ class ChunkedMDP(ActionGridMixin):
     def _block(self, s0: int, s1: int) -> sp.csr_matrix:
         """The checked CSR rows of states ``s0 .. s1 - 1`` (see :meth:`blocks`)."""
         S, A = self.n_states, self.n_actions
-        lo, hi = int(self._indptr[s0 * A]), int(self._indptr[s1 * A])
+        ptr = self._row_pointers(s0, s1)
+        lo, hi = int(ptr[0]), int(ptr[-1])
         indices = self._read("indices", slice(lo, hi)) if hi > lo else np.zeros(0, int)
         data = self._read("data", slice(lo, hi)) if hi > lo else np.zeros(0)
-        ptr = self._indptr[s0 * A:s1 * A + 1] - lo
+        ptr = ptr - lo
         if ((indices < 0) | (indices >= S)).any() or not np.isfinite(data).all() \
                 or (data < 0).any():
             raise ValidationError(f"{self.path}: the transitions of states {s0}..{s1 - 1} "
@@ -402,11 +431,22 @@ class ChunkedMDP(ActionGridMixin):
         return rows
 
     # ------------------------------------------------- the streaming passes
-    def expect_next(self, values: np.ndarray) -> np.ndarray:
-        """``E[values(s') | s, a]``, (S,) or (S, m) -> (S, A) or (S, A, m), block by block."""
+    def state_ranges(self) -> list[tuple[int, int]]:
+        """The blocks of states ``(s0, s1)`` the passes go through, in order."""
+        return self._ranges()
+
+    def expect_next(self, values: np.ndarray, reduce=None) -> np.ndarray:
+        """``E[values(s') | s, a]``, (S,) or (S, m) -> (S, A) or (S, A, m), block by block;
+        with ``reduce(s0, s1, e)`` the blocks' reductions stacked instead (see
+        :meth:`TabularMDP.expect_next`), so no ``(S, A)`` array is formed."""
         values = np.asarray(values, dtype=float)
         A = self.n_actions
-        out = np.concatenate(list(self._map("expect", [values] * len(self._ranges()))))
+        parts = self._map("expect", [values] * len(self._ranges()))
+        if reduce is not None:
+            return np.concatenate([reduce(s0, s1, e.reshape((s1 - s0, A) + values.shape[1:]))
+                                   for (s0, s1), e in zip(self._ranges(), parts,
+                                                          strict=True)])
+        out = np.concatenate(list(parts))
         return out.reshape((self.n_states, A) + values.shape[1:])
 
     def propagate(self, weights: np.ndarray) -> np.ndarray:
@@ -420,15 +460,21 @@ class ChunkedMDP(ActionGridMixin):
             out += part
         return out
 
-    def state_matrix(self, weights: np.ndarray) -> sp.csr_matrix:
+    def state_matrix(self, weights) -> sp.csr_matrix:
         """``W[s, s'] = sum_a weights[s, a] p(s'|s, a)``; stacked weights ``(m, S, A)``
-        give the ``(m*S, S)`` stack, as :meth:`TabularMDP.state_matrix`."""
-        w = np.asarray(weights, dtype=float)
+        give the ``(m*S, S)`` stack, as :meth:`TabularMDP.state_matrix`. Weights given as
+        a function ``weights(s0, s1) -> (s1 - s0, A)`` are made one block at a time."""
         S, A = self.n_states, self.n_actions
-        w = w.reshape(-1, S, A)
-        m = w.shape[0]
         ranges = self._ranges()
-        outs = list(self._map("state", [w[:, s0:s1] for s0, s1 in ranges]))
+        if callable(weights):
+            m = 1
+            blocks = (np.asarray(weights(s0, s1), dtype=float).reshape(1, s1 - s0, A)
+                      for s0, s1 in ranges)
+        else:
+            w = np.asarray(weights, dtype=float).reshape(-1, S, A)
+            m = w.shape[0]
+            blocks = (w[:, s0:s1] for s0, s1 in ranges)
+        outs = list(self._map("state", blocks))
         parts = [out[j * (s1 - s0):(j + 1) * (s1 - s0)]
                  for j in range(m) for (s0, s1), out in zip(ranges, outs, strict=True)]
         return sp.vstack(parts, format="csr")

@@ -659,3 +659,62 @@ def test_mll_inverse_by_the_lowrank_form_equals_the_solves(target):
         np.testing.assert_allclose(system.apply_mll(system.apply_mll_inv(y)), y, atol=1e-11)
         np.testing.assert_allclose(system.apply_mll_t(system.apply_mll_inv_t(y)), y,
                                    atol=1e-11)
+
+
+@pytest.fixture
+def gram_rebuilt(monkeypatch):
+    """Systems that hold no Gram blocks and rebuild them in blocks of 5 states."""
+    import fourier_sac.fixed_point as fixed_point
+
+    monkeypatch.setattr(fixed_point, "GRAM_HOLD_MAX_BYTES", 0)
+    monkeypatch.setattr(fixed_point, "GRAM_BLOCK_STATES", 5)
+
+
+@pytest.mark.parametrize("sparse", [True, False])
+@pytest.mark.parametrize("target", ["classic", "bandlimited"])
+def test_systems_that_rebuild_their_gram_blocks_equal_those_that_hold_them(
+        sparse, target, monkeypatch):
+    """Above GRAM_HOLD_MAX_BYTES the Gram blocks are rebuilt per block of states: every
+    piece and result agrees with the held system's to rounding (the same products)."""
+    import fourier_sac.fixed_point as fixed_point
+
+    mdp = random_mdp(23, 12, rng=4, discount=0.9, sparse=sparse)
+    basis = fs.FourierBasis(12, 2, 4)
+    pi = random_policy(23, 12, rng=5)
+    held = fs.solve_fixed_point(mdp, pi, basis, 0.4, target)
+    monkeypatch.setattr(fixed_point, "GRAM_HOLD_MAX_BYTES", 0)
+    monkeypatch.setattr(fixed_point, "GRAM_BLOCK_STATES", 5)
+    rebuilt = fs.solve_fixed_point(mdp, pi, basis, 0.4, target)
+    a, b = held.system, rebuilt.system
+    assert a.holds_gram and not b.holds_gram and b.chol_t is None
+    tol = 1e-12
+    np.testing.assert_allclose(b.gram_solved, a.gram_solved, rtol=0, atol=tol)
+    for name in ("gram_t", "gram_lh", "gram_ll", "gram_low_solved"):
+        ref = np.asarray(getattr(a, name))
+        np.testing.assert_allclose(getattr(b, name), ref, rtol=0,
+                                   atol=tol * np.abs(ref).max())
+    np.testing.assert_allclose(b.gram_factor()[0], a.gram_factor()[0], rtol=0, atol=tol)
+    assert b.condition_blocks == pytest.approx(a.condition_blocks, rel=1e-10)
+    scale = np.abs(held.omega).max()
+    np.testing.assert_allclose(rebuilt.omega, held.omega, rtol=0, atol=tol * scale)
+    np.testing.assert_allclose(rebuilt.omega_lowres, held.omega_lowres, rtol=0,
+                               atol=tol * np.abs(held.omega_lowres).max())
+    assert rebuilt.coupling_norm == pytest.approx(held.coupling_norm, rel=1e-9)
+    y = np.random.default_rng(0).standard_normal((23, basis.n_columns))
+    np.testing.assert_allclose(b.apply_m_inv(y), a.apply_m_inv(y), rtol=0,
+                               atol=tol * np.abs(a.apply_m_inv(y)).max())
+    np.testing.assert_allclose(b.apply_m_t(y), a.apply_m_t(y), rtol=0,
+                               atol=tol * np.abs(a.apply_m_t(y)).max())
+
+
+def test_rebuilt_gram_blocks_name_the_singular_state(small_mdp, gram_rebuilt):
+    """The per-block check names the state in the whole MDP (block offset added)."""
+    basis = fs.FourierBasis(12, 2, 4)  # 9 columns
+    pi = fs.uniform_policy(7, 12)
+    dens = np.ones((7, 12))
+    dens[6, 4:] = 0.0          # state 6 (the second block of 5) weighs only 4 actions
+    with pytest.raises(fs.SingularSystemError, match=r"singular at 1 state\(s\) \[6\]"):
+        fs.solve_fixed_point(small_mdp, pi, basis, 0.1, density=dens)
+    q = np.random.default_rng(0).standard_normal((7, 12))
+    with pytest.warns(fs.IllConditionedWarning, match=r"ill-conditioned: condition \d"):
+        fs.solve_fixed_point(small_mdp, fs.boltzmann_policy(q, 0.1), basis, 0.1)

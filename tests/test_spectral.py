@@ -33,6 +33,51 @@ def test_top_singular_value_is_the_2_norm(m, n, seed, kind):
     assert got <= want * (1 + 1e-14) + 1e-14
 
 
+@settings(max_examples=40, deadline=None)
+@given(m=st.integers(1, 80), n=st.integers(1, 80), seed=st.integers(0, 2**16),
+       kind=st.sampled_from(["gaussian", "decay", "rank1", "repeated"]),
+       max_basis=st.integers(5, 9))
+def test_restarted_top_singular_value_is_the_2_norm(m, n, seed, kind, max_basis):
+    """With bases of 5-9 vectors (thick restarts from the top 3 Ritz pairs) the estimate
+    meets the same bound as without restarts: within 1e-8 of the 2-norm, never above."""
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((m, n))
+    if kind != "gaussian":
+        U, _, Vt = np.linalg.svd(A, full_matrices=False)
+        r = U.shape[1]
+        s = {"decay": 0.9 ** np.arange(r),            # slow decay: many restarts
+             "rank1": np.r_[3.0, np.zeros(r - 1)],
+             "repeated": np.r_[2.0, 2.0, rng.random(max(r - 2, 0))][:r]}[kind]
+        A = (U * s) @ Vt
+    want = np.linalg.norm(A, 2)
+    got = top_singular_value(A, max_basis=max_basis, max_steps=2000)
+    assert abs(got - want) <= 1e-8 * want + 1e-14
+    assert got <= want * (1 + 1e-14) + 1e-14
+
+
+def test_restarts_keep_the_basis_within_its_budget(monkeypatch):
+    """The default basis size comes from LANCZOS_BASIS_MAX_BYTES: a budget of 6 vectors
+    a side restarts (the bases never hold more) and still finds the 2-norm."""
+    from fourier_sac import spectral
+
+    A = np.random.default_rng(3).standard_normal((400, 300)) * 0.97 ** np.arange(300)
+    monkeypatch.setattr(_limits, "LANCZOS_BASIS_MAX_BYTES", 6 * 8 * 700)
+    assert spectral._lanczos_basis_size(400, 300) == 6
+    sizes = []
+    real = spectral._Basis.append
+
+    def append(self, x):
+        real(self, x)
+        sizes.append(self.size)
+
+    monkeypatch.setattr(spectral._Basis, "append", append)
+    got = top_singular_value(A, max_steps=1000)
+    assert max(sizes) == 6
+    assert abs(got - np.linalg.norm(A, 2)) <= 1e-8 * np.linalg.norm(A, 2)
+    with pytest.raises(ValueError, match="max_basis must be at least 5, got 4"):
+        top_singular_value(A, max_basis=4)
+
+
 def test_top_singular_value_of_zero_and_empty_operators():
     assert top_singular_value(np.zeros((5, 3))) == 0.0
     assert top_singular_value(np.zeros((0, 3))) == 0.0

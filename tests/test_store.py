@@ -56,6 +56,71 @@ def test_streamed_passes_equal_the_in_memory_ones(stored):
         assert a.shape == b.shape and abs(a - b).max() == 0.0
 
 
+def test_block_passes_equal_the_whole_ones(stored):
+    """The per-block forms the solvers use on a store (blocks, reward rows, weights made
+    per block, reductions per block) give the in-memory MDP's results bit for bit."""
+    mdp, path = stored
+    big = fs.TabularMDP.open(path)
+    rng = np.random.default_rng(1)
+    w = rng.random((37, 12))
+    assert big.state_ranges() == [(s0, min(37, s0 + 5)) for s0 in range(0, 37, 5)]
+    assert mdp.state_ranges() == [(0, 37)]
+    a = big.state_matrix(lambda s0, s1: w[s0:s1])
+    b = mdp.state_matrix(lambda s0, s1: w[s0:s1])
+    assert abs(a - b).max() == 0.0 and abs(a - mdp.state_matrix(w)).max() == 0.0
+    np.testing.assert_array_equal(big.rewards, mdp.rewards)
+    np.testing.assert_array_equal(big.reward_rows(5, 10), mdp.reward_rows(5, 10))
+    v = rng.standard_normal(37)
+    features = rng.standard_normal((12, 3))
+    def reduce(s0, s1, e):
+        return (w[s0:s1] * e) @ features
+    np.testing.assert_array_equal(big.expect_next(v, reduce=reduce),
+                                  mdp.expect_next(v, reduce=reduce))
+    rows = [(s0, s1, r) for s0, s1, r in big.blocks()]
+    assert [(s0, s1) for s0, s1, _ in rows] == big.state_ranges()
+    whole = list(mdp.blocks())
+    assert len(whole) == 1 and whole[0][2] is mdp.flat_transitions
+
+
+@pytest.mark.parametrize("temperature", [0.0, 0.3])
+def test_soft_optimal_policy_of_a_store_is_the_in_memory_one(stored, temperature):
+    """Soft policy iteration block by block over the store's 8 blocks equals the whole
+    in-memory run (the same Newton steps) and soft_value_iteration's policy."""
+    mdp, path = stored
+    big = fs.TabularMDP.open(path)
+    pi = fs.soft_optimal_policy(big, temperature)
+    want = fs.soft_value_iteration(mdp, temperature)
+    np.testing.assert_allclose(pi, want.policy, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fs.soft_optimal_policy(mdp, temperature), want.policy,
+                               rtol=0, atol=1e-12)
+    got = fs.soft_value_iteration(big, temperature)
+    np.testing.assert_allclose(got.q, want.q, rtol=0, atol=1e-9 * np.abs(want.q).max())
+    assert got.iterations == want.iterations
+
+
+def test_a_store_solve_that_rebuilds_its_gram_blocks_is_the_in_memory_one(stored,
+                                                                        monkeypatch):
+    """Past GRAM_HOLD_MAX_BYTES (forced here) a store's systems keep no Gram blocks:
+    the fixed points, low-resolution solutions and coupling norms are the in-memory ones."""
+    import fourier_sac.fixed_point as fixed_point
+
+    mdp, path = stored
+    basis = fs.FourierBasis((4, 3), 1, 1)
+    pi = random_policy(37, 12, 0.5, rng=2)
+    want = {t: fs.solve_fixed_point(mdp, pi, basis, 0.3, t) for t in ("classic", "bandlimited")}
+    monkeypatch.setattr(fixed_point, "GRAM_HOLD_MAX_BYTES", 0)
+    monkeypatch.setattr(fixed_point, "GRAM_BLOCK_STATES", 6)
+    big = fs.TabularMDP.open(path)
+    for target, ref in want.items():
+        fp = fs.solve_fixed_point(big, pi, basis, 0.3, target)
+        assert not fp.system.holds_gram
+        np.testing.assert_allclose(fp.omega, ref.omega, rtol=0,
+                                   atol=1e-12 * np.abs(ref.omega).max())
+        np.testing.assert_allclose(fp.omega_lowres, ref.omega_lowres, rtol=0,
+                                   atol=1e-12 * np.abs(ref.omega_lowres).max())
+        assert fp.coupling_norm == pytest.approx(ref.coupling_norm, rel=1e-9)
+
+
 @pytest.mark.parametrize("target", ["classic", "bandlimited", "sinc:2"])
 @pytest.mark.parametrize("density", [None, "replay"])
 def test_solvers_take_an_opened_store(stored, target, density):

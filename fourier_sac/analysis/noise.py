@@ -307,7 +307,7 @@ class _NoiseMap:
         """``ed = E_s D_s`` for all readout rows, (S, R_out, A)."""
         sys, phi, n = self.system, self.phi, self.n
         S, A, n_features = self.shape
-        chol = sys.chol_t  # (K, K, S), V_s = L_s L_s^T
+        chol = sys.gram_factor()[0]  # (K, K, S), V_s = L_s L_s^T
         rhs = phi.T[:, None, :] * n[None, :, :]  # (K, S, A): phi^T diag(n_s)
         # forward substitution: Y = L_s^{-1} phi^T diag(n_s); then D_s = L_s^{-T} Y
         Y = np.empty_like(rhs)
