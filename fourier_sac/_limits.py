@@ -111,12 +111,12 @@ SPARSE_FACTOR_RHS_FRACTION = 10
 #: 7.6 ms of 128, 4.5-4.9 ms of 16-64, 5.3 ms of 8.
 KRYLOV_BLOCK_COLUMNS = 32
 
-#: The Golub-Kahan-Lanczos bases of ``spectral.top_singular_value`` (``coupling_norm``)
-#: hold at most this many bytes (both sides) before a thick restart: 6 vectors a side
-#: (the fewest) at ``S = 2 x 10^5`` with 5 low and 12 high columns (27 MB a pair), so a
-#: streamed store's coupling norm fits beside its density and policy in 1 GB; a run of a
-#: few tens of steps restarts only from ``~5 x 10^4`` states on.
-LANCZOS_BASIS_MAX_BYTES = 160 * 1024**2
+#: The Lanczos basis of ``spectral.top_singular_value`` (``coupling_norm``; vectors of
+#: the shorter side, ``S * n_low`` entries) holds at most this many bytes before a thick
+#: restart: 12 vectors at ``S = 2 x 10^5`` with 5 low columns, so a streamed store's
+#: coupling norm fits beside its density and policy in 1 GB; a run of a few tens of
+#: steps restarts only from ``~10^5`` states on.
+LANCZOS_BASIS_MAX_BYTES = 96 * 1024**2
 #: The dense route of ``noise_gain`` forms several ``SA x SA`` matrices (200 MB each at
 #: 5000); above, only the structured route.
 NOISE_DENSE_SA_MAX = 5000

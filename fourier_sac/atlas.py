@@ -45,9 +45,9 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import scipy.linalg as sla
 
+from ._lazy import pandas as pd
 from ._linalg import IllConditionedWarning
 from ._validation import check_int
 from .basis import FourierBasis

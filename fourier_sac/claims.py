@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
+from ._lazy import pandas as pd
 from .atlas import _BY_ID, ATLAS_CLAIMS, AXIS_NAMES, BASE, _claim_cell, atlas_verdicts, claims_atlas
 from .errors import ValidationError
 from .provenance import read_table, require_columns

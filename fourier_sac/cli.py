@@ -497,7 +497,7 @@ def cmd_solve(args) -> int:
             system = projected_system(mdp, pi, basis, args.temperature, target,
                                       density if first is None else first.n, like=first)
             fp = _solve(system)
-            first = first or system
+            first = system   # the next target borrows from the newest (this one is freed)
             name = fp.target.name
             out.add(f"{name}__omega", fp.omega)
             out.add_rows(f"{name}__q", (mdp.n_states, mdp.n_actions),

@@ -13,8 +13,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
+from ._lazy import pandas as pd
 from .errors import ValidationError
 
 __all__ = ["Budget", "BUDGETS", "CONTROL_COLUMNS", "detectable_effect", "control_verdicts",

@@ -352,12 +352,17 @@ def resolve_density(mdp: TabularMDP, policy: np.ndarray, density, *, mixing: flo
     result is normalised to sum to 1 (the fixed points do not depend on the scale of
     ``N``).
     """
-    if density is None or isinstance(density, str):
+    built = density is None or isinstance(density, str)
+    if built:
         n = density_by_name(mdp, policy, density, mixing=mixing,
                             behaviour_factor=behaviour_factor, replay_from=replay_from)
     else:
         n = density
     n = check_density(n, mdp.n_states, mdp.n_actions)
     # the fixed point does not depend on the scale of N; a unit total keeps the block
-    # norms comparable and far from overflow
+    # norms comparable and far from overflow (a density built here is scaled in place:
+    # no second (S, A) array; a given one is never changed)
+    if built:
+        n /= n.sum()
+        return n
     return n / n.sum()

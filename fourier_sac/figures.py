@@ -27,10 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from threadpoolctl import threadpool_limits
 
 from . import plotting
+from ._lazy import pandas as pd
 from ._linalg import IllConditionedWarning, SingularSystemError
 from ._version import __version__
 from .analysis.policy_iteration import soft_policy_iteration

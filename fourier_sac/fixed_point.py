@@ -44,6 +44,7 @@ from ._limits import (
     DENSE_REFERENCE_MAX_BYTES,
     GRAM_BLOCK_STATES,
     GRAM_HOLD_MAX_BYTES,
+    ROW_BLOCK_ELEMENTS,
 )
 from ._linalg import (
     RCOND_SINGULAR,
@@ -216,8 +217,9 @@ class ProjectedSystem:
     @cached_property
     def chain_low(self):
         """The ``S x S`` map ``P_G^low`` of the low-resolution problem."""
-        wL = self.n * (self.gram_low_solved @ self.basis.low.T)
-        return self.mdp.state_matrix(wL)
+        n, solved, low = self.n, self.gram_low_solved, self.basis.low
+        # the (S, A) weights one block of states at a time
+        return self.mdp.state_matrix(lambda s0, s1: n[s0:s1] * (solved[s0:s1] @ low.T))
 
     @property
     def holds_gram(self) -> bool:
@@ -280,12 +282,13 @@ class ProjectedSystem:
     @property
     def gram_ll(self) -> np.ndarray:
         """The low blocks ``V_LL,s``, (S, L, L), rebuilt on first use (small; kept in
-        :attr:`shared`)."""
+        :attr:`shared` while the Gram blocks are held, else rebuilt at each use)."""
+        L = self.n_low
+        if not self.holds_gram:
+            return self._gram_part(slice(0, L), slice(0, L))
         if "gram_ll" not in self.shared:
-            L = self.n_low
-            part = (self._gram_part(slice(0, L), slice(0, L)) if not self.holds_gram
-                    else np.ascontiguousarray(np.moveaxis(
-                        gram_from_factor(self.chol_t, self.gram_diag, L), -1, 0)))
+            part = np.ascontiguousarray(np.moveaxis(
+                gram_from_factor(self.chol_t, self.gram_diag, L), -1, 0))
             part.flags.writeable = False
             self.shared["gram_ll"] = part
         return self.shared["gram_ll"]
@@ -463,22 +466,40 @@ class ProjectedSystem:
         mu = mL[..., None] * u[:, None, ...] if u.ndim == 2 else mL * u[:, None]
         return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, mu)
 
+    def _apply_gram_lh(self, x: np.ndarray, transpose: bool = False) -> np.ndarray:
+        """``V_LH,s x_s`` for ``x`` (S, n_high[, m]) (or ``V_HL,s z_s`` for (S, L[, m])).
+
+        From the held blocks, or, when the Gram blocks are not held, from the density:
+        ``phi_L^T (n_s * (phi_H x_s))`` a block of states at a time (``O(S A K)``, never
+        the (S, L, n_high) blocks).
+        """
+        if self.holds_gram or "gram_lh" in self.shared:
+            V = np.swapaxes(self.gram_lh, 1, 2) if transpose else self.gram_lh
+            return np.einsum("skl,sl...->sk...", V, x)
+        L, phi = self.n_low, self.basis.matrix
+        into, outof = (phi[:, :L], phi[:, L:]) if not transpose else (phi[:, L:], phi[:, :L])
+        n = self.n.reshape(self.n.shape + (1,) * (x.ndim - 2))
+        out = np.empty((x.shape[0], into.shape[1]) + x.shape[2:])
+        step = max(1, ROW_BLOCK_ELEMENTS // (phi.shape[0] * int(np.prod(x.shape[2:]))))
+        for s0 in range(0, x.shape[0], step):
+            values = np.einsum("ak,sk...->sa...", outof, x[s0:s0 + step])
+            out[s0:s0 + step] = np.einsum("ak,sa...->sk...", into, n[s0:s0 + step] * values)
+        return out
+
     def apply_mlh(self, x: np.ndarray) -> np.ndarray:
         """``M_LH x`` for ``x`` (S, n_high[, m]) -> (S, L[, m])."""
         L = self.n_low
-        VLH = self.gram_lh
         mH = self.mean_features[:, L:]
         t = np.einsum("sk,sk...->s...", mH, x)
-        return np.einsum("skl,sl...->sk...", VLH, x) - self.discount * self._x_low(t)
+        return self._apply_gram_lh(x) - self.discount * self._x_low(t)
 
     def apply_mlh_t(self, z: np.ndarray) -> np.ndarray:
         """``M_LH^T z`` for ``z`` (S, L[, m]) -> (S, n_high[, m])."""
         L = self.n_low
-        VHL = np.swapaxes(self.gram_lh, 1, 2)
         mH = self.mean_features[:, L:]
         t = self._x_low_t(z)
         tm = mH[..., None] * t[:, None, ...] if t.ndim == 2 else mH * t[:, None]
-        return np.einsum("skl,sl...->sk...", VHL, z) - self.discount * tm
+        return self._apply_gram_lh(z, transpose=True) - self.discount * tm
 
     def apply_mll(self, y: np.ndarray) -> np.ndarray:
         """``M_LL y`` for ``y`` (S, L[, m])."""

@@ -22,12 +22,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pandas as pd
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullLocator
 
+from ._lazy import pandas as pd
 from .analysis.sweeps import METRIC_COLUMNS, aggregate_quantiles
 
 __all__ = [

@@ -231,49 +231,53 @@ class _Basis:
                     start += len(c)
         return coef
 
-    def combine(self, weights: np.ndarray) -> _Basis:
-        """A new basis of the ``weights.shape[1]`` vectors ``sum_i weights[i, j] b_i``."""
-        out = _Basis(self.n, self.block)
-        combined = np.zeros((weights.shape[1], self.n))
+    def restart(self, weights: np.ndarray) -> None:
+        """Replace the basis, in place, by the ``k = weights.shape[1]`` vectors
+        ``sum_i weights[i, j] b_i`` (only those ``k`` vectors more are held meanwhile)."""
+        k = weights.shape[1]
+        combined = np.zeros((k, self.n))
         start = 0
         for Q in self._views():
             combined += weights[start:start + len(Q)].T @ Q
             start += len(Q)
+        self.size, self.blocks = 0, []      # (the old vectors are freed here)
         for row in combined:
-            out.append(row)
-        return out
+            self.append(row)
 
 
-def _lanczos_basis_size(m: int, n: int) -> int:
-    """Vectors per side that :func:`top_singular_value` keeps before it restarts:
-    :data:`~fourier_sac._limits.LANCZOS_BASIS_MAX_BYTES` over ``8 (m + n)``, at least 6."""
-    return max(6, int(_limits.LANCZOS_BASIS_MAX_BYTES // (8 * (m + n))))
+def _lanczos_basis_size(length: int) -> int:
+    """Vectors of ``length`` entries that :func:`top_singular_value` keeps before it
+    restarts: :data:`~fourier_sac._limits.LANCZOS_BASIS_MAX_BYTES` over ``8 length``, at
+    least 5."""
+    return max(5, int(_limits.LANCZOS_BASIS_MAX_BYTES // (8 * length)))
 
 
 def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int = 0,
                        max_basis: int | None = None) -> float:
-    """The largest singular value of a linear operator by Golub-Kahan-Lanczos
-    bidiagonalisation with full reorthogonalisation and thick restarts.
+    """The largest singular value of a linear operator, by Lanczos on the smaller of
+    ``op op^T`` and ``op^T op`` with full reorthogonalisation and thick restarts.
 
-    Each step applies ``op`` and its adjoint once. After ``k`` steps the projected
-    ``B_k = U_k^T op V_k`` (upper triangular: bidiagonal, with a restart's arrow column)
-    has the Ritz values of ``op``; the top one is returned once its residual
-    ``||op^T u - sigma v|| = beta_k |e_k^T x|`` (``x`` the top left singular vector of
-    ``B_k``; ``op v = sigma u`` holds exactly) is at most ``tol * sigma``. The estimate
-    never exceeds the top singular value and lies within ``tol * sigma`` of a singular
-    value: of the top one when it is separated from the rest by more than that (then the
-    error is about ``(tol sigma)^2 / delta`` for a gap ``delta``, the quadratic bound of
-    Lanczos Ritz values); inside a tighter cluster at the top it may stop below the top
-    by up to the cluster's width. For
-    ``Gamma^LH`` this takes a few tens of operator applications, about half of what
-    ARPACK's ``svds`` needs for the same accuracy, since each one is a Krylov solve of the
-    low system.
+    Each step applies ``op`` and its adjoint once; the Krylov spaces are those of
+    Golub-Kahan-Lanczos bidiagonalisation, and only the basis of the shorter side is
+    held (``min(m, n)`` entries a vector). After ``k`` steps the projected
+    ``T_k = Q_k^T C Q_k`` (``C`` the smaller Gram operator; tridiagonal, with a restart's
+    arrow) has the Ritz values of ``C``; the top one, ``lambda``, gives
+    ``sigma = sqrt(lambda)`` once its residual ``||C y - lambda y|| = beta_k |e_k^T s|``
+    (``s`` its eigenvector of ``T_k``) is at most ``tol * lambda``, which is Golub-Kahan's
+    ``||op^T u - sigma v|| <= tol * sigma``. The estimate never exceeds the top singular
+    value (to rounding) and lies within about ``tol * sigma / 2`` of a singular value: of
+    the top one when it is separated from the rest by more than that (then the error is
+    about ``(tol sigma)^2 / delta`` for a gap ``delta``, the quadratic bound of Lanczos
+    Ritz values); inside a tighter cluster at the top it may stop below the top by up to
+    the cluster's width. For ``Gamma^LH`` this takes a few tens of operator
+    applications, about half of what ARPACK's ``svds`` needs for the same accuracy, since
+    each one is a Krylov solve of the low system.
 
-    The bases hold at most ``max_basis`` vectors a side (default: what
+    The basis holds at most ``max_basis`` vectors (default: what
     :data:`~fourier_sac._limits.LANCZOS_BASIS_MAX_BYTES` holds, so only very long vectors
-    restart; 6 at ``2 x 10^5`` states, 5 low and 12 high columns): when full, they restart
-    from the top 3 Ritz pairs and the next Lanczos vector (Baglama and Reichel's thick
-    restart, 2005), which keeps the Krylov information of the top triplet.
+    restart: 12 at ``2 x 10^5`` states and 5 low columns); when full, it restarts from the
+    top 3 Ritz vectors and the next Lanczos vector (the thick restart of Wu and Simon,
+    2000), which keeps the Krylov information of the top pair.
 
     Parameters
     ----------
@@ -281,12 +285,12 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     tol : float
         Relative residual at which to stop.
     max_steps : int
-        At most this many bidiagonalisation steps (then the current estimate, whose
-        residual is above ``tol``, with a warning).
+        At most this many Lanczos steps (then the current estimate, whose residual is
+        above ``tol``, with a warning).
     seed : int
         Seed of the random start (the result is reproducible).
     max_basis : int, optional
-        Vectors a side before a restart (at least 5).
+        Vectors before a restart (at least 5).
 
     Returns
     -------
@@ -307,55 +311,46 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     m, n = op.shape
     if min(m, n) == 0:
         return 0.0
-    size = _lanczos_basis_size(m, n) if max_basis is None else int(max_basis)
+    length = min(m, n)
+    if m <= n:
+        def gram(x):            # op op^T on the m-side
+            return np.asarray(op.matvec(np.asarray(op.rmatvec(x)).ravel()), dtype=float).ravel()
+    else:
+        def gram(x):            # op^T op on the n-side
+            return np.asarray(op.rmatvec(np.asarray(op.matvec(x)).ravel()), dtype=float).ravel()
+    size = _lanczos_basis_size(length) if max_basis is None else int(max_basis)
     if size < 5:
         raise ValidationError(f"max_basis must be at least 5, got {max_basis!r}")
-    # (the Krylov spaces are exhausted after min(m, n) steps: no larger basis is needed)
-    size = max(5, min(size, max_steps + 1, min(m, n) + 1))
+    # (the Krylov space is exhausted after `length` steps: no larger basis is needed)
+    size = max(5, min(size, max_steps + 1, length + 1))
     keep = 3
-    v = np.random.default_rng(seed).standard_normal(n)
-    v /= np.linalg.norm(v)
-    V, U = _Basis(n), _Basis(m)
-    V.append(v)
-    # B = U^T op V, recorded from the Gram-Schmidt coefficients of each forward step
-    B = np.zeros((size + 1, size + 1))
-    sigma, scale = 0.0, 0.0
+    q = np.random.default_rng(seed).standard_normal(length)
+    Q = _Basis(length, block=min(8, size))
+    Q.append(q / np.linalg.norm(q))
+    # T = Q^T C Q, its upper triangle recorded from the Gram-Schmidt coefficients
+    T = np.zeros((size, size))
+    lam, scale = 0.0, 0.0
     breakdown = 1e-13           # a new direction this small (relative): the space is exhausted
     for _ in range(max_steps):
-        j = V.size - 1
-        u = np.asarray(op.matvec(V.last), dtype=float).ravel()
-        coef = U.orthogonalise(u)
-        alpha = float(np.linalg.norm(u))
-        scale = max(scale, alpha)
-        if alpha <= breakdown * scale:
-            # op's range is exhausted: the k x (k+1) projection U^T op V holds op's
-            # singular values on the Krylov space exactly
-            B[:U.size, j] = coef
-            k = U.size
-            return 0.0 if k == 0 else float(np.linalg.svd(B[:k, :k + 1], compute_uv=False)[0])
-        B[:U.size, j] = coef
-        B[U.size, j] = alpha
-        U.append(u / alpha)
-        w = np.asarray(op.rmatvec(U.last), dtype=float).ravel()
-        V.orthogonalise(w)
+        j = Q.size - 1
+        w = gram(Q.last)
+        T[:Q.size, j] = Q.orthogonalise(w)
         beta = float(np.linalg.norm(w))
-        scale = max(scale, beta)
-        k = U.size
-        # B_k = X diag(s) Y^T: op V_k y = sigma U_k x exactly, and
-        # op^T U_k x = sigma V_k y + beta_k (e_k^T x) v_{k+1}
-        x, svals, yt = np.linalg.svd(B[:k, :k])
-        sigma = float(svals[0])
-        residual = beta * abs(x[-1, 0])
-        if beta <= breakdown * scale or residual <= tol * sigma:
-            return sigma
-        if k == size:           # thick restart: the top Ritz pairs and the next vector
-            U, V = U.combine(x[:, :keep]), V.combine(yt[:keep].T)
-            B[:] = 0.0
-            B[np.arange(keep), np.arange(keep)] = svals[:keep]
-            # (column keep, op v_next = sum_i beta x[-1, i] u_i + ..., is recorded by the
-            # next forward step's coefficients)
-        V.append(w / beta)
+        k = Q.size
+        upper = np.triu(T[:k, :k])
+        evals, evecs = np.linalg.eigh(upper + np.triu(upper, 1).T)
+        lam = max(float(evals[-1]), 0.0)
+        scale = max(scale, lam, beta)
+        residual = beta * abs(evecs[-1, -1])
+        if beta <= breakdown * scale or residual <= tol * lam:
+            return float(np.sqrt(lam))
+        if k == size:           # thick restart: the top Ritz vectors and the next vector
+            Q.restart(evecs[:, -keep:][:, ::-1])
+            T[:] = 0.0
+            T[np.arange(keep), np.arange(keep)] = evals[-keep:][::-1]
+            # (the couplings of the next vector, beta s_k, are recorded by the next step)
+        Q.append(w / beta)
     warnings.warn(f"top_singular_value: no convergence in {max_steps} steps (relative "
                   f"residual above {tol:g}); returning the estimate", RuntimeWarning,
                   stacklevel=2)
-    return sigma
+    return float(np.sqrt(lam))

@@ -53,9 +53,11 @@ __all__ = ["ChunkedMDP", "save_zarr", "open_zarr", "garnet_store", "store_finger
 #: Version of the store layout (a store of another version is refused).
 STORE_FORMAT = 1
 
-#: Transition entries per block when ``chunk_states`` is not given: about 4 million
-#: (48 MB of indices and data in memory per block while a pass runs).
-DEFAULT_CHUNK_ENTRIES = 1 << 22
+#: Transition entries per block when ``chunk_states`` is not given: about a million
+#: (16 MB of indices and data, about 40 MB with a pass's temporaries, in memory per block
+#: while a pass runs; 4 million made the blocks' temporaries a quarter of the 1 GB a
+#: ``2 x 10^5``-state solve is given).
+DEFAULT_CHUNK_ENTRIES = 1 << 20
 
 
 def _zarr():

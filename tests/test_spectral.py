@@ -38,8 +38,9 @@ def test_top_singular_value_is_the_2_norm(m, n, seed, kind):
        kind=st.sampled_from(["gaussian", "decay", "rank1", "repeated"]),
        max_basis=st.integers(5, 9))
 def test_restarted_top_singular_value_is_the_2_norm(m, n, seed, kind, max_basis):
-    """With bases of 5-9 vectors (thick restarts from the top 3 Ritz pairs) the estimate
-    meets the same bound as without restarts: within 1e-8 of the 2-norm, never above."""
+    """With bases of 5-9 vectors (thick restarts from the top 3 Ritz vectors) the
+    estimate meets the same bound as without restarts: within 1e-8 of the 2-norm, never
+    above."""
     rng = np.random.default_rng(seed)
     A = rng.standard_normal((m, n))
     if kind != "gaussian":
@@ -57,12 +58,13 @@ def test_restarted_top_singular_value_is_the_2_norm(m, n, seed, kind, max_basis)
 
 def test_restarts_keep_the_basis_within_its_budget(monkeypatch):
     """The default basis size comes from LANCZOS_BASIS_MAX_BYTES: a budget of 6 vectors
-    a side restarts (the bases never hold more) and still finds the 2-norm."""
+    of the shorter side restarts (the basis never holds more) and still finds the
+    2-norm."""
     from fourier_sac import spectral
 
     A = np.random.default_rng(3).standard_normal((400, 300)) * 0.97 ** np.arange(300)
-    monkeypatch.setattr(_limits, "LANCZOS_BASIS_MAX_BYTES", 6 * 8 * 700)
-    assert spectral._lanczos_basis_size(400, 300) == 6
+    monkeypatch.setattr(_limits, "LANCZOS_BASIS_MAX_BYTES", 6 * 8 * 300)
+    assert spectral._lanczos_basis_size(300) == 6
     sizes = []
     real = spectral._Basis.append
 

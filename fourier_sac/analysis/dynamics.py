@@ -31,8 +31,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
+from .._lazy import pandas as pd
 from .._limits import DIVERGENCE_FACTOR, SAMPLE_CHUNK, TD_DENSE_EIG_MAX, TD_DENSE_SA_MAX
 from .._repr import one_line
 from .._validation import (

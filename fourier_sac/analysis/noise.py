@@ -55,8 +55,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
+from .._lazy import pandas as pd
 from .._limits import NOISE_CHUNK_ELEMENTS, NOISE_DENSE_SA_MAX, NOISE_SOLVE_COLUMNS
 from .._linalg import SingularSystemError
 from .._repr import number, one_line

@@ -13,8 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
+from .._lazy import pandas as pd
 from .._linalg import SingularSystemError
 from .._repr import one_line
 from .._validation import check_int, check_temperature

@@ -22,8 +22,8 @@ from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
+from .._lazy import pandas as pd
 from .._linalg import SingularSystemError
 from .._validation import check_int, check_mdp, check_real, check_temperature
 from ..basis import FourierBasis

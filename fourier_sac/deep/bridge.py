@@ -40,9 +40,9 @@ import os
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 
+from .._lazy import pandas as pd
 from ..errors import ValidationError
 from .envs import TabularMDPEnv
 

@@ -31,8 +31,8 @@ from concurrent.futures import Executor
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
+from .._lazy import pandas as pd
 from ..continuous_control import BUDGETS, CONTROL_COLUMNS, Budget, _budget
 from ..errors import ValidationError
 from .config import PRESETS, SACConfig, paper_filter_taps, preset

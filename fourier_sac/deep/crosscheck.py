@@ -30,9 +30,9 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 
+from .._lazy import pandas as pd
 from ..errors import ValidationError
 from .config import SACConfig, preset
 from .envs import TabularMDPEnv

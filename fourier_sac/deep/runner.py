@@ -29,9 +29,9 @@ from concurrent.futures import Executor, ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 
+from .._lazy import pandas as pd
 from ..errors import TrainingDivergedError, ValidationError
 from .config import SACConfig
 from .envs import make_env
