@@ -20,6 +20,7 @@ __all__ = [
     "DENSE_FACTOR_MAX",
     "GRAM_STATE_MAJOR_MIN",
     "GRAM_HOLD_MAX_BYTES",
+    "DENSITY_HOLD_MAX_BYTES",
     "GRAM_BLOCK_STATES",
     "MANY_RHS",
     "SPARSE_FACTOR_RHS_FRACTION",
@@ -87,15 +88,22 @@ GRAM_STATE_MAJOR_MIN = 64
 #: A projected system holds its Gram blocks ``V_s`` with their Cholesky factors (one
 #: ``8 K^2 S``-byte buffer) up to this many bytes. Above, it keeps only ``O(S K)`` pieces
 #: and rebuilds the blocks where they are used, :data:`GRAM_BLOCK_STATES` states at a
-#: time (a fixed point uses them twice; at ``K = 17`` a rebuild costs about 2 ms per
+#: time (a fixed point uses them twice; at ``K = 17`` a rebuild costs about 3 ms per
 #: 1000 states): at ``S = 2 x 10^5, K = 17`` they would take 462 MB, more than the
 #: density and policy together. 256 MB keeps them held for every in-memory benchmark
 #: (``S = 10^5, A = 256, K = 17``: 231 MB).
 GRAM_HOLD_MAX_BYTES = 2**28
 
-#: States per block when the Gram blocks are rebuilt (``8 K^2`` bytes each: 19 MB at
+#: A projected system holds its on-policy density ``N = d pi`` whole (``8 S A`` bytes) up
+#: to this size; above, it keeps the state distribution ``d`` and makes ``N``'s rows a
+#: block of states at a time from the policy (an ``(S, A)`` product per use, a few per
+#: solve), so a streamed solve holds one ``(S, A)`` array, the policy, not two: 205 MB
+#: at ``S = 2 x 10^5, A = 128``.
+DENSITY_HOLD_MAX_BYTES = 2**27
+
+#: States per block when the Gram blocks are rebuilt (``8 K^2`` bytes each: 9.5 MB at
 #: ``K = 17``, with the ``K (K + 1) / 2`` products and the factor in cache-sized pieces).
-GRAM_BLOCK_STATES = 8192
+GRAM_BLOCK_STATES = 4096
 #: A solve with more right-hand sides than this factorises a large sparse system once
 #: instead of running one Krylov solve per column: a factorisation costs about as much as
 #: a few dozen Krylov solves at the sizes where Krylov is chosen, and is then reused.
@@ -113,10 +121,10 @@ KRYLOV_BLOCK_COLUMNS = 32
 
 #: The Lanczos basis of ``spectral.top_singular_value`` (``coupling_norm``; vectors of
 #: the shorter side, ``S * n_low`` entries) holds at most this many bytes before a thick
-#: restart: 12 vectors at ``S = 2 x 10^5`` with 5 low columns, so a streamed store's
-#: coupling norm fits beside its density and policy in 1 GB; a run of a few tens of
-#: steps restarts only from ``~10^5`` states on.
-LANCZOS_BASIS_MAX_BYTES = 96 * 1024**2
+#: restart: 8 vectors at ``S = 2 x 10^5`` with 5 low columns, so a streamed store's
+#: coupling norm fits beside its policy in 1 GB; a run of a few tens of steps restarts
+#: only from ``~5 x 10^4`` states on.
+LANCZOS_BASIS_MAX_BYTES = 64 * 1024**2
 #: The dense route of ``noise_gain`` forms several ``SA x SA`` matrices (200 MB each at
 #: 5000); above, only the structured route.
 NOISE_DENSE_SA_MAX = 5000

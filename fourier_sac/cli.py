@@ -494,8 +494,9 @@ def cmd_solve(args) -> int:
         first = None
         for target in Target.parse_spec(args.targets, pi, mdp.grid, arg="--targets",
                                         **grid_shape):
+            # (later targets take the lender's density: None with like=)
             system = projected_system(mdp, pi, basis, args.temperature, target,
-                                      density if first is None else first.n, like=first)
+                                      density if first is None else None, like=first)
             fp = _solve(system)
             first = system   # the next target borrows from the newest (this one is freed)
             name = fp.target.name

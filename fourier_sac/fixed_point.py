@@ -42,6 +42,7 @@ from ._batched import cho_solve_t, cholesky_t, gram_blocks_t, gram_from_factor
 from ._limits import (
     COUPLING_LOWRANK_MAX,
     DENSE_REFERENCE_MAX_BYTES,
+    DENSITY_HOLD_MAX_BYTES,
     GRAM_BLOCK_STATES,
     GRAM_HOLD_MAX_BYTES,
     ROW_BLOCK_ELEMENTS,
@@ -56,10 +57,16 @@ from ._linalg import (
     SolveInfo,
 )
 from ._repr import Raw, cached, one_line
-from ._validation import check_basis, check_mdp, check_policy, check_temperature
+from ._validation import (
+    check_basis,
+    check_density,
+    check_mdp,
+    check_policy,
+    check_temperature,
+)
 from .basis import FourierBasis
 from .bellman import soft_reward
-from .densities import resolve_density
+from .densities import resolve_density, stationary_state_distribution
 from .errors import ValidationError, ValidationTypeError
 from .mdp import TabularMDP
 from .policies import entropy
@@ -152,13 +159,62 @@ def _warn_ill_conditioned(top: float, state: int, what: str) -> float:
     return top
 
 
+class _Density:
+    """The state-action density ``N`` of a projected system, (S, A): held whole, or, for
+    the on-policy density of a problem above
+    :data:`~fourier_sac._limits.DENSITY_HOLD_MAX_BYTES`, as its factors, the stationary
+    state distribution ``d`` (S,) and the policy (``N = d pi``; :meth:`rows` makes a
+    block of states' rows on use, so a streamed solve holds no (S, A) array but the
+    policy)."""
+
+    def __init__(self, full: np.ndarray | None = None, state: np.ndarray | None = None,
+                 policy: np.ndarray | None = None):
+        self._full, self._state, self._policy = full, state, policy
+        self.shape = full.shape if full is not None else policy.shape
+
+    @property
+    def factored(self) -> bool:
+        return self._full is None
+
+    def rows(self, s0: int, s1: int) -> np.ndarray:
+        """``N`` on states ``s0 .. s1 - 1``, (s1 - s0, A) (a view when held)."""
+        if self._full is not None:
+            return self._full[s0:s1]
+        return self._state[s0:s1, None] * self._policy[s0:s1]
+
+    def whole(self) -> np.ndarray:
+        """``N`` whole, (S, A): the held array, or made (not kept) from the factors."""
+        return self._full if self._full is not None else self.rows(0, self.shape[0])
+
+    def norm(self) -> float:
+        """The Frobenius norm of ``N`` (BLAS nrm2, scaled; block by block when factored)."""
+        if self._full is not None:
+            return float(sla.norm(self._full.ravel(), check_finite=False))
+        step = max(1, ROW_BLOCK_ELEMENTS // self.shape[1])
+        parts = [sla.norm(self.rows(s0, s0 + step).ravel(), check_finite=False)
+                 for s0 in range(0, self.shape[0], step)]
+        return float(sla.norm(np.asarray(parts), check_finite=False))
+
+
+def _on_policy_density(mdp, pi: np.ndarray) -> _Density:
+    """The on-policy density ``d(s) pi(a|s)`` (unit total) as :class:`_Density`: held up
+    to :data:`~fourier_sac._limits.DENSITY_HOLD_MAX_BYTES`, else factored."""
+    if 8.0 * mdp.n_states * mdp.n_actions <= DENSITY_HOLD_MAX_BYTES:
+        return _Density(resolve_density(mdp, pi, None))
+    d = stationary_state_distribution(mdp, pi)
+    check_density(d[:, None], mdp.n_states, 1)      # the same checks as a held one's
+    total = float(d @ pi.sum(axis=1))
+    return _Density(state=d / total, policy=pi)
+
+
 @dataclass(eq=False)
 class ProjectedSystem:
     """The projected system of one (MDP, policy, basis, temperature, target, density).
 
     Holds the per-state pieces of the ``S x S`` formulation and applies the blocks of
     ``M(G)`` as operators; :func:`solve_fixed_point` and the analyses build on it.
-    Arrays: ``n`` (S, A) density, ``entropy`` (S,) the policy's entropy, ``chol_t``
+    Arrays: ``n`` (S, A) density (:attr:`density` holds it, or on a large problem its
+    factors: see :attr:`n`), ``entropy`` (S,) the policy's entropy, ``chol_t``
     (K, K, S) the Cholesky factors of the Gram blocks ``V_s`` (lower triangle) in one
     buffer with the blocks' strict upper triangle, ``gram_diag`` (K, S) their diagonal
     (so the blocks are held once: :attr:`gram_t` rebuilds them whole on first use, and
@@ -177,7 +233,7 @@ class ProjectedSystem:
     basis: FourierBasis
     temperature: float
     target: Target
-    n: np.ndarray
+    density: _Density
     entropy: np.ndarray
     gram_diag: np.ndarray
     chol_t: np.ndarray
@@ -202,6 +258,13 @@ class ProjectedSystem:
         return self.mdp.discount
 
     @property
+    def n(self) -> np.ndarray:
+        """The state-action density ``N``, (S, A) (made whole on each use when it is held
+        as factors, above :data:`~fourier_sac._limits.DENSITY_HOLD_MAX_BYTES`; the
+        solvers take it a block of states at a time)."""
+        return self.density.whole()
+
+    @property
     def n_states(self) -> int:
         return self.mdp.n_states
 
@@ -217,9 +280,9 @@ class ProjectedSystem:
     @cached_property
     def chain_low(self):
         """The ``S x S`` map ``P_G^low`` of the low-resolution problem."""
-        n, solved, low = self.n, self.gram_low_solved, self.basis.low
+        rows, solved, low = self.density.rows, self.gram_low_solved, self.basis.low
         # the (S, A) weights one block of states at a time
-        return self.mdp.state_matrix(lambda s0, s1: n[s0:s1] * (solved[s0:s1] @ low.T))
+        return self.mdp.state_matrix(lambda s0, s1: rows(s0, s1) * (solved[s0:s1] @ low.T))
 
     @property
     def holds_gram(self) -> bool:
@@ -301,7 +364,7 @@ class ProjectedSystem:
             return np.moveaxis(cho_solve_t(self.chol_t, bt, k), 0, 1)
         out = np.empty_like(bt)
         for s0, s1 in _gram_ranges(self.n_states):    # (checked when the system was built)
-            factor = _factor_states(self.n, self.basis, s0, s1, k)[0]
+            factor = _factor_states(self.density, self.basis, s0, s1, k)[0]
             out[:, s0:s1] = cho_solve_t(factor, np.ascontiguousarray(bt[:, s0:s1]))
         return np.moveaxis(out, 0, 1)
 
@@ -404,7 +467,7 @@ class ProjectedSystem:
 
     def lowres_solution(self) -> np.ndarray:
         """``omega^lowres = M_LL^{-1} r_soft^L``, (S, L), through the low ``S x S`` system."""
-        mdp, n = self.mdp, self.n
+        mdp, n = self.mdp, self.density
         gamma, alpha = self.discount, self.temperature
         low = self.basis.low
         c = _reward_features(mdp, n, low)
@@ -478,12 +541,14 @@ class ProjectedSystem:
             return np.einsum("skl,sl...->sk...", V, x)
         L, phi = self.n_low, self.basis.matrix
         into, outof = (phi[:, :L], phi[:, L:]) if not transpose else (phi[:, L:], phi[:, :L])
-        n = self.n.reshape(self.n.shape + (1,) * (x.ndim - 2))
         out = np.empty((x.shape[0], into.shape[1]) + x.shape[2:])
         step = max(1, ROW_BLOCK_ELEMENTS // (phi.shape[0] * int(np.prod(x.shape[2:]))))
         for s0 in range(0, x.shape[0], step):
-            values = np.einsum("ak,sk...->sa...", outof, x[s0:s0 + step])
-            out[s0:s0 + step] = np.einsum("ak,sa...->sk...", into, n[s0:s0 + step] * values)
+            s1 = min(x.shape[0], s0 + step)
+            n = self.density.rows(s0, s1).reshape((s1 - s0, phi.shape[0])
+                                                  + (1,) * (x.ndim - 2))
+            values = np.einsum("ak,sk...->sa...", outof, x[s0:s1])
+            out[s0:s1] = np.einsum("ak,sa...->sk...", into, n * values)
         return out
 
     def apply_mlh(self, x: np.ndarray) -> np.ndarray:
@@ -527,9 +592,9 @@ class ProjectedSystem:
                 # one pass per low column, its weights made per block of states: the
                 # (L, S, A) stack of weights would hold L times the density's memory (1 GB
                 # at S = 2e5, A = 128, L = 5); as fast, L passes for a store
-                n = self.n
+                rows = self.density.rows
                 self.shared["x_low"] = sp.vstack(
-                    [self.mdp.state_matrix(lambda s0, s1, k=k: n[s0:s1] * low[:, k])
+                    [self.mdp.state_matrix(lambda s0, s1, k=k: rows(s0, s1) * low[:, k])
                      for k in range(self.n_low)], format="csr")
             else:    # dense transitions hold S times more: one batched product
                 w = low.T[:, None, :] * self.n[None, :, :]  # (L, S, A)
@@ -750,19 +815,23 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                 or like.temperature != temperature):
             raise ValidationError("like: a system of the same mdp, policy, basis and "
                                   "temperature (another target's), got another problem")
-        if density is not None and density is not like.n:
-            if not np.array_equal(resolve_density(mdp, pi, density), like.n):
+        if density is not None and density is not like.density.whole():
+            # (to rounding: a named density is rebuilt, a factored one made whole)
+            if not np.allclose(resolve_density(mdp, pi, density), like.n, rtol=1e-12,
+                               atol=0.0):
                 raise ValidationError("like: its density differs from this one")
-        n = like.n        # (one array for all the systems built alike)
+        n = like.density  # (one density for all the systems built alike)
         diag, chol, cond, shared = (like.gram_diag, like.chol_t, like.condition_blocks,
                                     like.shared)
         ent = like.entropy
     else:
-        n = resolve_density(mdp, pi, density)
+        on_policy = density is None or (isinstance(density, str) and density == "on-policy")
+        n = (_on_policy_density(mdp, pi) if on_policy
+             else _Density(resolve_density(mdp, pi, density)))
         shared, ent = {}, entropy(pi)
         chol = diag = cond = None
         if 8.0 * basis.n_columns**2 * mdp.n_states <= GRAM_HOLD_MAX_BYTES:
-            chol = gram_blocks_t(n, phi, basis.tensor_factors())
+            chol = gram_blocks_t(n.whole(), phi, basis.tensor_factors())
             diag = np.einsum("jjs->js", chol).copy()
             chol, pivots = cholesky_t(chol, overwrite=True)   # the blocks kept once, with L
             cond = _warn_ill_conditioned(*_checked_condition(n, basis, chol, diag, pivots),
@@ -782,7 +851,7 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
             cond = _warn_ill_conditioned(*worst, _GRAM)
 
     def weights(s0, s1):     # the chain's (S, A) weights, one block of states at a time
-        return n[s0:s1] * (Vm[s0:s1] @ phi.T)
+        return n.rows(s0, s1) * (Vm[s0:s1] @ phi.T)
 
     chain = mdp.state_matrix(weights)
     return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, ent, diag, chol, m, Vm,
@@ -798,12 +867,13 @@ def _gram_ranges(n_states: int) -> list[tuple[int, int]]:
             for s0 in range(0, n_states, GRAM_BLOCK_STATES)]
 
 
-def _factor_states(n: np.ndarray, basis: FourierBasis, s0: int, s1: int, k: int):
+def _factor_states(n: _Density, basis: FourierBasis, s0: int, s1: int, k: int):
     """``(factor, diag, pivots)`` of the leading ``k x k`` Gram blocks of states
     ``s0 .. s1 - 1``, built from the density ``n`` and factorised in place
     (:func:`~fourier_sac._batched.cholesky_t`)."""
     full = k == basis.n_columns
-    V = gram_blocks_t(n[s0:s1], basis.matrix[:, :k], basis.tensor_factors() if full else None)
+    V = gram_blocks_t(n.rows(s0, s1), basis.matrix[:, :k],
+                      basis.tensor_factors() if full else None)
     diag = np.einsum("jjs->js", V).copy()
     factor, pivots = cholesky_t(V, overwrite=True)
     return factor, diag, pivots
@@ -815,7 +885,8 @@ def _checked_condition(n, basis, chol, diag, pivots, offset: int = 0) -> tuple[f
     try:
         return _gram_condition(chol, diag, pivots, _GRAM, offset)
     except SingularSystemError as exc:
-        raise SingularSystemError(f"{exc}{_support_hint(n, basis.n_columns)}") from None
+        raise SingularSystemError(f"{exc}{_support_hint(n.whole(), basis.n_columns)}"
+                                  ) from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -992,20 +1063,20 @@ def solve_fixed_point(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     return _solve(system)
 
 
-def _reward_features(mdp, n: np.ndarray, features: np.ndarray) -> np.ndarray:
+def _reward_features(mdp, n: _Density, features: np.ndarray) -> np.ndarray:
     """``phi^T (n_s * r_s)`` per state, (S, k), for ``features`` (A, k): block by block of
     states (:meth:`~fourier_sac.mdp.TabularMDP.state_ranges`; no (S, A) product)."""
-    return np.concatenate([(n[s0:s1] * mdp.reward_rows(s0, s1)) @ features
+    return np.concatenate([(n.rows(s0, s1) * mdp.reward_rows(s0, s1)) @ features
                            for s0, s1 in mdp.state_ranges()])
 
 
-def _project_next(mdp, values: np.ndarray, n: np.ndarray, features: np.ndarray) -> np.ndarray:
+def _project_next(mdp, values: np.ndarray, n: _Density, features: np.ndarray) -> np.ndarray:
     """``phi^T (n_s * E[values](s, .))`` per state, (S, k): one pass, reduced per block."""
-    return mdp.expect_next(values, reduce=lambda s0, s1, e: (n[s0:s1] * e) @ features)
+    return mdp.expect_next(values, reduce=lambda s0, s1, e: (n.rows(s0, s1) * e) @ features)
 
 
 def _solve(system: ProjectedSystem) -> FixedPoint:
-    mdp, basis, n = system.mdp, system.basis, system.n
+    mdp, basis, n = system.mdp, system.basis, system.density
     gamma, alpha = mdp.discount, system.temperature
     phi, L = basis.matrix, basis.n_low
     m = system.mean_features
@@ -1026,7 +1097,7 @@ def _solve(system: ProjectedSystem) -> FixedPoint:
     dv = float(np.abs(np.einsum("sk,sk->s", m, omega) - v).max())
     # (BLAS nrm2, scaled: no overflow for values near the float range)
     scale = sla.norm(rhs.ravel(), check_finite=False) or 1.0
-    residual = float(gamma * dv * sla.norm(n.ravel(), check_finite=False) / scale)
+    residual = float(gamma * dv * n.norm() / scale)
     if not np.isfinite(residual) or residual > 1e-6:
         raise SingularSystemError(
             f"the projected fixed point failed its residual check: relative residual "

@@ -672,10 +672,12 @@ def gram_rebuilt(monkeypatch):
 
 @pytest.mark.parametrize("sparse", [True, False])
 @pytest.mark.parametrize("target", ["classic", "bandlimited"])
+@pytest.mark.parametrize("factored", [False, True])
 def test_systems_that_rebuild_their_gram_blocks_equal_those_that_hold_them(
-        sparse, target, monkeypatch):
-    """Above GRAM_HOLD_MAX_BYTES the Gram blocks are rebuilt per block of states: every
-    piece and result agrees with the held system's to rounding (the same products)."""
+        sparse, target, factored, monkeypatch):
+    """Above GRAM_HOLD_MAX_BYTES the Gram blocks are rebuilt per block of states, and
+    above DENSITY_HOLD_MAX_BYTES the on-policy density is kept as d and pi: every piece
+    and result agrees with the held system's to rounding."""
     import fourier_sac.fixed_point as fixed_point
 
     mdp = random_mdp(23, 12, rng=4, discount=0.9, sparse=sparse)
@@ -684,16 +686,26 @@ def test_systems_that_rebuild_their_gram_blocks_equal_those_that_hold_them(
     held = fs.solve_fixed_point(mdp, pi, basis, 0.4, target)
     monkeypatch.setattr(fixed_point, "GRAM_HOLD_MAX_BYTES", 0)
     monkeypatch.setattr(fixed_point, "GRAM_BLOCK_STATES", 5)
+    if factored:
+        monkeypatch.setattr(fixed_point, "DENSITY_HOLD_MAX_BYTES", 0)
     rebuilt = fs.solve_fixed_point(mdp, pi, basis, 0.4, target)
     a, b = held.system, rebuilt.system
     assert a.holds_gram and not b.holds_gram and b.chol_t is None
+    assert b.density.factored == factored and not a.density.factored
     tol = 1e-12
-    np.testing.assert_allclose(b.gram_solved, a.gram_solved, rtol=0, atol=tol)
-    for name in ("gram_t", "gram_lh", "gram_ll", "gram_low_solved"):
+    np.testing.assert_allclose(b.n, a.n, rtol=1e-14, atol=0)
+    assert b.density.norm() == pytest.approx(np.linalg.norm(a.n), rel=1e-14)
+    other = fs.projected_system(mdp, pi, basis, 0.4, "bandlimited", like=b)
+    assert other.density is b.density
+    fs.projected_system(mdp, pi, basis, 0.4, "bandlimited", "on-policy", like=b)
+    with pytest.raises(ValueError, match="like: its density differs"):
+        fs.projected_system(mdp, pi, basis, 0.4, "bandlimited", "mixed", like=b)
+    for name in ("gram_solved", "gram_t", "gram_lh", "gram_ll", "gram_low_solved"):
         ref = np.asarray(getattr(a, name))
         np.testing.assert_allclose(getattr(b, name), ref, rtol=0,
                                    atol=tol * np.abs(ref).max())
-    np.testing.assert_allclose(b.gram_factor()[0], a.gram_factor()[0], rtol=0, atol=tol)
+    np.testing.assert_allclose(b.gram_factor()[0], a.gram_factor()[0], rtol=0,
+                               atol=tol * np.abs(a.gram_factor()[0]).max())
     assert b.condition_blocks == pytest.approx(a.condition_blocks, rel=1e-10)
     scale = np.abs(held.omega).max()
     np.testing.assert_allclose(rebuilt.omega, held.omega, rtol=0, atol=tol * scale)

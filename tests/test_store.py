@@ -100,8 +100,9 @@ def test_soft_optimal_policy_of_a_store_is_the_in_memory_one(stored, temperature
 
 def test_a_store_solve_that_rebuilds_its_gram_blocks_is_the_in_memory_one(stored,
                                                                         monkeypatch):
-    """Past GRAM_HOLD_MAX_BYTES (forced here) a store's systems keep no Gram blocks:
-    the fixed points, low-resolution solutions and coupling norms are the in-memory ones."""
+    """Past GRAM_HOLD_MAX_BYTES and DENSITY_HOLD_MAX_BYTES (forced here) a store's systems
+    keep no Gram blocks and no whole density: the fixed points, low-resolution solutions
+    and coupling norms are the in-memory ones."""
     import fourier_sac.fixed_point as fixed_point
 
     mdp, path = stored
@@ -110,10 +111,11 @@ def test_a_store_solve_that_rebuilds_its_gram_blocks_is_the_in_memory_one(stored
     want = {t: fs.solve_fixed_point(mdp, pi, basis, 0.3, t) for t in ("classic", "bandlimited")}
     monkeypatch.setattr(fixed_point, "GRAM_HOLD_MAX_BYTES", 0)
     monkeypatch.setattr(fixed_point, "GRAM_BLOCK_STATES", 6)
+    monkeypatch.setattr(fixed_point, "DENSITY_HOLD_MAX_BYTES", 0)   # N kept as d and pi
     big = fs.TabularMDP.open(path)
     for target, ref in want.items():
         fp = fs.solve_fixed_point(big, pi, basis, 0.3, target)
-        assert not fp.system.holds_gram
+        assert not fp.system.holds_gram and fp.system.density.factored
         np.testing.assert_allclose(fp.omega, ref.omega, rtol=0,
                                    atol=1e-12 * np.abs(ref.omega).max())
         np.testing.assert_allclose(fp.omega_lowres, ref.omega_lowres, rtol=0,
