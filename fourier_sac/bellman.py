@@ -250,7 +250,8 @@ def soft_value_iteration(mdp: TabularMDP, temperature: float, *, tol: float = 1e
 def soft_optimal_policy(mdp: TabularMDP, temperature: float, *, tol: float = 1e-10,
                         max_iter: int = 100_000) -> np.ndarray:
     """The soft-optimal (Boltzmann) policy, (S, A): :func:`soft_value_iteration`'s
-    ``policy`` (Newton), holding no other ``(S, A)`` array.
+    ``policy`` (Newton), holding no other ``(S, A)`` array (at temperature 0, two boolean
+    ``(S, A)`` masks of the greedy supports).
 
     Soft policy iteration carries state values only (every iterate is
     ``q = r + discount E[u]`` for an ``S``-vector ``u``) and touches the transitions block
@@ -330,10 +331,11 @@ def _soft_newton(mdp, temperature: float, tol: float, max_iter: int, q0):
         for s0, s1, rows in mdp.blocks():
             q = _block_q(mdp, s0, s1, rows, u, q0)
             tq = _block_q(mdp, s0, s1, rows, lse, None)
-            residual = max(residual, float(np.abs(tq - q).max()))
+            gap = float(np.abs(tq - q).max())
+            if not np.isfinite(gap):        # (max() of Python floats would drop a NaN)
+                _check_values_finite(np.array([gap]), mdp, temperature)
+            residual = max(residual, gap)
             top = max(top, float(np.abs(tq).max()))
-        if not np.isfinite(residual):
-            _check_values_finite(np.array([residual]), mdp, temperature)
         if residual <= tol * (1.0 + top):
             return lse, it, residual            # q* = T* q = r + discount E[lse(q)]
         if support is not None and prev_support is not None and np.array_equal(
@@ -341,7 +343,8 @@ def _soft_newton(mdp, temperature: float, tol: float, max_iter: int, q0):
             u = lse                             # a value step: q <- T* q
             continue
         prev_support = support
-        Ppi = sp.vstack(chain, format="csr") if sp.issparse(chain[0]) else np.vstack(chain)
+        Ppi = (chain[0] if len(chain) == 1 else sp.vstack(chain, format="csr")
+               if sp.issparse(chain[0]) else np.vstack(chain))
         Id = sp.identity(S, format="csr") if sp.issparse(Ppi) else np.eye(S)
         with np.errstate(over="ignore", invalid="ignore"):
             u, _ = solve_linear(Id - gamma * Ppi, rhs, "I - discount * P_pi")

@@ -555,8 +555,6 @@ class _NpzWriter:
         import numpy as np
 
         if self.path is None:
-            for _ in blocks:
-                pass
             return
         with self.zip.open(f"{name}.npy", "w", force_zip64=True) as fh:
             np.lib.format.write_array_header_1_0(
@@ -564,7 +562,11 @@ class _NpzWriter:
                      "shape": tuple(shape)})
             rows = 0
             for block in blocks:
-                fh.write(np.ascontiguousarray(block, dtype=float).tobytes())
+                block = np.ascontiguousarray(block, dtype=float)
+                if block.ndim != 2 or block.shape[1] != shape[1]:
+                    raise RuntimeError(f"{name}: a block of shape {block.shape}, expected "
+                                       f"(k, {shape[1]})")
+                fh.write(block.tobytes())
                 rows += len(block)
             if rows != shape[0]:
                 raise RuntimeError(f"{name}: {rows} rows written, expected {shape[0]}")
@@ -572,11 +574,12 @@ class _NpzWriter:
     def __exit__(self, kind, value, tb):
         if self.path is None:
             return False
-        self.zip.close()
-        if kind is None:
-            os.replace(self.tmp, self.path)
-        else:
-            self.tmp.unlink(missing_ok=True)
+        try:
+            self.zip.close()
+            if kind is None:
+                os.replace(self.tmp, self.path)
+        finally:
+            self.tmp.unlink(missing_ok=True)   # (gone once replaced; a failure's is removed)
         return False
 
 

@@ -306,7 +306,10 @@ class ProjectedSystem:
         phi = self.basis.matrix
         a, b = phi[:, rows], phi[:, cols]
         Z = (a[:, :, None] * b[:, None, :]).reshape(phi.shape[0], -1)
-        return (self.n @ Z).reshape(self.n_states, a.shape[1], b.shape[1])
+        out = np.empty((self.n_states, Z.shape[1]))
+        for s0, s1 in _gram_ranges(self.n_states):     # (the density's rows per block)
+            out[s0:s1] = self.density.rows(s0, s1) @ Z
+        return out.reshape(self.n_states, a.shape[1], b.shape[1])
 
     @cached_property
     def gram_t(self) -> np.ndarray:
@@ -324,8 +327,9 @@ class ProjectedSystem:
 
     @property
     def gram_lh(self) -> np.ndarray:
-        """The off-diagonal blocks ``V_LH,s``, (S, L, n_high): a view of the strict upper
-        triangle kept in :attr:`chol_t` (nothing rebuilt)."""
+        """The off-diagonal blocks ``V_LH,s``, (S, L, n_high), read-only: a view of the
+        strict upper triangle kept in :attr:`chol_t`, or, when the blocks are not held,
+        built from the density on first use (and kept in :attr:`shared`)."""
         L = self.n_low
         if not self.holds_gram:
             return self._gram_lh_built
@@ -394,7 +398,8 @@ class ProjectedSystem:
 
     def _project(self, values: np.ndarray) -> np.ndarray:
         """``phi^T (n_s * values_s)`` for ``values`` (S, A[, m]) -> (S, K[, m])."""
-        n = self.n.reshape(self.n.shape + (1,) * (values.ndim - 2))
+        n = self.n
+        n = n.reshape(n.shape + (1,) * (values.ndim - 2))
         return np.einsum("ak,sa...->sk...", self.basis.matrix, n * values)
 
     def _times_mean(self, t: np.ndarray) -> np.ndarray:
@@ -413,7 +418,8 @@ class ProjectedSystem:
     def apply_m_t(self, y: np.ndarray) -> np.ndarray:
         """``M(G)^T y`` for ``y`` (S, K[, m]): ``V_s y_s - discount m_s t_s`` with
         ``t = sum_{s,a} n_s(a) (phi y_s)(a) p(. | s, a)`` (:meth:`TabularMDP.propagate`)."""
-        t = self.mdp.propagate(self.n.reshape(self.n.shape + (1,) * (y.ndim - 2))
+        n = self.n
+        t = self.mdp.propagate(n.reshape(n.shape + (1,) * (y.ndim - 2))
                                * self._features_at(y))
         return np.einsum("kjs,sj...->sk...", self.gram_t, y) - self.discount * self._times_mean(t)
 
@@ -431,7 +437,8 @@ class ProjectedSystem:
         """``M(G)^{-T} z`` for ``z`` (S, K[, m]): ``x_s = V_s^{-1} (z_s + discount m_s t_s)``
         with ``(I - discount P_G)^T t = propagate(n * Phi V^{-1} z)``."""
         z0 = self.solve_gram(z)
-        t0 = self.mdp.propagate(self.n.reshape(self.n.shape + (1,) * (z.ndim - 2))
+        n = self.n
+        t0 = self.mdp.propagate(n.reshape(n.shape + (1,) * (z.ndim - 2))
                                 * self._features_at(z0))
         t = self.solver.solve(t0, transpose=True)
         return z0 + self.discount * self.solve_gram(self._times_mean(t))
@@ -783,7 +790,8 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
 
     Parameters are those of :func:`solve_fixed_point`; ``method`` is the solver of its
     ``S x S`` systems (:class:`~fourier_sac._linalg.LinearSystem`). ``like``, a system of
-    the same MDP, policy, basis and density (the same objects) for another target,
+    the same MDP and basis (the same objects), policy and density (equal, the density
+    to 1e-12 relative; ``density=None`` takes the lender's) for another target,
     lends its target-free pieces (Gram blocks, factors, ``X_L``) instead of recomputing
     them; anything else is refused.
 
@@ -815,8 +823,9 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
                 or like.temperature != temperature):
             raise ValidationError("like: a system of the same mdp, policy, basis and "
                                   "temperature (another target's), got another problem")
-        if density is not None and density is not like.density.whole():
-            # (to rounding: a named density is rebuilt, a factored one made whole)
+        if density is not None and (like.density.factored or density is not like.n):
+            # (to rounding, 1e-12 relative: a named density is rebuilt, a factored one
+            # made whole)
             if not np.allclose(resolve_density(mdp, pi, density), like.n, rtol=1e-12,
                                atol=0.0):
                 raise ValidationError("like: its density differs from this one")
@@ -845,7 +854,11 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
         for s0, s1 in _gram_ranges(mdp.n_states):
             factor, d, pivots = _factor_states(n, basis, s0, s1, basis.n_columns)
             if cond is None:        # (a lender's blocks were checked when it was built)
-                worst = max(worst, _checked_condition(n, basis, factor, d, pivots, s0))
+                try:
+                    worst = max(worst, _checked_condition(n, basis, factor, d, pivots, s0))
+                except SingularSystemError:
+                    _report_singular_blocks(n, basis)    # all the singular states named
+                    raise
             Vm[s0:s1] = cho_solve_t(factor, np.ascontiguousarray(mt[:, s0:s1])).T
         if cond is None:
             cond = _warn_ill_conditioned(*worst, _GRAM)
@@ -877,6 +890,15 @@ def _factor_states(n: _Density, basis: FourierBasis, s0: int, s1: int, k: int):
     diag = np.einsum("jjs->js", V).copy()
     factor, pivots = cholesky_t(V, overwrite=True)
     return factor, diag, pivots
+
+
+def _report_singular_blocks(n: _Density, basis: FourierBasis):
+    """Raise the held path's error, naming every singular state (a failed block's check
+    names only its own; the error path may hold all the blocks at once)."""
+    V = gram_blocks_t(n.whole(), basis.matrix, basis.tensor_factors())
+    diag = np.einsum("jjs->js", V).copy()
+    chol, pivots = cholesky_t(V, overwrite=True)
+    _checked_condition(n, basis, chol, diag, pivots)
 
 
 def _checked_condition(n, basis, chol, diag, pivots, offset: int = 0) -> tuple[float, int]:

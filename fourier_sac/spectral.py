@@ -15,7 +15,8 @@ next-state map ``P_G``) and uses its operators, so large problems never form a d
   the low-rank form of ``M_LL^{-1}`` is available, else the exact ``|M_LL|_1`` times a
   reproducible estimate of ``|M_LL^{-1}|_1``.
 - :func:`coupling_norm`, the spectral norm of ``Gamma^LH = M_LL^{-1} M_LH``: a dense SVD
-  when small, else :func:`top_singular_value` (Golub-Kahan-Lanczos) on the operator.
+  when small, else :func:`top_singular_value` (Lanczos on the shorter side of
+  ``Gamma Gamma^T``, with thick restarts) on the operator.
 """
 
 from __future__ import annotations
@@ -276,8 +277,10 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     The basis holds at most ``max_basis`` vectors (default: what
     :data:`~fourier_sac._limits.LANCZOS_BASIS_MAX_BYTES` holds, so only very long vectors
     restart: 8 at ``2 x 10^5`` states and 5 low columns); when full, it restarts from the
-    top 3 Ritz vectors and the next Lanczos vector (the thick restart of Wu and Simon,
-    2000), which keeps the Krylov information of the top pair.
+    top half of its Ritz vectors (at least 3) and the next Lanczos vector (the thick
+    restart of Wu and Simon, 2000), which keeps the Krylov information of the top
+    pairs. A cluster of more near-equal top values than it keeps converges slowly (then
+    ``max_steps`` ends it with a warning); raise ``max_basis`` for those.
 
     Parameters
     ----------
@@ -323,7 +326,7 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
         raise ValidationError(f"max_basis must be at least 5, got {max_basis!r}")
     # (the Krylov space is exhausted after `length` steps: no larger basis is needed)
     size = max(5, min(size, max_steps + 1, length + 1))
-    keep = 3
+    keep = max(3, size // 2)    # Ritz vectors kept at a restart (half the basis)
     q = np.random.default_rng(seed).standard_normal(length)
     Q = _Basis(length, block=min(8, size))
     Q.append(q / np.linalg.norm(q))

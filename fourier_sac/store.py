@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -49,6 +50,10 @@ from .mdp import ActionGridMixin
 
 __all__ = ["ChunkedMDP", "save_zarr", "open_zarr", "garnet_store", "store_fingerprint",
            "STORE_FORMAT", "DEFAULT_CHUNK_ENTRIES"]
+
+#: Blocks of a pass in flight at once on an executor (their arguments and results held
+#: meanwhile): enough to keep a few dozen workers busy, bounded memory on the client.
+IN_FLIGHT_BLOCKS = 32
 
 #: Version of the store layout (a store of another version is refused).
 STORE_FORMAT = 1
@@ -273,10 +278,11 @@ class ChunkedMDP(ActionGridMixin):
     path : path
         A store written by :func:`save_zarr`.
     executor : concurrent.futures.Executor, optional
-        Run each pass as one task per block there (e.g.
-        ``dask.distributed.Client(...).get_executor()``: the workers read their blocks from
-        the store, which they must be able to reach at ``path``); by default the passes
-        run here, block after block.
+        Run each pass (:meth:`expect_next`, :meth:`propagate`, :meth:`state_matrix`) as
+        one task per block there (e.g. ``dask.distributed.Client(...).get_executor()``:
+        the workers read their blocks from the store, which they must be able to reach at
+        ``path``); by default the passes run here, block after block. The loops over
+        :meth:`blocks` (soft policy iteration) always run here.
 
     Raises
     ------
@@ -346,9 +352,12 @@ class ChunkedMDP(ActionGridMixin):
 
     @property
     def rewards(self) -> np.ndarray:
-        """The rewards, (S, A), read whole from the store at each access (the solvers read
-        them per block: :meth:`reward_rows`)."""
-        return np.concatenate([self.reward_rows(s0, s1) for s0, s1 in self._ranges()])
+        """The rewards, (S, A), read-only, read whole from the store at each access (the
+        solvers read them per block, :meth:`reward_rows`; hold the array when using it
+        often)."""
+        out = np.concatenate([self.reward_rows(s0, s1) for s0, s1 in self._ranges()])
+        out.flags.writeable = False      # a copy: writing to it would change nothing
+        return out
 
     def reward_rows(self, s0: int, s1: int) -> np.ndarray:
         """The rewards of states ``s0 .. s1 - 1``, (s1 - s0, A), checked finite."""
@@ -386,13 +395,21 @@ class ChunkedMDP(ActionGridMixin):
 
     def _map(self, kind: str, args):
         """Each block's share of a pass, in block order: computed here one at a time (a
-        generator), or as executor tasks all submitted at once."""
+        generator), or as executor tasks, at most :data:`IN_FLIGHT_BLOCKS` at once (so
+        the blocks' arguments, made lazily, and results are bounded too)."""
         if self.executor is None:
             return (_block_pass_local(self, s0, s1, kind, a)
                     for (s0, s1), a in zip(self._ranges(), args, strict=True))
-        futures = [self.executor.submit(_block_pass, str(self.path.resolve()), s0, s1, kind, a)
-                   for (s0, s1), a in zip(self._ranges(), args, strict=True)]
-        return (f.result() for f in futures)
+        return self._map_executor(kind, args)
+
+    def _map_executor(self, kind: str, args):
+        path, pending = str(self.path.resolve()), deque()
+        for (s0, s1), a in zip(self._ranges(), args, strict=True):
+            pending.append(self.executor.submit(_block_pass, path, s0, s1, kind, a))
+            if len(pending) >= IN_FLIGHT_BLOCKS:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
 
     def fingerprint(self) -> str:
         """sha1 (16 hex digits) of the store's metadata and of the CRC32C that ends every

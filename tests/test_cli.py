@@ -571,3 +571,22 @@ def test_sweep_metrics_option(tmp_path):
     code, out, err = run(args[:-1] + ["--metrics", "coupling_norm", "--out",
                                       str(tmp_path / "v.csv")])
     assert code == 0 and "coupling_norm" in out and "Traceback" not in err
+
+
+def test_npz_writer_replaces_a_file_only_once_whole(tmp_path):
+    """fourier-sac solve writes its arrays one at a time into a temporary file: a failure
+    (here a block of the wrong width) leaves the old file as it was and no partial one."""
+    from fourier_sac.cli import _NpzWriter
+
+    out = tmp_path / "r.npz"
+    with _NpzWriter(out) as writer:
+        writer.add("a", np.arange(3.0))
+        writer.add_rows("q", (3, 2), iter([np.ones((2, 2)), np.zeros((1, 2))]))
+    with np.load(out, allow_pickle=False) as z:
+        assert z["q"].tolist() == [[1, 1], [1, 1], [0, 0]] and z["a"].tolist() == [0, 1, 2]
+    before = out.read_bytes()
+    with pytest.raises(RuntimeError, match=r"a block of shape \(1, 3\), expected \(k, 2\)"):
+        with _NpzWriter(out) as writer:
+            writer.add_rows("q", (3, 2), iter([np.ones((1, 3))]))
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]

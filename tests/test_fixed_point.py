@@ -727,6 +727,9 @@ def test_rebuilt_gram_blocks_name_the_singular_state(small_mdp, gram_rebuilt):
     dens[6, 4:] = 0.0          # state 6 (the second block of 5) weighs only 4 actions
     with pytest.raises(fs.SingularSystemError, match=r"singular at 1 state\(s\) \[6\]"):
         fs.solve_fixed_point(small_mdp, pi, basis, 0.1, density=dens)
+    dens[1, 4:] = 0.0          # and state 1, in the first block: both are named
+    with pytest.raises(fs.SingularSystemError, match=r"singular at 2 state\(s\) \[1, 6\]"):
+        fs.solve_fixed_point(small_mdp, pi, basis, 0.1, density=dens)
     q = np.random.default_rng(0).standard_normal((7, 12))
     with pytest.warns(fs.IllConditionedWarning, match=r"ill-conditioned: condition \d"):
         fs.solve_fixed_point(small_mdp, fs.boltzmann_policy(q, 0.1), basis, 0.1)

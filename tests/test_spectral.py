@@ -38,7 +38,8 @@ def test_top_singular_value_is_the_2_norm(m, n, seed, kind):
        kind=st.sampled_from(["gaussian", "decay", "rank1", "repeated"]),
        max_basis=st.integers(5, 9))
 def test_restarted_top_singular_value_is_the_2_norm(m, n, seed, kind, max_basis):
-    """With bases of 5-9 vectors (thick restarts from the top 3 Ritz vectors) the
+    """With bases of 5-9 vectors (thick restarts from the top half of the
+    Ritz vectors, at least 3) the
     estimate meets the same bound as without restarts: within 1e-8 of the 2-norm, never
     above."""
     rng = np.random.default_rng(seed)

@@ -82,6 +82,48 @@ def test_block_passes_equal_the_whole_ones(stored):
     assert len(whole) == 1 and whole[0][2] is mdp.flat_transitions
 
 
+def test_passes_on_an_executor_keep_a_bounded_number_of_blocks_in_flight(stored,
+                                                                         monkeypatch):
+    """On an executor the passes submit at most IN_FLIGHT_BLOCKS blocks at a time, with
+    the in-memory results, weights made per block included."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import fourier_sac.store as store
+
+    mdp, path = stored
+    monkeypatch.setattr(store, "IN_FLIGHT_BLOCKS", 2)
+    made = []
+    w = np.random.default_rng(2).random((37, 12))
+
+    def weights(s0, s1):
+        made.append(s0)
+        return w[s0:s1]
+
+    with ThreadPoolExecutor(2) as pool:
+        submitted = []
+        real_submit = pool.submit
+
+        def submit(*args, **kwargs):
+            submitted.append(args[2])          # the block's first state
+            return real_submit(*args, **kwargs)
+
+        pool.submit = submit
+        big = fs.TabularMDP.open(path, executor=pool)
+        parts = big._map("expect", iter([np.ones(37)] * 8))
+        next(parts)
+        assert submitted == [0, 5]             # two in flight when the first is read
+        submitted.clear()
+        assert abs(big.state_matrix(weights) - mdp.state_matrix(w)).max() == 0.0
+        v = np.arange(37.0)
+        np.testing.assert_array_equal(
+            big.expect_next(v, reduce=lambda s0, s1, e: e.sum(axis=1)),
+            mdp.expect_next(v).sum(axis=1))
+    assert made == [s0 for s0, _ in big.state_ranges()]
+    assert len(submitted) == 16                # 8 blocks, two passes
+    with pytest.raises(ValueError, match="read-only"):
+        big.rewards[0, 0] = 1.0
+
+
 @pytest.mark.parametrize("temperature", [0.0, 0.3])
 def test_soft_optimal_policy_of_a_store_is_the_in_memory_one(stored, temperature):
     """Soft policy iteration block by block over the store's 8 blocks equals the whole
