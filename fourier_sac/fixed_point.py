@@ -290,7 +290,6 @@ class ProjectedSystem:
         where used (above :data:`~fourier_sac._limits.GRAM_HOLD_MAX_BYTES`)."""
         return self.chol_t is not None
 
-
     def gram_factor(self) -> tuple[np.ndarray, np.ndarray]:
         """``(chol_t, gram_diag)`` whole: the held ones, or rebuilt (all ``8 K^2 S``
         bytes) when the system does not hold them."""
