@@ -121,10 +121,10 @@ KRYLOV_BLOCK_COLUMNS = 32
 
 #: The Lanczos basis of ``spectral.top_singular_value`` (``coupling_norm``; vectors of
 #: the shorter side, ``S * n_low`` entries) holds at most this many bytes before a thick
-#: restart: 8 vectors at ``S = 2 x 10^5`` with 5 low columns, so a streamed store's
+#: restart: 6 vectors at ``S = 2 x 10^5`` with 5 low columns, so a streamed store's
 #: coupling norm fits beside its policy in 1 GB; a run of a few tens of steps restarts
-#: only from ``~5 x 10^4`` states on.
-LANCZOS_BASIS_MAX_BYTES = 64 * 1024**2
+#: only from ``~4 x 10^4`` states on.
+LANCZOS_BASIS_MAX_BYTES = 48 * 1024**2
 #: The dense route of ``noise_gain`` forms several ``SA x SA`` matrices (200 MB each at
 #: 5000); above, only the structured route.
 NOISE_DENSE_SA_MAX = 5000
@@ -142,8 +142,8 @@ NOISE_SOLVE_COLUMNS = 64
 SAMPLE_CHUNK = 4096
 
 #: Entries of an ``(S, A)`` array turned into a temporary at a time (``entropy``'s
-#: ``x log x``: 8 MB), where a whole temporary would double a large policy's memory.
-ROW_BLOCK_ELEMENTS = 2**20
+#: ``x log x``: 4 MB), where a whole temporary would double a large policy's memory.
+ROW_BLOCK_ELEMENTS = 2**19
 
 # ------------------------------------------------------------------ memory (bytes)
 #: Generators build dense ``(S, A, S)`` transitions up to this size and CSR above

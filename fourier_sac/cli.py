@@ -462,6 +462,7 @@ def cmd_solve(args) -> int:
     from .densities import DENSITY_NAMES
     from .fixed_point import _solve, projected_system
     from .provenance import provenance
+    from .spectral import chain_radius, coupling_norm
     from .targets import Target
 
     density = _choice("--density", args.density, DENSITY_NAMES)
@@ -505,10 +506,13 @@ def cmd_solve(args) -> int:
                          (fp.q_rows(s0, s1)
                           for s0, s1 in _row_blocks(mdp.n_states, mdp.n_actions)))
             out.add(f"{name}__omega_lowres", fp.omega_lowres)
-            summary[name] = dict(residual=fp.residual, condition_blocks=fp.condition_blocks,
-                                 coupling_norm=fp.coupling_norm, radius=fp.radius,
-                                 diverges=fp.diverges, solver=fp.solve_info.method)
-            del fp, system
+            solved = dict(residual=fp.residual, condition_blocks=fp.condition_blocks)
+            method = fp.solve_info.method
+            del fp           # (written: the diagnostics need only the system)
+            radius = chain_radius(system.chain, system.discount)
+            summary[name] = dict(solved, coupling_norm=coupling_norm(system), radius=radius,
+                                 diverges=radius >= 1.0, solver=method)
+            del system
         out.add("provenance", np.array(json.dumps(record, sort_keys=True)))
     if json_path is not None:
         json_path.write_text(json.dumps(dict(summary, provenance=record), indent=2))

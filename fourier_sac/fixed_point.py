@@ -568,9 +568,11 @@ class ProjectedSystem:
         """``M_LH^T z`` for ``z`` (S, L[, m]) -> (S, n_high[, m])."""
         L = self.n_low
         mH = self.mean_features[:, L:]
-        t = self._x_low_t(z)
-        tm = mH[..., None] * t[:, None, ...] if t.ndim == 2 else mH * t[:, None]
-        return self._apply_gram_lh(z, transpose=True) - self.discount * tm
+        t = self.discount * self._x_low_t(z)
+        out = self._apply_gram_lh(z, transpose=True)
+        # (in place: one (S, n_high) temporary, not three)
+        out -= mH[..., None] * t[:, None, ...] if t.ndim == 2 else mH * t[:, None]
+        return out
 
     def apply_mll(self, y: np.ndarray) -> np.ndarray:
         """``M_LL y`` for ``y`` (S, L[, m])."""

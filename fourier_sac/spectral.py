@@ -276,7 +276,7 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
 
     The basis holds at most ``max_basis`` vectors (default: what
     :data:`~fourier_sac._limits.LANCZOS_BASIS_MAX_BYTES` holds, so only very long vectors
-    restart: 8 at ``2 x 10^5`` states and 5 low columns); when full, it restarts from the
+    restart: 6 at ``2 x 10^5`` states and 5 low columns); when full, it restarts from the
     top half of its Ritz vectors (at least 3) and the next Lanczos vector (the thick
     restart of Wu and Simon, 2000), which keeps the Krylov information of the top
     pairs. A cluster of more near-equal top values than it keeps converges slowly (then
