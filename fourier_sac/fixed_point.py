@@ -295,9 +295,9 @@ class ProjectedSystem:
         bytes) when the system does not hold them."""
         if self.holds_gram:
             return self.chol_t, self.gram_diag
-        V = gram_blocks_t(self.n, self.basis.matrix, self.basis.tensor_factors())
-        diag = np.einsum("jjs->js", V).copy()
-        return cholesky_t(V, overwrite=True)[0], diag
+        factor, diag, _ = _factor_states(self.density, self.basis, 0, self.n_states,
+                                         self.basis.n_columns)
+        return factor, diag
 
     def _gram_part(self, rows: slice, cols: slice) -> np.ndarray:
         """``V_s[rows, cols]`` for every state, (S, r, c), from the density (one product
@@ -841,9 +841,8 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
         shared, ent = {}, entropy(pi)
         chol = diag = cond = None
         if 8.0 * basis.n_columns**2 * mdp.n_states <= GRAM_HOLD_MAX_BYTES:
-            chol = gram_blocks_t(n.whole(), phi, basis.tensor_factors())
-            diag = np.einsum("jjs->js", chol).copy()
-            chol, pivots = cholesky_t(chol, overwrite=True)   # the blocks kept once, with L
+            # the blocks kept once, with L
+            chol, diag, pivots = _factor_states(n, basis, 0, mdp.n_states, basis.n_columns)
             cond = _warn_ill_conditioned(*_checked_condition(n, basis, chol, diag, pivots),
                                          _GRAM)
     m = tgt.mean_features(pi, basis)
@@ -896,10 +895,7 @@ def _factor_states(n: _Density, basis: FourierBasis, s0: int, s1: int, k: int):
 def _report_singular_blocks(n: _Density, basis: FourierBasis):
     """Raise the held path's error, naming every singular state (a failed block's check
     names only its own; the error path may hold all the blocks at once)."""
-    V = gram_blocks_t(n.whole(), basis.matrix, basis.tensor_factors())
-    diag = np.einsum("jjs->js", V).copy()
-    chol, pivots = cholesky_t(V, overwrite=True)
-    _checked_condition(n, basis, chol, diag, pivots)
+    _checked_condition(n, basis, *_factor_states(n, basis, 0, n.shape[0], basis.n_columns))
 
 
 def _checked_condition(n, basis, chol, diag, pivots, offset: int = 0) -> tuple[float, int]:
