@@ -459,6 +459,7 @@ def cmd_generate(args) -> int:
 def cmd_solve(args) -> int:
     import numpy as np
 
+    from ._blocks import row_blocks
     from .densities import DENSITY_NAMES
     from .fixed_point import _solve, projected_system
     from .provenance import provenance
@@ -504,7 +505,7 @@ def cmd_solve(args) -> int:
             out.add(f"{name}__omega", fp.omega)
             out.add_rows(f"{name}__q", (mdp.n_states, mdp.n_actions),
                          (fp.q_rows(s0, s1)
-                          for s0, s1 in _row_blocks(mdp.n_states, mdp.n_actions)))
+                          for s0, s1 in row_blocks(mdp.n_states, mdp.n_actions)))
             out.add(f"{name}__omega_lowres", fp.omega_lowres)
             solved = dict(residual=fp.residual, condition_blocks=fp.condition_blocks)
             method = fp.solve_info.method
@@ -518,14 +519,6 @@ def cmd_solve(args) -> int:
         json_path.write_text(json.dumps(dict(summary, provenance=record), indent=2))
     print(json.dumps(summary, indent=2))
     return 0
-
-
-def _row_blocks(n_rows: int, n_cols: int) -> list[tuple[int, int]]:
-    """Blocks of rows of an ``(n_rows, n_cols)`` array, ``ROW_BLOCK_ELEMENTS`` entries each."""
-    from ._limits import ROW_BLOCK_ELEMENTS
-
-    size = max(1, ROW_BLOCK_ELEMENTS // max(n_cols, 1))
-    return [(s0, min(n_rows, s0 + size)) for s0 in range(0, n_rows, size)]
 
 
 class _NpzWriter:

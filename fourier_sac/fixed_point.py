@@ -39,13 +39,13 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ._batched import cho_solve_t, cholesky_t, gram_blocks_t, gram_from_factor
+from ._blocks import row_blocks
 from ._limits import (
     COUPLING_LOWRANK_MAX,
     DENSE_REFERENCE_MAX_BYTES,
     DENSITY_HOLD_MAX_BYTES,
     GRAM_BLOCK_STATES,
     GRAM_HOLD_MAX_BYTES,
-    ROW_BLOCK_ELEMENTS,
 )
 from ._linalg import (
     RCOND_SINGULAR,
@@ -190,9 +190,8 @@ class _Density:
         """The Frobenius norm of ``N`` (BLAS nrm2, scaled; block by block when factored)."""
         if self._full is not None:
             return float(sla.norm(self._full.ravel(), check_finite=False))
-        step = max(1, ROW_BLOCK_ELEMENTS // self.shape[1])
-        parts = [sla.norm(self.rows(s0, s0 + step).ravel(), check_finite=False)
-                 for s0 in range(0, self.shape[0], step)]
+        parts = [sla.norm(self.rows(s0, s1).ravel(), check_finite=False)
+                 for s0, s1 in row_blocks(*self.shape)]
         return float(sla.norm(np.asarray(parts), check_finite=False))
 
 
@@ -548,9 +547,7 @@ class ProjectedSystem:
         L, phi = self.n_low, self.basis.matrix
         into, outof = (phi[:, :L], phi[:, L:]) if not transpose else (phi[:, L:], phi[:, :L])
         out = np.empty((x.shape[0], into.shape[1]) + x.shape[2:])
-        step = max(1, ROW_BLOCK_ELEMENTS // (phi.shape[0] * int(np.prod(x.shape[2:]))))
-        for s0 in range(0, x.shape[0], step):
-            s1 = min(x.shape[0], s0 + step)
+        for s0, s1 in row_blocks(x.shape[0], phi.shape[0] * int(np.prod(x.shape[2:]))):
             n = self.density.rows(s0, s1).reshape((s1 - s0, phi.shape[0])
                                                   + (1,) * (x.ndim - 2))
             values = np.einsum("ak,sk...->sa...", outof, x[s0:s1])
@@ -876,8 +873,7 @@ _GRAM = "the Gram block V_s = phi^T diag(n_s) phi"
 
 def _gram_ranges(n_states: int) -> list[tuple[int, int]]:
     """The blocks of states in which Gram blocks that are not held are rebuilt."""
-    return [(s0, min(n_states, s0 + GRAM_BLOCK_STATES))
-            for s0 in range(0, n_states, GRAM_BLOCK_STATES)]
+    return row_blocks(n_states, rows=GRAM_BLOCK_STATES)
 
 
 def _factor_states(n: _Density, basis: FourierBasis, s0: int, s1: int, k: int):

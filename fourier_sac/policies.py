@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import entr, logsumexp
 
-from ._limits import ROW_BLOCK_ELEMENTS
+from ._blocks import row_blocks
 from ._validation import (
     as_float_array,
     check_action_shape,
@@ -208,10 +208,9 @@ def entropy(policy: np.ndarray) -> np.ndarray:
     if p.ndim != 2:
         return entr(p).sum(axis=-1) + 0.0  # -0.0 -> 0.0
     # rows in blocks: no second (S, A) array (205 MB at S = 2e5, A = 128)
-    step = max(1, ROW_BLOCK_ELEMENTS // max(p.shape[1], 1))
     out = np.empty(p.shape[0])
-    for s0 in range(0, p.shape[0], step):
-        out[s0:s0 + step] = entr(p[s0:s0 + step]).sum(axis=-1)
+    for s0, s1 in row_blocks(*p.shape):
+        out[s0:s1] = entr(p[s0:s1]).sum(axis=-1)
     return out + 0.0
 
 
