@@ -298,16 +298,19 @@ class ProjectedSystem:
                                          self.basis.n_columns)
         return factor, diag
 
-    def _gram_part(self, rows: slice, cols: slice) -> np.ndarray:
-        """``V_s[rows, cols]`` for every state, (S, r, c), from the density (one product
-        over the actions; used when the blocks are not held)."""
+    def _gram_part(self, rows: slice, cols: slice, states: tuple[int, int] | None = None
+                   ) -> np.ndarray:
+        """``V_s[rows, cols]`` for every state (or for ``states = (s0, s1)``), (S, r, c),
+        from the density (one product over the actions; used when the blocks are not
+        held)."""
         phi = self.basis.matrix
         a, b = phi[:, rows], phi[:, cols]
         Z = (a[:, :, None] * b[:, None, :]).reshape(phi.shape[0], -1)
-        out = np.empty((self.n_states, Z.shape[1]))
-        for s0, s1 in _gram_ranges(self.n_states):     # (the density's rows per block)
-            out[s0:s1] = self.density.rows(s0, s1) @ Z
-        return out.reshape(self.n_states, a.shape[1], b.shape[1])
+        s0, s1 = (0, self.n_states) if states is None else states
+        out = np.empty((s1 - s0, Z.shape[1]))
+        for t0, t1 in _gram_ranges(s1 - s0):     # (the density's rows per block)
+            out[t0:t1] = self.density.rows(s0 + t0, s0 + t1) @ Z
+        return out.reshape(s1 - s0, a.shape[1], b.shape[1])
 
     @cached_property
     def gram_t(self) -> np.ndarray:
@@ -690,6 +693,69 @@ class ProjectedSystem:
                           else np.diagonal(X[k * S:(k + 1) * S])) for k in range(self.n_low)],
                         axis=1)
 
+    def local_coupling_norm(self) -> float | None:
+        """``|Gamma^LH|_2`` when the coupling is local (block diagonal), else ``None``.
+
+        By Woodbury (:meth:`coupling_lowrank`), ``Gamma^LH = D + discount V^{-1} X_L W G^T``
+        with the per-state blocks ``D_s = V_LL,s^{-1} V_LH,s`` and
+        ``g_s = D_s^T m_L,s - m_H,s``. Where every ``g_s`` vanishes the second term does,
+        ``Gamma^LH = D`` and its norm is ``max_s |D_s|_2``: exact, from ``S`` small
+        eigenproblems, with no solve of the low system. This happens for the classic target
+        under any density ``d(s) pi(a|s)`` (the on-policy and discounted ones) with the
+        constant in the basis, where ``m_s`` is proportional to ``V_s e_0``.
+
+        It is decided from the numbers, not from the target's name: every state must have
+        ``|g_s| <= c u (kappa_s |D_s| |m_L,s| + |m_H,s|)``, the rounding error of forming
+        ``g_s`` (``u`` the unit roundoff, ``kappa_s`` the condition of ``V_LL,s``,
+        ``c = LOCAL_COUPLING_ROUNDING * K``), and that error must itself be small,
+        ``c u kappa_s <= LOCAL_COUPLING_MAX_ERROR``. Otherwise (any state fails, or a low
+        block is singular) this returns ``None`` and the norm needs the low system
+        (:func:`~fourier_sac.spectral.coupling_norm`). Computed a block of states at a
+        time (never the (S, L, n_high) blocks whole when the Gram blocks are not held).
+
+        Examples
+        --------
+        >>> from fourier_sac import garnet, FourierBasis, boltzmann_policy
+        >>> mdp, basis = garnet(30, 16, rng=0), FourierBasis(16, 1, 4)
+        >>> pi = boltzmann_policy(mdp.rewards, 0.5)
+        >>> system = projected_system(mdp, pi, basis, 0.5, "classic")   # on-policy
+        >>> local = system.local_coupling_norm()
+        >>> bool(abs(local - np.linalg.norm(system.coupling(), 2)) < 1e-12 * local)
+        True
+        >>> projected_system(mdp, pi, basis, 0.5, "bandlimited").local_coupling_norm() is None
+        True
+        """
+        S, L, n_high = self.n_states, self.n_low, self.basis.n_high
+        if n_high == 0:
+            return 0.0
+        c = LOCAL_COUPLING_ROUNDING * self.basis.n_columns * np.finfo(float).eps
+        m = self.mean_features
+        top = 0.0
+        for s0, s1 in _gram_ranges(S):
+            if self.holds_gram:
+                VLL, VLH = self.gram_ll[s0:s1], self.gram_lh[s0:s1]
+            else:
+                VLL = self._gram_part(slice(0, L), slice(0, L), (s0, s1))
+                VLH = self._gram_part(slice(0, L), slice(L, None), (s0, s1))
+            lam = np.linalg.eigvalsh(VLL)
+            if not np.all(lam[:, 0] > 0):
+                return None
+            kappa = lam[:, -1] / lam[:, 0]
+            if not np.all(c * kappa <= LOCAL_COUPLING_MAX_ERROR):
+                return None
+            D = np.linalg.solve(VLL, VLH)                              # (n, L, n_high)
+            mL, mH = m[s0:s1, :L], m[s0:s1, L:]
+            g = np.einsum("slh,sl->sh", D, mL) - mH
+            # |D_s|_2 from the L x L eigenproblem of D_s D_s^T
+            norm_d = np.sqrt(np.maximum(np.linalg.eigvalsh(D @ np.swapaxes(D, 1, 2))[:, -1],
+                                        0.0))
+            allowed = c * (kappa * norm_d * np.linalg.norm(mL, axis=1)
+                           + np.linalg.norm(mH, axis=1))
+            if not np.all(np.linalg.norm(g, axis=1) <= allowed):
+                return None
+            top = max(top, float(norm_d.max()))
+        return top
+
     def coupling(self) -> np.ndarray:
         """Dense ``Gamma^LH = M_LL^{-1} M_LH``, (S*n_low, S*n_high), state-major (refused
         above :data:`~fourier_sac._limits.DENSE_REFERENCE_MAX_BYTES`)."""
@@ -869,6 +935,16 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
 
 
 _GRAM = "the Gram block V_s = phi^T diag(n_s) phi"
+
+
+#: :meth:`ProjectedSystem.local_coupling_norm` takes ``g_s`` as zero when it is within
+#: this many ``K u`` of its terms' size: on-policy classic problems (Garnets of 50 to
+#: 400 states, DFT and DCT bases, Gram conditions up to 10^10) measure at most 1.3, any
+#: other target or density at least 10^14, so the margin is wide on both sides.
+LOCAL_COUPLING_ROUNDING = 4.0
+#: ... and only when that rounding allowance, ``c u kappa_s``, is at most this: a larger
+#: one could hide a real, small ``g_s`` (the Krylov route is then taken).
+LOCAL_COUPLING_MAX_ERROR = 1e-8
 
 
 def _gram_ranges(n_states: int) -> list[tuple[int, int]]:

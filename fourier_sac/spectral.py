@@ -170,7 +170,11 @@ def coupling_norm(system, dense=None) -> float:
 
     A dense SVD when ``S * n_high`` is at most
     :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX` (of ``dense()`` if given, e.g. a
-    cached coupling, else of ``system.coupling()``), else ``svds`` (seeded) on
+    cached coupling, else of ``system.coupling()``). Above: exactly, from per-state
+    blocks, when the coupling is local (block diagonal, as for the classic target
+    on-policy; :meth:`ProjectedSystem.local_coupling_norm
+    <fourier_sac.fixed_point.ProjectedSystem.local_coupling_norm>` decides it from the
+    numbers), else by :func:`top_singular_value` (seeded) on
     ``system.coupling_operator()``.
     """
     S, n_high = system.n_states, system.basis.n_high
@@ -179,6 +183,9 @@ def coupling_norm(system, dense=None) -> float:
     if S * n_high <= _limits.DENSE_SPECTRAL_MAX:
         gamma = system.coupling() if dense is None else dense()
         return float(np.linalg.norm(gamma, 2))
+    local = system.local_coupling_norm() if hasattr(system, "local_coupling_norm") else None
+    if local is not None:
+        return local
     return top_singular_value(system.coupling_operator(), tol=1e-7)
 
 

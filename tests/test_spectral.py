@@ -1,5 +1,7 @@
 """fourier_sac.spectral: the operator estimates against dense linear algebra."""
 
+import warnings
+
 import numpy as np
 import pytest
 from conftest import random_mdp, random_policy
@@ -100,9 +102,97 @@ def test_coupling_norm_of_the_operator_is_the_dense_svd(monkeypatch, target, den
     pi = random_policy(30, 16, 0.5)
     fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, target, density)
     dense = np.linalg.norm(fp.coupling, 2)
-    monkeypatch.setattr(_limits, "DENSE_SPECTRAL_MAX", 0)
     if route == "solves":
         monkeypatch.setattr(fixed_point, "COUPLING_LOWRANK_MAX", 0)
-    estimate = fs.spectral.coupling_norm(fp.system)
+    # (the operator itself: on-policy classic, coupling_norm would take the local route)
+    estimate = top_singular_value(fp.system.coupling_operator(), tol=1e-7)
     # stopping rule 1e-7 relative; the Krylov solves inside each application ~1e-10
     assert estimate == pytest.approx(dense, rel=1e-6)
+    monkeypatch.setattr(_limits, "DENSE_SPECTRAL_MAX", 0)
+    assert fs.spectral.coupling_norm(fp.system) == pytest.approx(dense, rel=1e-6)
+
+
+def _nd_problem(S, shape, seed, kind, sparse):
+    """A random MDP on the action grid ``shape`` (one axis or a product) and a basis on it
+    with a high band."""
+    base = random_mdp(S, int(np.prod(shape)), rng=seed, sparse=sparse,
+                      grid="periodic" if kind == "dft" else "interval")
+    mdp = fs.TabularMDP(base.transitions, base.rewards, base.discount, grid=base.grid,
+                        action_shape=shape)
+    if len(shape) == 1:
+        return mdp, fs.FourierBasis(shape[0], 1, min(3, fs.FourierBasis.top_frequency(
+            shape, kind)[0]), kind)
+    tops = fs.FourierBasis.top_frequency(shape, kind)
+    return mdp, fs.FourierBasis(shape, tuple(1 for _ in shape),
+                                tuple(min(2, t) for t in tops), kind)
+
+
+@settings(max_examples=30, deadline=None)
+@given(S=st.integers(2, 12), shape=st.sampled_from([(8,), (12,), (4, 4), (3, 4), (2, 3, 2)]),
+       kind=st.sampled_from(["dft", "dct"]), sparse=st.booleans(),
+       temperature=st.sampled_from([0.25, 0.5, 1.0, 5.0]), seed=st.integers(0, 2**16),
+       density=st.sampled_from([None, "discounted"]))
+def test_local_coupling_norm_is_the_dense_norm_where_the_coupling_is_local(
+        S, shape, kind, sparse, temperature, seed, density):
+    """Classic target, density d(s) pi(a|s), the constant in the basis: Gamma^LH is block
+    diagonal, and the per-state norm equals the SVD of the dense coupling (solved through
+    the low system), on one axis and on product grids."""
+    mdp, basis = _nd_problem(S, shape, seed, kind, sparse)
+    pi = random_policy(S, mdp.n_actions, temperature, rng=seed + 1)
+    from fourier_sac import fixed_point
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", fs.IllConditionedWarning)
+        system = fs.solve_fixed_point(mdp, pi, basis, 0.3, "classic", density).system
+    local = system.local_coupling_norm()
+    lam = np.linalg.eigvalsh(system.gram_ll)
+    kappa = float((lam[:, -1] / lam[:, 0]).max())
+    allowance = fixed_point.LOCAL_COUPLING_ROUNDING * basis.n_columns * np.finfo(float).eps
+    if allowance * kappa > fixed_point.LOCAL_COUPLING_MAX_ERROR:
+        assert local is None        # too ill-conditioned to tell g = 0 from rounding
+        return
+    assert local is not None
+    dense = np.linalg.norm(system.coupling(), 2)
+    # both backward stable: they agree to the blocks' rounding, kappa u
+    assert local == pytest.approx(dense, rel=1e-10 + 100 * kappa * allowance, abs=1e-12)
+
+
+@pytest.mark.parametrize("target, density", [("bandlimited", None), ("sinc:3", None),
+                                             ("classic", "replay"), ("classic", "behaviour"),
+                                             ("bandlimited", "discounted")])
+def test_local_coupling_norm_refuses_a_coupling_that_is_not_local(target, density):
+    """Off the classic-target, d(s) pi(a|s) case the Woodbury term is there: the local
+    norm says None (the norm then needs the low system), and the dense coupling indeed
+    has energy off its per-state blocks."""
+    S, A = 12, 16
+    mdp = random_mdp(S, A, rng=3, sparse=True, sparsity=4)
+    basis = fs.FourierBasis(A, 2, 6)
+    pi = random_policy(S, A, 0.5)
+    system = fs.solve_fixed_point(mdp, pi, basis, 0.3, target, density).system
+    assert system.local_coupling_norm() is None
+    L, n_high = system.n_low, basis.n_high
+    gamma = system.coupling().reshape(S, L, S, n_high)
+    off = gamma.copy()
+    off[np.arange(S), :, np.arange(S), :] = 0.0
+    assert np.abs(off).max() > 1e-6 * np.abs(gamma).max()
+
+
+@pytest.mark.parametrize("held", [True, False])
+def test_coupling_norm_above_the_dense_size_takes_the_local_norm(monkeypatch, held):
+    """Above DENSE_SPECTRAL_MAX the on-policy classic norm is the per-state one, equal to
+    Lanczos through the low system; with the Gram blocks rebuilt per block of states
+    (not held) it is the same number."""
+    from fourier_sac import fixed_point
+
+    mdp = fs.garnet(400, 32, 5, discount=0.95, sparse=True, rng=2)
+    basis = fs.FourierBasis(32, 2, 8)
+    pi = fs.boltzmann_policy(mdp.rewards, 0.4)
+    if not held:
+        monkeypatch.setattr(fixed_point, "GRAM_HOLD_MAX_BYTES", 0)
+        monkeypatch.setattr(fixed_point, "GRAM_BLOCK_STATES", 64)
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.4, "classic")
+    assert fp.system.holds_gram is held
+    assert basis.n_high * mdp.n_states > _limits.DENSE_SPECTRAL_MAX
+    krylov = top_singular_value(fp.system.coupling_operator(), tol=1e-9)
+    assert fp.system.local_coupling_norm() == pytest.approx(krylov, rel=1e-8)
+    assert fp.coupling_norm == fp.system.local_coupling_norm()
