@@ -69,6 +69,42 @@ def _perron_radius(chain) -> float | None:
     return None
 
 
+#: The deflated check of :func:`chain_radius`: row sums within this (relative) of their
+#: mean count as one value ``c`` (the eigenvalue of the ones vector, accurate to about
+#: ``sqrt(S)`` times this) ...
+_DEFLATED_ROW_SUM_TOL = 1e-10
+#: ... the power steps on the deflated chain (a rest of the spectrum at or above ``|c|``
+#: outgrows a bulk below ``_DEFLATED_MARGIN |c|`` from a random start's ``1 / sqrt(S)``
+#: share by ``1.25^50 = 7e4`` before the measured half of the steps begins) ...
+_DEFLATED_STEPS = 100
+#: ... and how far below ``|c|`` the rest must measure for the radius to be ``|c|``.
+_DEFLATED_MARGIN = 0.8
+
+
+def _deflated_radius(chain) -> float | None:
+    """``|c|`` for a chain whose rows all sum to ``c`` (so ``chain 1 = c 1``) when the rest
+    of its spectrum is clearly inside ``|c|``; else None.
+
+    Wielandt's deflation ``B = P - c 1 1^T / S`` has the eigenvalues of ``P`` with ``c``
+    replaced by 0. The power-method :func:`growth_rate` of ``B`` over
+    :data:`_DEFLATED_STEPS` steps measures the largest of the others; at most
+    :data:`_DEFLATED_MARGIN` ``|c|`` means the radius is ``|c|`` (an eigenvalue at or above
+    ``|c|``, or a transient growth of a non-normal ``B``, reads higher and sends the
+    caller to its eigensolver). A few tens of sparse products, where an eigensolver on the
+    bulk of a random chain's spectrum takes a second or more at ``S = 10^4``.
+    """
+    S = chain.shape[0]
+    sums = np.asarray(chain.sum(axis=1)).ravel()
+    c = float(sums.mean())
+    if S < 2 or c == 0.0 or sums.max() - sums.min() > _DEFLATED_ROW_SUM_TOL * abs(c):
+        return None
+    deflated = spla.LinearOperator((S, S), matvec=lambda v: chain @ v - c * v.mean(),
+                                   dtype=float)
+    if growth_rate(deflated, n_iter=_DEFLATED_STEPS) <= _DEFLATED_MARGIN * abs(c):
+        return abs(c)
+    return None
+
+
 def chain_radius(chain, discount: float) -> float:
     """Spectral radius of ``discount * P_G``: projected value iteration diverges above 1.
 
@@ -85,7 +121,11 @@ def chain_radius(chain, discount: float) -> float:
     Notes
     -----
     A nonnegative ``P_G`` with equal row sums ``c`` has radius exactly ``c``
-    (Perron-Frobenius), with no eigensolver. Otherwise dense eigenvalues up to
+    (Perron-Frobenius), with no eigensolver. A signed one whose rows sum to ``c`` (every
+    target's chain in a basis holding the constant) has the eigenvalue ``c``; when a
+    power check of the chain with that eigenvalue deflated measures the rest of the
+    spectrum below ``0.8 |c|``, the radius is ``|c|`` (:func:`_deflated_radius`).
+    Otherwise dense eigenvalues up to
     :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; beyond, ARPACK (six eigenvalues
     of largest modulus from a seeded random start), accepted only when the power-method
     :func:`growth_rate` agrees with it to 1e-3, else the growth rate (an estimate, seen
@@ -107,6 +147,9 @@ def chain_radius(chain, discount: float) -> float:
     perron = _perron_radius(chain)
     if perron is not None:
         return float(discount * perron)
+    deflated = _deflated_radius(chain)
+    if deflated is not None:
+        return float(discount * deflated)
     S = chain.shape[0]
     if S <= _limits.RADIUS_DENSE_MAX or not sp.issparse(chain):
         dense = chain.toarray() if sp.issparse(chain) else chain

@@ -196,3 +196,49 @@ def test_coupling_norm_above_the_dense_size_takes_the_local_norm(monkeypatch, he
     krylov = top_singular_value(fp.system.coupling_operator(), tol=1e-9)
     assert fp.system.local_coupling_norm() == pytest.approx(krylov, rel=1e-8)
     assert fp.coupling_norm == fp.system.local_coupling_norm()
+
+
+@settings(max_examples=25, deadline=None)
+@given(S=st.integers(3, 40), A=st.sampled_from([8, 16]), seed=st.integers(0, 2**16),
+       target=st.sampled_from(["bandlimited", "sinc:2", "classic"]),
+       density=st.sampled_from([None, "replay", "behaviour"]),
+       temperature=st.sampled_from([0.3, 1.0]))
+def test_chain_radius_with_the_row_sum_eigenvalue_deflated_is_the_dense_radius(
+        S, A, seed, target, density, temperature):
+    """Every target's chain in a basis with the constant has equal row sums c; the
+    deflated power check gives |c| only where the dense spectrum says so (signed chains
+    included), and otherwise the eigensolver's answer stands."""
+    from fourier_sac import spectral
+
+    mdp = random_mdp(S, A, rng=seed, sparse=True, sparsity=3)
+    pi = random_policy(S, A, temperature, rng=seed + 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", fs.IllConditionedWarning)
+        chain = fs.projected_system(mdp, pi, fs.FourierBasis(A, 1, 3), temperature, target,
+                                    density).chain
+    dense = np.abs(np.linalg.eigvals(chain.toarray())).max()
+    assert fs.spectral.chain_radius(chain, 0.9) == pytest.approx(0.9 * dense, rel=1e-9)
+    deflated = spectral._deflated_radius(chain)
+    if deflated is not None:
+        assert deflated == pytest.approx(dense, rel=1e-9)
+
+
+def test_deflated_radius_refuses_a_chain_with_an_eigenvalue_beyond_its_row_sum():
+    """Rows summing to 1 with a planted eigenvalue 1.2 (P = 1 u^T + 1.2 z w^T, u.z = 0,
+    w.1 = 0, w.z = 1): the check sees the rest of the spectrum outgrow 1 and declines, and
+    the radius is the planted 1.2."""
+    from fourier_sac import spectral
+
+    rng = np.random.default_rng(7)
+    S = 600
+    u = rng.random(S)
+    u /= u.sum()
+    z = rng.standard_normal(S)
+    z -= (u @ z) / (u @ u) * u                     # u . z = 0
+    w = rng.standard_normal(S)
+    w -= w.mean()                                  # w . 1 = 0
+    w -= (w @ z - 1.0) * (z - z.mean()) / ((z - z.mean()) @ z)   # w . z = 1, still w . 1 = 0
+    P = np.outer(np.ones(S), u) + 1.2 * np.outer(z, w)
+    assert np.allclose(P.sum(axis=1), 1.0) and np.isclose(w @ z, 1.0)
+    assert spectral._deflated_radius(P) is None
+    assert fs.spectral.chain_radius(P, 0.5) == pytest.approx(0.6, rel=1e-9)
