@@ -731,7 +731,10 @@ class ProjectedSystem:
         c = LOCAL_COUPLING_ROUNDING * self.basis.n_columns * np.finfo(float).eps
         m = self.mean_features
         top = 0.0
-        for s0, s1 in _gram_ranges(S):
+        # a few states first: a coupling that is not local is told at once
+        first = min(S, LOCAL_COUPLING_PROBE_STATES)
+        ranges = [(0, first)] + [(first + a, first + b) for a, b in _gram_ranges(S - first)]
+        for s0, s1 in ranges:
             if self.holds_gram:
                 VLL, VLH = self.gram_ll[s0:s1], self.gram_lh[s0:s1]
             else:
@@ -945,6 +948,8 @@ LOCAL_COUPLING_ROUNDING = 4.0
 #: ... and only when that rounding allowance, ``c u kappa_s``, is at most this: a larger
 #: one could hide a real, small ``g_s`` (the Krylov route is then taken).
 LOCAL_COUPLING_MAX_ERROR = 1e-8
+#: ... checked on this many states before the rest.
+LOCAL_COUPLING_PROBE_STATES = 64
 
 
 def _gram_ranges(n_states: int) -> list[tuple[int, int]]:
