@@ -145,6 +145,9 @@ def test_local_coupling_norm_is_the_dense_norm_where_the_coupling_is_local(
         warnings.simplefilter("ignore", fs.IllConditionedWarning)
         system = fs.solve_fixed_point(mdp, pi, basis, 0.3, "classic", density).system
     local = system.local_coupling_norm()
+    if basis.n_high == 0:           # (a small product grid's basis may have no high band)
+        assert local == 0.0
+        return
     lam = np.linalg.eigvalsh(system.gram_ll)
     kappa = float((lam[:, -1] / lam[:, 0]).max())
     allowance = fixed_point.LOCAL_COUPLING_ROUNDING * basis.n_columns * np.finfo(float).eps
