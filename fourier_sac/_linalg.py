@@ -45,6 +45,9 @@ SOLVE_METHODS = ("auto", "dense", "krylov", "gmres", "splu")
 RCOND_SINGULAR = 1e-13
 #: Reciprocal condition below which a warning is issued.
 RCOND_WARN = 1e-9
+#: The largest residual target a call may ask for (:meth:`LinearSystem.solve`'s ``rtol``):
+#: a tenth of the 1e-8 true residual at which a Krylov answer is accepted.
+MAX_CALL_RTOL = 1e-9
 
 
 class IllConditionedWarning(RuntimeWarning):
@@ -186,8 +189,14 @@ class LinearSystem:
         return self._rcond
 
     # ------------------------------------------------------------------- solves
-    def solve(self, b: np.ndarray, *, transpose: bool = False, x0=None) -> np.ndarray:
+    def solve(self, b: np.ndarray, *, transpose: bool = False, x0=None,
+              rtol: float | None = None) -> np.ndarray:
         """``A^{-1} b`` (or ``A^{-T} b``) for ``b`` (n,) or (n, m); ``x0`` warm-starts Krylov.
+
+        ``rtol`` overrides the Krylov residual target for this call (an estimator whose
+        own accuracy is far coarser needs no 1e-12 solves), at most
+        :data:`MAX_CALL_RTOL`: a Krylov answer is accepted only below a true relative
+        residual of 1e-8 whatever the target. A factorised solve ignores it.
 
         Raises
         ------
@@ -195,6 +204,9 @@ class LinearSystem:
             If ``A`` is singular to working precision or no route reaches a relative
             residual of ``1e-8``.
         """
+        if rtol is not None and not 0.0 < rtol <= MAX_CALL_RTOL:
+            raise ValidationError(f"rtol must be in (0, {MAX_CALL_RTOL:g}] (Krylov answers are "
+                                  f"accepted below a true residual of 1e-8), got {rtol!r}")
         b = np.asarray(b, dtype=float)
         # many columns pay for a factorisation: a dense LU while it is cheap; above
         # DENSE_FACTOR_MAX a sparse LU (which fills in) only for a column count that is a
@@ -212,10 +224,10 @@ class LinearSystem:
         if b.ndim == 2:
             if b.shape[1] == 0:
                 return np.zeros_like(b)
-            return self._krylov_columns(b, transpose, x0)
-        return self._krylov(b, transpose, x0)
+            return self._krylov_columns(b, transpose, x0, rtol)
+        return self._krylov(b, transpose, x0, rtol)
 
-    def _krylov_columns(self, B, transpose, X0):
+    def _krylov_columns(self, B, transpose, X0, rtol=None):
         """Many right-hand sides by Krylov: BiCGSTAB on a slice of up to
         ``KRYLOV_BLOCK_COLUMNS`` columns at once (each column with its own scalars, one
         sparse product per step for the slice; the columns are independent and a slice's
@@ -232,7 +244,7 @@ class LinearSystem:
                 continue
             Bs = np.ascontiguousarray(B[:, cols])
             X0s = None if X0 is None else np.ascontiguousarray(np.asarray(X0, float)[:, cols])
-            Xs, it = _block_bicgstab(A, Bs, X0s, self.tol, 2000)
+            Xs, it = _block_bicgstab(A, Bs, X0s, self.tol if rtol is None else rtol, 2000)
             iters = max(iters, it)
             norms = np.sqrt(_column_dots(Bs, Bs))
             norms[norms == 0] = 1.0
@@ -240,7 +252,8 @@ class LinearSystem:
             res = np.sqrt(_column_dots(Rs, Rs)) / norms
             bad = ~(np.isfinite(res) & (res < 1e-8))
             for j in np.flatnonzero(bad):
-                Xs[:, j] = self._krylov(Bs[:, j], transpose, None if X0s is None else X0s[:, j])
+                Xs[:, j] = self._krylov(Bs[:, j], transpose,
+                                        None if X0s is None else X0s[:, j], rtol)
             worst = max(worst, float(res[~bad].max(initial=0.0)))
             if bad.any():
                 worst = np.inf      # some columns took the one-column route; info is theirs
@@ -279,7 +292,7 @@ class LinearSystem:
         self.info = SolveInfo("dense" if kind == "dense" else "splu", res, self._rcond)
         return x
 
-    def _krylov(self, b, transpose, x0):
+    def _krylov(self, b, transpose, x0, rtol=None):
         A = self._matrix(transpose)
         res, count = float("nan"), [0]
         for name_k, solver, kw in (("bicgstab", spla.bicgstab, dict(maxiter=2000)),
@@ -292,7 +305,8 @@ class LinearSystem:
             def cb(_, count=count):
                 count[0] += 1
 
-            x, _ = solver(A, b, x0=x0, rtol=self.tol, atol=0.0, callback=cb, **kw)
+            x, _ = solver(A, b, x0=x0, rtol=self.tol if rtol is None else rtol, atol=0.0,
+                          callback=cb, **kw)
             # judged by the true residual, not by whether the strict rtol was met
             res = self._residual(x, b, transpose)
             if np.all(np.isfinite(x)) and res < 1e-8:

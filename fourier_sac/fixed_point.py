@@ -487,9 +487,11 @@ class ProjectedSystem:
         return self.solve_gram(rhs, low=True)
 
     # ------------------------------------------------- solves of the S x S form
-    def _solve_low(self, rhs: np.ndarray, transpose: bool = False) -> np.ndarray:
-        """``(I - discount P_G^low)^{-1} rhs`` (or the transpose), by :attr:`solver_low`."""
-        return self.solver_low.solve(rhs, transpose=transpose)
+    def _solve_low(self, rhs: np.ndarray, transpose: bool = False,
+                   rtol: float | None = None) -> np.ndarray:
+        """``(I - discount P_G^low)^{-1} rhs`` (or the transpose), by :attr:`solver_low`
+        (``rtol``: :meth:`LinearSystem.solve <fourier_sac._linalg.LinearSystem.solve>`'s)."""
+        return self.solver_low.solve(rhs, transpose=transpose, rtol=rtol)
 
     # ------------------------------------------------------- block operators
     def _x_low(self, u: np.ndarray) -> np.ndarray:
@@ -508,9 +510,10 @@ class ProjectedSystem:
         flat = np.moveaxis(z, 1, 0).reshape((L * S,) + z.shape[2:])
         return np.asarray(self._x_low_matrix.T @ flat)
 
-    def apply_mll_inv(self, y: np.ndarray) -> np.ndarray:
+    def apply_mll_inv(self, y: np.ndarray, rtol: float | None = None) -> np.ndarray:
         """``M_LL^{-1} y`` for ``y`` (S, L[, m]) by Woodbury through the ``S x S`` system
-        (by the :meth:`coupling_lowrank` form once that has been computed)."""
+        (by the :meth:`coupling_lowrank` form once that has been computed); ``rtol``
+        relaxes a Krylov solve of that system (:meth:`_solve_low`)."""
         L = self.n_low
         Vi = self.gram_low_inv
         mL = self.mean_features[:, :L]
@@ -519,11 +522,11 @@ class ProjectedSystem:
         if "_lowrank" in self.__dict__:          # M_LL^{-1} = V^{-1} + F T V^{-1}
             F = self._lowrank[1]
             return z0 + np.tensordot(F, t, axes=(2, 0))
-        u = self._solve_low(t)
+        u = self._solve_low(t, rtol=rtol)
         return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, self._x_low(u))
 
-    def apply_mll_inv_t(self, y: np.ndarray) -> np.ndarray:
-        """``M_LL^{-T} y`` for ``y`` (S, L[, m])."""
+    def apply_mll_inv_t(self, y: np.ndarray, rtol: float | None = None) -> np.ndarray:
+        """``M_LL^{-T} y`` for ``y`` (S, L[, m]) (``rtol`` as in :meth:`apply_mll_inv`)."""
         L = self.n_low
         Vi = self.gram_low_inv  # symmetric blocks
         mL = self.mean_features[:, :L]
@@ -533,7 +536,7 @@ class ProjectedSystem:
             u = np.tensordot(F, y, axes=([0, 1], [0, 1]))          # (S[, m])
             mu = mL[..., None] * u[:, None, ...] if u.ndim == 2 else mL * u[:, None]
             return z0 + np.einsum("skl,sl...->sk...", Vi, mu)
-        u = self._solve_low(self._x_low_t(z0), transpose=True)
+        u = self._solve_low(self._x_low_t(z0), transpose=True, rtol=rtol)
         mu = mL[..., None] * u[:, None, ...] if u.ndim == 2 else mL * u[:, None]
         return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, mu)
 
@@ -808,11 +811,12 @@ class ProjectedSystem:
         g = np.einsum("slh,sl->sh", D, self.mean_features[:, :L]) - self.mean_features[:, L:]
         return D, F, g
 
-    def coupling_operator(self) -> spla.LinearOperator:
+    def coupling_operator(self, rtol: float | None = None) -> spla.LinearOperator:
         """``Gamma^LH = M_LL^{-1} M_LH`` as a LinearOperator on state-major vectors: by
         the :meth:`coupling_lowrank` form up to
         :data:`~fourier_sac._limits.COUPLING_LOWRANK_MAX` states (each product a few
-        BLAS calls), else by a solve with the low system per product."""
+        BLAS calls), else by a solve with the low system per product (to the residual
+        ``rtol`` when given, for an estimator that needs less than the default 1e-12)."""
         S, L = self.n_states, self.n_low
         n_high = self.basis.n_high
         if self.uses_lowrank:
@@ -838,11 +842,12 @@ class ProjectedSystem:
 
         def mv(x):
             X = np.asarray(x).reshape((S, n_high) + np.shape(x)[1:])
-            return self.apply_mll_inv(self.apply_mlh(X)).reshape((S * L,) + np.shape(x)[1:])
+            return self.apply_mll_inv(self.apply_mlh(X), rtol).reshape(
+                (S * L,) + np.shape(x)[1:])
 
         def rmv(z):
             Z = np.asarray(z).reshape((S, L) + np.shape(z)[1:])
-            return self.apply_mlh_t(self.apply_mll_inv_t(Z)).reshape(
+            return self.apply_mlh_t(self.apply_mll_inv_t(Z, rtol)).reshape(
                 (S * n_high,) + np.shape(z)[1:])
 
         return spla.LinearOperator((S * L, S * n_high), matvec=mv, rmatvec=rmv, matmat=mv,

@@ -202,7 +202,12 @@ def mll_condition(system) -> float:
         np.random.seed(0)  # noqa: NPY002
         a = (system.mll_norm_1() if structured
              else spla.onenormest(op(system.apply_mll, system.apply_mll_t), t=4))
-        b = spla.onenormest(op(system.apply_mll_inv, system.apply_mll_inv_t), t=4)
+        if structured:
+            b = spla.onenormest(op(lambda y: system.apply_mll_inv(y, CONDITION_SOLVE_RTOL),
+                                   lambda y: system.apply_mll_inv_t(y, CONDITION_SOLVE_RTOL)),
+                                t=4)
+        else:
+            b = spla.onenormest(op(system.apply_mll_inv, system.apply_mll_inv_t), t=4)
     finally:
         np.random.set_state(state)  # noqa: NPY002
     return float(a * b)
@@ -226,11 +231,25 @@ def coupling_norm(system, dense=None) -> float:
     if S * n_high <= _limits.DENSE_SPECTRAL_MAX:
         gamma = system.coupling() if dense is None else dense()
         return float(np.linalg.norm(gamma, 2))
-    local = system.local_coupling_norm() if hasattr(system, "local_coupling_norm") else None
+    local_route = hasattr(system, "local_coupling_norm")
+    local = system.local_coupling_norm() if local_route else None
     if local is not None:
         return local
-    return top_singular_value(system.coupling_operator(), tol=1e-7)
+    if local_route:     # (the structured system: its solves to COUPLING_SOLVE_RTOL)
+        return top_singular_value(system.coupling_operator(rtol=COUPLING_SOLVE_RTOL),
+                                  tol=COUPLING_NORM_TOL)
+    return top_singular_value(system.coupling_operator(), tol=COUPLING_NORM_TOL)
 
+
+#: :func:`coupling_norm` stops Lanczos at this relative residual ...
+COUPLING_NORM_TOL = 1e-7
+#: ... with the solves of the low system inside each product to this residual: a
+#: thousandth of the stopping rule, so the products' errors (about the system's condition
+#: times this) stay far below what the rule resolves.
+COUPLING_SOLVE_RTOL = 1e-10
+#: :func:`mll_condition`'s ``onenormest`` of ``M_LL^{-1}`` (an estimate of a few
+#: significant digits at best) solves to this residual.
+CONDITION_SOLVE_RTOL = 1e-9
 
 #: A second Gram-Schmidt pass is made when the first leaves less than this fraction of the
 #: vector's norm (Daniel, Gragg, Kaufman and Stewart 1976: ``1 / sqrt(2)``).

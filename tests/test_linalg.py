@@ -138,3 +138,31 @@ def test_methods_are_validated_and_agree():
                                "gmres": ("gmres",), "splu": ("splu",)}[method]
     with pytest.raises(fs.ValidationError, match="method must be one of"):
         LinearSystem(A, method="cholesky")
+
+
+def test_a_call_may_relax_the_krylov_target_within_the_acceptance():
+    """rtol per call: a looser Krylov target takes fewer iterations and its residual meets
+    it (one and many columns, either side); a target the 1e-8 acceptance could not pass
+    is refused by name."""
+    from fourier_sac._linalg import MAX_CALL_RTOL
+
+    n = DENSE_SOLVE_MAX + 300
+    A = _chain_system(n, discount=0.99, seed=4)
+    system = LinearSystem(A, "test system")
+    b = np.random.default_rng(5).standard_normal(n)
+    system.solve(b)
+    strict = system.info.iterations
+    for transpose in (False, True):
+        x = system.solve(b, transpose=transpose, rtol=MAX_CALL_RTOL)
+        M = A.T if transpose else A
+        assert np.linalg.norm(M @ x - b) <= 2 * MAX_CALL_RTOL * np.linalg.norm(b)
+        assert system.info.method == "bicgstab"
+    system.solve(b, rtol=MAX_CALL_RTOL)
+    assert system.info.iterations < strict
+    B = np.random.default_rng(6).standard_normal((n, 3))
+    X = system.solve(B, rtol=MAX_CALL_RTOL)
+    assert np.linalg.norm(A @ X - B, axis=0).max() <= 2 * MAX_CALL_RTOL * np.linalg.norm(
+        B, axis=0).max()
+    for bad in (1e-6, 0.0, -1e-10):
+        with pytest.raises(fs.ValidationError, match="rtol must be in"):
+            system.solve(b, rtol=bad)
