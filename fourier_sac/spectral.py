@@ -28,8 +28,8 @@ import scipy.sparse.linalg as spla
 from . import _limits
 from .errors import ValidationError
 
-__all__ = ["chain_radius", "mll_condition", "coupling_norm", "growth_rate",
-           "top_singular_value"]
+__all__ = ["chain_radius", "mll_condition", "coupling_norm", "coupling_norm_pair",
+           "growth_rate", "top_singular_value", "top_singular_pair"]
 
 #: Row sums within this of each other count as equal in the Perron-Frobenius shortcut.
 _ROW_SUM_TOL = 1e-12
@@ -225,20 +225,29 @@ def coupling_norm(system, dense=None) -> float:
     numbers), else by :func:`top_singular_value` (seeded) on
     ``system.coupling_operator()``.
     """
+    return coupling_norm_pair(system, dense)[0]
+
+
+def coupling_norm_pair(system, dense=None, *, start: np.ndarray | None = None
+                       ) -> tuple[float, np.ndarray | None]:
+    """:func:`coupling_norm` and, where Lanczos ran, its top singular vector (the low
+    side, ``S * n_low`` entries; else None); ``start``, such a vector of a neighbouring
+    problem (the previous temperature of a sweep), warm-starts Lanczos
+    (:func:`top_singular_pair`): the norm is the same to the stopping rule."""
     S, n_high = system.n_states, system.basis.n_high
     if n_high == 0:
-        return 0.0
+        return 0.0, None
     if S * n_high <= _limits.DENSE_SPECTRAL_MAX:
         gamma = system.coupling() if dense is None else dense()
-        return float(np.linalg.norm(gamma, 2))
+        return float(np.linalg.norm(gamma, 2)), None
     local_route = hasattr(system, "local_coupling_norm")
     local = system.local_coupling_norm() if local_route else None
     if local is not None:
-        return local
-    if local_route:     # (the structured system: its solves to COUPLING_SOLVE_RTOL)
-        return top_singular_value(system.coupling_operator(rtol=COUPLING_SOLVE_RTOL),
-                                  tol=COUPLING_NORM_TOL)
-    return top_singular_value(system.coupling_operator(), tol=COUPLING_NORM_TOL)
+        return local, None
+    # (the structured system's solves to COUPLING_SOLVE_RTOL)
+    op = (system.coupling_operator(rtol=COUPLING_SOLVE_RTOL) if local_route
+          else system.coupling_operator())
+    return top_singular_pair(op, tol=COUPLING_NORM_TOL, start=start)
 
 
 #: :func:`coupling_norm` stops Lanczos at this relative residual ...
@@ -301,15 +310,19 @@ class _Basis:
                     start += len(c)
         return coef
 
-    def restart(self, weights: np.ndarray) -> None:
-        """Replace the basis, in place, by the ``k = weights.shape[1]`` vectors
-        ``sum_i weights[i, j] b_i`` (only those ``k`` vectors more are held meanwhile)."""
-        k = weights.shape[1]
-        combined = np.zeros((k, self.n))
+    def combine(self, weights: np.ndarray) -> np.ndarray:
+        """The ``k = weights.shape[1]`` vectors ``sum_i weights[i, j] b_i``, (k, n)."""
+        combined = np.zeros((weights.shape[1], self.n))
         start = 0
         for Q in self._views():
             combined += weights[start:start + len(Q)].T @ Q
             start += len(Q)
+        return combined
+
+    def restart(self, weights: np.ndarray) -> None:
+        """Replace the basis, in place, by the ``k = weights.shape[1]`` vectors
+        ``sum_i weights[i, j] b_i`` (only those ``k`` vectors more are held meanwhile)."""
+        combined = self.combine(weights)
         self.size, self.blocks = 0, []      # (the old vectors are freed here)
         for row in combined:
             self.append(row)
@@ -322,8 +335,15 @@ def _lanczos_basis_size(length: int) -> int:
     return max(5, int(_limits.LANCZOS_BASIS_MAX_BYTES // (8 * length)))
 
 
+#: A warm start of :func:`top_singular_value` is mixed with the seeded random start at
+#: this weight (both unit vectors): a start that misses the top direction then does about
+#: as well as a random one, and one near it still saves most of the steps.
+WARM_START_NOISE = 0.3
+
+
 def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int = 0,
-                       max_basis: int | None = None) -> float:
+                       max_basis: int | None = None, start: np.ndarray | None = None
+                       ) -> float:
     """The largest singular value of a linear operator, by Lanczos on the smaller of
     ``op op^T`` and ``op^T op`` with full reorthogonalisation and thick restarts.
 
@@ -363,6 +383,10 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
         Seed of the random start (the result is reproducible).
     max_basis : int, optional
         Vectors before a restart (at least 5).
+    start : ndarray, optional
+        A warm start on the shorter side (``min(m, n)`` entries), e.g. the top vector of
+        a neighbouring problem (:func:`top_singular_pair`); mixed with the random start
+        at weight :data:`WARM_START_NOISE`. Ignored when its length differs or it is 0.
 
     Returns
     -------
@@ -377,12 +401,33 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     ...      < 1e-10 * np.linalg.norm(A, 2))
     True
     """
+    return top_singular_pair(op, tol=tol, max_steps=max_steps, seed=seed,
+                             max_basis=max_basis, start=start)[0]
+
+
+def top_singular_pair(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int = 0,
+                      max_basis: int | None = None, start: np.ndarray | None = None
+                      ) -> tuple[float, np.ndarray | None]:
+    """:func:`top_singular_value` and its top singular vector on the shorter side (unit,
+    ``min(m, n)`` entries; None for an empty operator), to warm-start a neighbouring
+    problem.
+
+    Examples
+    --------
+    >>> A = np.random.default_rng(1).standard_normal((300, 200))
+    >>> sigma, v = top_singular_pair(A)           # v on the 200-side: A^T A v = sigma^2 v
+    >>> bool(np.linalg.norm(A.T @ (A @ v) - sigma**2 * v) < 1e-6 * sigma**2)
+    True
+    >>> warm = top_singular_value(A + 1e-3, start=v)      # a neighbouring problem
+    >>> bool(abs(warm - np.linalg.norm(A + 1e-3, 2)) < 1e-10 * warm)
+    True
+    """
     import warnings
 
     op = spla.aslinearoperator(op)
     m, n = op.shape
     if min(m, n) == 0:
-        return 0.0
+        return 0.0, None
     length = min(m, n)
     if m <= n:
         def gram(x):            # op op^T on the m-side
@@ -397,6 +442,10 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     size = max(5, min(size, max_steps + 1, length + 1))
     keep = max(3, size // 2)    # Ritz vectors kept at a restart (half the basis)
     q = np.random.default_rng(seed).standard_normal(length)
+    if start is not None:
+        warm = np.asarray(start, dtype=float).ravel()
+        if warm.shape == (length,) and np.isfinite(warm).all() and np.linalg.norm(warm) > 0:
+            q = warm / np.linalg.norm(warm) + WARM_START_NOISE * q / np.linalg.norm(q)
     Q = _Basis(length, block=min(8, size))
     Q.append(q / np.linalg.norm(q))
     # T = Q^T C Q, its upper triangle recorded from the Gram-Schmidt coefficients
@@ -415,7 +464,7 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
         scale = max(scale, lam, beta)
         residual = beta * abs(evecs[-1, -1])
         if beta <= breakdown * scale or residual <= tol * lam:
-            return float(np.sqrt(lam))
+            return float(np.sqrt(lam)), Q.combine(evecs[:, -1:])[0]
         if k == size:           # thick restart: the top Ritz vectors and the next vector
             Q.restart(evecs[:, -keep:][:, ::-1])
             T[:] = 0.0
@@ -425,4 +474,4 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     warnings.warn(f"top_singular_value: no convergence in {max_steps} steps (relative "
                   f"residual above {tol:g}); returning the estimate", RuntimeWarning,
                   stacklevel=2)
-    return float(np.sqrt(lam))
+    return float(np.sqrt(lam)), Q.combine(evecs[:, -1:])[0]

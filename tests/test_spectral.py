@@ -245,3 +245,53 @@ def test_deflated_radius_refuses_a_chain_with_an_eigenvalue_beyond_its_row_sum()
     assert np.allclose(P.sum(axis=1), 1.0) and np.isclose(w @ z, 1.0)
     assert spectral._deflated_radius(P) is None
     assert fs.spectral.chain_radius(P, 0.5) == pytest.approx(0.6, rel=1e-9)
+
+
+def _counting(A):
+    """A as an operator that counts its products."""
+    import scipy.sparse.linalg as spla
+
+    count = [0]
+
+    def mv(x):
+        count[0] += 1
+        return A @ x
+
+    return spla.LinearOperator(A.shape, matvec=mv, rmatvec=lambda y: A.T @ y,
+                               dtype=float), count
+
+
+def test_top_singular_pair_vector_and_a_warm_start_from_a_neighbour():
+    """The returned vector is the top right singular vector (shorter side); started from
+    it, a neighbouring operator gives the same norm (to the stopping rule) in fewer
+    products than from the random start."""
+    from fourier_sac.spectral import top_singular_pair
+
+    rng = np.random.default_rng(3)
+    U, _ = np.linalg.qr(rng.standard_normal((400, 150)))
+    V, _ = np.linalg.qr(rng.standard_normal((150, 150)))
+    sigma = np.sort(1.0 - 0.4 * rng.random(150))[::-1]
+    A = (U * sigma) @ V.T
+    s, v = top_singular_pair(A, tol=1e-9)
+    assert s == pytest.approx(sigma[0], rel=1e-12)
+    assert np.linalg.norm(A.T @ (A @ v) - s**2 * v) < 1e-7 * s**2
+    B = A + 1e-3 * rng.standard_normal(A.shape) / np.sqrt(A.size)
+    cold_op, cold = _counting(B)
+    warm_op, warm = _counting(B)
+    exact = np.linalg.norm(B, 2)
+    assert top_singular_value(cold_op, tol=1e-9) == pytest.approx(exact, rel=1e-12)
+    assert top_singular_value(warm_op, tol=1e-9, start=v) == pytest.approx(exact, rel=1e-12)
+    assert warm[0] < cold[0]
+
+
+def test_a_warm_start_orthogonal_to_the_top_direction_still_finds_it():
+    """A start lying in an invariant subspace without the top direction (the second
+    vector of a tight pair) would trap Lanczos there; mixed with the random start it
+    does not."""
+    sigma = np.r_[1.0, 0.999, np.linspace(0.5, 0.1, 58)]
+    A = np.diag(sigma)
+    trap = np.eye(60)[1]
+    assert top_singular_value(A, tol=1e-10, start=trap) == pytest.approx(1.0, rel=1e-10)
+    # wrong-length or zero starts are ignored
+    assert top_singular_value(A, tol=1e-10, start=np.ones(7)) == pytest.approx(1.0, rel=1e-10)
+    assert top_singular_value(A, tol=1e-10, start=np.zeros(60)) == pytest.approx(1.0, rel=1e-10)

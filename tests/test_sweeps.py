@@ -419,3 +419,32 @@ def test_metrics_of_a_singular_point(setup):
     df = coupling_sweep(mdp, basis, temperatures=[0.0], progress=False,
                         metrics=["coupling_norm", "diverges"])
     assert df.singular.all() and df.coupling_norm.isna().all() and df.diverges.all()
+
+
+def test_warm_started_coupling_norms_are_each_points_own(monkeypatch):
+    """A sweep starts each point's Lanczos from the previous point's top coupling vector:
+    the later points are started warm, and every norm equals the one computed cold for
+    that point alone (to the stopping rule)."""
+    from fourier_sac import spectral
+
+    mdp = fs.garnet(80, 32, 5, discount=0.9, rng=3)
+    basis = fs.FourierBasis(32, 2, 8)
+    assert mdp.n_states * basis.n_high > fs._limits.DENSE_SPECTRAL_MAX   # Lanczos runs
+    temps = [0.4, 0.45, 0.5, 0.55]
+    starts = []
+    real = spectral.top_singular_pair
+
+    def recording(op, **kw):
+        starts.append(kw.get("start") is not None)
+        return real(op, **kw)
+
+    monkeypatch.setattr(spectral, "top_singular_pair", recording)
+    df = coupling_sweep(mdp, basis, temperatures=temps, progress=False,
+                        metrics=["coupling_norm"])
+    assert any(starts[2:]) and not any(starts[:1])
+    for T in temps:
+        pi = fs.soft_value_iteration(mdp, T).policy
+        for target in ("classic", "bandlimited"):
+            cold = fs.solve_fixed_point(mdp, pi, basis, T, target).coupling_norm
+            got = df[(df.temperature == T) & (df.target == target)].coupling_norm.item()
+            assert got == pytest.approx(cold, rel=1e-6)

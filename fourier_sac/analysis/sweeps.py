@@ -38,6 +38,7 @@ from ..policies import (
     normalized_entropy,
 )
 from ..provenance import append_csv_rows, first_difference, read_provenance
+from ..spectral import coupling_norm_pair
 from ..targets import Target
 from .policy_iteration import soft_policy_iteration
 
@@ -85,7 +86,8 @@ def check_metrics(metrics) -> tuple[str, ...]:
 
 def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
                   temperature: float, targets: Sequence, density: np.ndarray,
-                  metrics: Sequence[str] | None = None) -> list[dict]:
+                  metrics: Sequence[str] | None = None, *, warm: dict | None = None
+                  ) -> list[dict]:
     """The sweep metrics of one (policy, density) for each target: one dict per target.
 
     ``error`` is the relative ``N``-norm error of the fixed point's critic against the
@@ -96,7 +98,10 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
     policies of the critic and of ``Q^pi``. A target whose system is singular gets
     ``singular=True`` and NaN metrics. ``metrics`` (default: all of
     :data:`METRIC_COLUMNS`) names the columns to compute (:func:`check_metrics`); the
-    others are not computed and not in the dicts.
+    others are not computed and not in the dicts. ``warm``, a dict kept from one point
+    to the next, carries each target's top coupling vector so that the next point's
+    Lanczos starts from it (:func:`~fourier_sac.spectral.coupling_norm_pair`; the same
+    norm to its stopping rule, in fewer steps when the points are neighbours).
     """
     temperature = check_temperature(temperature)
     wanted = set(check_metrics(metrics))
@@ -143,7 +148,11 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
         if "m_lh_norm" in wanted and "m_lh_norm" not in values:
             values["m_lh_norm"] = system.lh_norms()["m_lh_norm"]
         if "coupling_norm" in wanted:
-            values["coupling_norm"] = fp.coupling_norm
+            key = ("coupling", tgt.name)
+            values["coupling_norm"], vector = coupling_norm_pair(
+                system, lambda fp=fp: fp.coupling, start=None if warm is None else warm.get(key))
+            if warm is not None and vector is not None:
+                warm[key] = vector
         if "mll_condition" in wanted:
             values["mll_condition"] = system.mll_condition()
         if "error" in wanted:
@@ -350,7 +359,7 @@ def _soft_optimal(mdp, T: float, seed, warm: dict):
     100 temperatures). Same seed and temperature (another density): reused. Another
     seed (another MDP) starts cold, and only the last result is kept (points run seed
     after seed)."""
-    same = bool(warm) and warm["seed"] == seed
+    same = "soft" in warm and warm["seed"] == seed
     if same and warm["T"] == T:
         return warm["soft"].policy
     soft = soft_value_iteration(mdp, T, q0=warm["soft"].q if same else None)
@@ -392,7 +401,7 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict,
              if isinstance(dens_spec, str) else np.asarray(dens_spec, dtype=float))
         rows = point_metrics(mdp, basis, policy, T, _targets_for(point, targets, mdp, policy,
                                                                   basis), n,
-                             options.get("metrics"))
+                             options.get("metrics"), warm=warm)
     except SingularSystemError:
         # a density with empty states (e.g. a greedy chain) makes every target singular
         wanted = check_metrics(options.get("metrics"))
@@ -441,8 +450,9 @@ def _check_grid_values(kind: str, values) -> list:
 
 
 def _run_chunk(mdp, basis, points, targets, options, warm: dict | None = None):
-    """The rows of consecutive points; ``warm`` carries the last soft-optimal ``Q*``
-    from one point to the next (a fresh one per chunk by default)."""
+    """The rows of consecutive points; ``warm`` carries the last soft-optimal ``Q*`` and
+    each target's top coupling vector from one point to the next (a fresh one per chunk
+    by default)."""
     warm = {} if warm is None else warm
     out = []
     for p in points:
