@@ -148,16 +148,17 @@ def test_local_coupling_norm_is_the_dense_norm_where_the_coupling_is_local(
     if basis.n_high == 0:           # (a small product grid's basis may have no high band)
         assert local == 0.0
         return
-    lam = np.linalg.eigvalsh(system.gram_ll)
-    kappa = float((lam[:, -1] / lam[:, 0]).max())
+    # the Gram rounding (of the size of the trace) through V_LL^{-1}
+    tau = float((np.trace(system.gram, axis1=1, axis2=2)
+                 / np.linalg.eigvalsh(system.gram_ll)[:, 0]).max())
     allowance = fixed_point.LOCAL_COUPLING_ROUNDING * basis.n_columns * np.finfo(float).eps
-    if allowance * kappa > fixed_point.LOCAL_COUPLING_MAX_ERROR:
+    if allowance * tau > fixed_point.LOCAL_COUPLING_MAX_ERROR:
         assert local is None        # too ill-conditioned to tell g = 0 from rounding
         return
     assert local is not None
     dense = np.linalg.norm(system.coupling(), 2)
-    # both backward stable: they agree to the blocks' rounding, kappa u
-    assert local == pytest.approx(dense, rel=1e-10 + 100 * kappa * allowance, abs=1e-12)
+    # both backward stable: they agree to the blocks' rounding, tau u
+    assert local == pytest.approx(dense, rel=1e-10 + 100 * tau * allowance, abs=1e-12)
 
 
 @pytest.mark.parametrize("target, density", [("bandlimited", None), ("sinc:3", None),
@@ -295,3 +296,17 @@ def test_a_warm_start_orthogonal_to_the_top_direction_still_finds_it():
     # wrong-length or zero starts are ignored
     assert top_singular_value(A, tol=1e-10, start=np.ones(7)) == pytest.approx(1.0, rel=1e-10)
     assert top_singular_value(A, tol=1e-10, start=np.zeros(60)) == pytest.approx(1.0, rel=1e-10)
+
+
+@pytest.mark.parametrize("temperature", [3.0, 10.0, 100.0])
+def test_local_coupling_norm_near_the_uniform_policy(temperature):
+    """Near the uniform policy D_s and m_H,s are tiny while the Gram entries are not:
+    the rounding of g_s is of the Gram's size, not of its terms', and the coupling is
+    still read as local (it was refused when the allowance scaled with |D_s| |m_L,s|)."""
+    mdp = fs.garnet(60, 64, 5, discount=0.9, sparse=True, rng=0)
+    basis = fs.FourierBasis(64, 2, 8)
+    pi = fs.boltzmann_policy(mdp.rewards, temperature)
+    system = fs.projected_system(mdp, pi, basis, temperature, "classic")
+    local = system.local_coupling_norm()
+    assert local is not None
+    assert local == pytest.approx(np.linalg.norm(system.coupling(), 2), rel=1e-9)
