@@ -10,6 +10,7 @@ system of the toolkit goes through it.
 
 from __future__ import annotations
 
+import numbers
 import threading
 import warnings
 from dataclasses import dataclass
@@ -127,7 +128,7 @@ class LinearSystem:
         if method not in SOLVE_METHODS:
             raise ValidationError(f"method must be one of {', '.join(SOLVE_METHODS)}, got "
                                   f"{method!r}")
-        if sp.issparse(A) and not isinstance(A, spla.LinearOperator):
+        if sp.issparse(A) and method != "splu":     # (splu takes it as CSC)
             A = A.tocsr()
             if not A.has_sorted_indices:    # (8 % faster products; a copy: the caller's
                 A = A.copy()                # matrix keeps its own order)
@@ -208,10 +209,10 @@ class LinearSystem:
         SingularSystemError
             If ``A`` is singular to working precision or no route reaches a relative
             residual of ``1e-8``.
+        ValidationError
+            If ``rtol`` is not a number in ``(0, MAX_CALL_RTOL]``.
         """
-        if rtol is not None and not 0.0 < rtol <= MAX_CALL_RTOL:
-            raise ValidationError(f"rtol must be in (0, {MAX_CALL_RTOL:g}] (Krylov answers are "
-                                  f"accepted below a true residual of 1e-8), got {rtol!r}")
+        check_rtol(rtol)
         b = np.asarray(b, dtype=float)
         # many columns pay for a factorisation: a dense LU while it is cheap; above
         # DENSE_FACTOR_MAX a sparse LU (which fills in) only for a column count that is a
@@ -271,8 +272,9 @@ class LinearSystem:
         if not transpose:
             return self.A
         if self._At is None:
-            # a sparse A's transpose as the CSC view of its rows: its products take 40 %
-            # less time than those of a CSR copy of the transpose (S = 10^4, 6 entries a row)
+            # a sparse A's transpose as the CSC view of its rows, not a CSR copy: transposed
+            # BiCGSTAB solves at S = 10^4 with 6 entries a row took 3.3 instead of 5.3 ms
+            # (best of 7), and no copy is made
             self._At = self.A.T
         return self._At
 
@@ -333,6 +335,18 @@ class LinearSystem:
 #: ``dgetrs`` at once were seen to corrupt the heap). Krylov solves, whose sparse products
 #: and vector operations are thread safe, run in parallel.
 _LAPACK_LOCK = threading.RLock()
+
+
+def check_rtol(rtol) -> None:
+    """Refuse a per-call Krylov target that is not a number in ``(0, MAX_CALL_RTOL]``
+    (``None``, the system's own target, passes)."""
+    if rtol is None:
+        return
+    if not isinstance(rtol, numbers.Real) or isinstance(rtol, bool) \
+            or not 0.0 < rtol <= MAX_CALL_RTOL:
+        raise ValidationError(f"rtol must be a number in (0, {MAX_CALL_RTOL:g}] (Krylov "
+                              f"answers are accepted below a true residual of 1e-8), got "
+                              f"{rtol!r}")
 
 
 def _column_dots(U: np.ndarray, W: np.ndarray) -> np.ndarray:

@@ -55,6 +55,7 @@ from ._linalg import (
     LinearSystem,
     SingularSystemError,
     SolveInfo,
+    check_rtol,
 )
 from ._repr import Raw, cached, one_line
 from ._validation import (
@@ -712,10 +713,20 @@ class ProjectedSystem:
         (``u`` the unit roundoff, ``c = LOCAL_COUPLING_ROUNDING * K``,
         ``tau_s = trace(V_s) / lambda_min(V_LL,s)``: the Gram entries' rounding, of the
         size of their trace, through ``V_LL,s^{-1}``), and that error must itself be
-        small, ``c u tau_s <= LOCAL_COUPLING_MAX_ERROR``. Otherwise (any state fails, or a low
-        block is singular) this returns ``None`` and the norm needs the low system
+        small, ``c u tau_s <= LOCAL_COUPLING_MAX_ERROR``. Otherwise (any state fails, or a
+        low block is singular) this returns ``None`` and the norm needs the low system
         (:func:`~fourier_sac.spectral.coupling_norm`). Computed a block of states at a
         time (never the (S, L, n_high) blocks whole when the Gram blocks are not held).
+
+        A ``g`` accepted as zero but not exactly zero leaves out ``|F| |g|`` with
+        ``F = discount V^{-1} X_L W``, and ``|W|`` grows like ``1 / (1 - discount rho)``:
+        "exact" rests on the allowance being at rounding level, which the cap
+        ``LOCAL_COUPLING_MAX_ERROR`` keeps (the route through the low system carries
+        rounding of the same kind in its products).
+
+        Returns
+        -------
+        float or None
 
         Examples
         --------
@@ -821,6 +832,7 @@ class ProjectedSystem:
         :data:`~fourier_sac._limits.COUPLING_LOWRANK_MAX` states (each product a few
         BLAS calls), else by a solve with the low system per product (to the residual
         ``rtol`` when given, for an estimator that needs less than the default 1e-12)."""
+        check_rtol(rtol)
         S, L = self.n_states, self.n_low
         n_high = self.basis.n_high
         if self.uses_lowrank:
@@ -955,7 +967,7 @@ _GRAM = "the Gram block V_s = phi^T diag(n_s) phi"
 #: DCT bases, product grids) measure at most 0.08; 612 others (the band-limited target,
 #: a behaviour density) at least 3e8. The margin is wide on both sides.
 LOCAL_COUPLING_ROUNDING = 4.0
-#: ... and only when that rounding allowance, ``c u kappa_s``, is at most this: a larger
+#: ... and only when that rounding allowance, ``c u tau_s``, is at most this: a larger
 #: one could hide a real, small ``g_s`` (the Krylov route is then taken).
 LOCAL_COUPLING_MAX_ERROR = 1e-8
 #: ... checked on this many states before the rest.

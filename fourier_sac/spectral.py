@@ -8,15 +8,19 @@ next-state map ``P_G``) and uses its operators, so large problems never form a d
   ``rho(discount * P_G)`` (divergence above 1). Exact and free when ``P_G`` is
   nonnegative with equal row sums (Perron-Frobenius: the radius is that row sum), as for
   the classic target with a complete basis; dense eigenvalues up to
-  :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; above, ARPACK checked against a
-  power-method growth rate.
+  :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; above, ``|c|`` for a chain whose
+  rows all sum to ``c`` when a power check of the chain with that eigenvalue deflated
+  reads the rest of the spectrum well inside, else ARPACK checked against a power-method
+  growth rate.
 - :func:`mll_condition`, the condition number of ``M_LL``: exact 2-norm up to
   :data:`~fourier_sac._limits.DENSE_SPECTRAL_MAX` rows, else in the 1-norm: exact while
   the low-rank form of ``M_LL^{-1}`` is available, else the exact ``|M_LL|_1`` times a
   reproducible estimate of ``|M_LL^{-1}|_1``.
 - :func:`coupling_norm`, the spectral norm of ``Gamma^LH = M_LL^{-1} M_LH``: a dense SVD
-  when small, else :func:`top_singular_value` (Lanczos on the shorter side of
-  ``Gamma Gamma^T``, with thick restarts) on the operator.
+  when small; exact from the per-state blocks where the coupling is local (block
+  diagonal: :meth:`~fourier_sac.fixed_point.ProjectedSystem.local_coupling_norm`); else
+  :func:`top_singular_value` (Lanczos on the shorter side of ``Gamma Gamma^T``, with
+  thick restarts, warm-startable) on the operator.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _limits
+from ._validation import as_float_array, check_int
 from .errors import ValidationError
 
 __all__ = ["chain_radius", "mll_condition", "coupling_norm", "coupling_norm_pair",
@@ -83,15 +88,19 @@ _DEFLATED_MARGIN = 0.8
 
 def _deflated_radius(chain) -> float | None:
     """``|c|`` for a chain whose rows all sum to ``c`` (so ``chain 1 = c 1``) when the rest
-    of its spectrum is clearly inside ``|c|``; else None.
+    of its spectrum reads clearly inside ``|c|``; else None.
 
     Wielandt's deflation ``B = P - c 1 1^T / S`` has the eigenvalues of ``P`` with ``c``
-    replaced by 0. The power-method :func:`growth_rate` of ``B`` over
-    :data:`_DEFLATED_STEPS` steps measures the largest of the others; at most
-    :data:`_DEFLATED_MARGIN` ``|c|`` means the radius is ``|c|`` (an eigenvalue at or above
-    ``|c|``, or a transient growth of a non-normal ``B``, reads higher and sends the
-    caller to its eigensolver). A few tens of sparse products, where an eigensolver on the
-    bulk of a random chain's spectrum takes a second or more at ``S = 10^4``.
+    replaced by 0. The power-method :func:`growth_rate` of ``B`` from a seeded random
+    start over :data:`_DEFLATED_STEPS` steps measures the largest of the others; at most
+    :data:`_DEFLATED_MARGIN` ``|c|`` gives the radius ``|c|``. An eigenvalue at or above
+    ``|c|`` (a second one of modulus ``|c|``, as in a periodic or reducible chain, or a
+    larger one), or a transient growth of a non-normal ``B``, reads higher and sends the
+    caller to its eigensolver. Like any power method this is a probabilistic check, not
+    a certificate: it misses a larger eigenvalue only if the random start's share along
+    it is below about ``1.25^-50`` of the typical ``1 / sqrt(S)``. 100 sparse products,
+    where an eigensolver on the bulk of a random chain's spectrum takes a second or more
+    at ``S = 10^4``.
     """
     S = chain.shape[0]
     sums = np.asarray(chain.sum(axis=1)).ravel()
@@ -121,12 +130,12 @@ def chain_radius(chain, discount: float) -> float:
     Notes
     -----
     A nonnegative ``P_G`` with equal row sums ``c`` has radius exactly ``c``
-    (Perron-Frobenius), with no eigensolver. A signed one whose rows sum to ``c`` (every
-    target's chain in a basis holding the constant) has the eigenvalue ``c``; when a
-    power check of the chain with that eigenvalue deflated measures the rest of the
-    spectrum below ``0.8 |c|``, the radius is ``|c|`` (:func:`_deflated_radius`).
-    Otherwise dense eigenvalues up to
-    :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states; beyond, ARPACK (six eigenvalues
+    (Perron-Frobenius), with no eigensolver. Otherwise dense eigenvalues up to
+    :data:`~fourier_sac._limits.RADIUS_DENSE_MAX` states. Above, a signed chain whose rows
+    sum to ``c`` (every target's chain in a basis holding the constant) has the
+    eigenvalue ``c``; when a power check of the chain with that eigenvalue deflated reads
+    the rest of the spectrum below ``0.8 |c|``, the radius is ``|c|``
+    (:func:`_deflated_radius`). Otherwise ARPACK (six eigenvalues
     of largest modulus from a seeded random start), accepted only when the power-method
     :func:`growth_rate` agrees with it to 1e-3, else the growth rate (an estimate, seen
     within 1e-3 of the dense value on non-normal chains).
@@ -147,13 +156,13 @@ def chain_radius(chain, discount: float) -> float:
     perron = _perron_radius(chain)
     if perron is not None:
         return float(discount * perron)
-    deflated = _deflated_radius(chain)
-    if deflated is not None:
-        return float(discount * deflated)
     S = chain.shape[0]
     if S <= _limits.RADIUS_DENSE_MAX or not sp.issparse(chain):
         dense = chain.toarray() if sp.issparse(chain) else chain
         return float(discount * np.abs(np.linalg.eigvals(dense)).max())
+    deflated = _deflated_radius(chain)
+    if deflated is not None:
+        return float(discount * deflated)
     csr = sp.csr_matrix(chain)
     growth = growth_rate(csr)
     v0 = np.random.default_rng(0).standard_normal(S)
@@ -230,10 +239,26 @@ def coupling_norm(system, dense=None) -> float:
 
 def coupling_norm_pair(system, dense=None, *, start: np.ndarray | None = None
                        ) -> tuple[float, np.ndarray | None]:
-    """:func:`coupling_norm` and, where Lanczos ran, its top singular vector (the low
-    side, ``S * n_low`` entries; else None); ``start``, such a vector of a neighbouring
-    problem (the previous temperature of a sweep), warm-starts Lanczos
-    (:func:`top_singular_pair`): the norm is the same to the stopping rule."""
+    """:func:`coupling_norm` and, where Lanczos ran, its top singular vector.
+
+    Parameters
+    ----------
+    system : ProjectedSystem or DenseProjectedSystem
+    dense : callable, optional
+        As for :func:`coupling_norm`.
+    start : ndarray, optional
+        The vector this returned for a neighbouring problem (the previous point of a
+        sweep): it warm-starts Lanczos (:func:`top_singular_pair`), and the norm is the
+        same to the stopping rule. A vector of another length (another basis) is not
+        used.
+
+    Returns
+    -------
+    norm : float
+    vector : ndarray or None
+        The top Ritz vector on the shorter side of ``Gamma^LH`` (``S * min(n_low,
+        n_high)`` entries) where Lanczos ran; None for the dense, local or empty routes.
+    """
     S, n_high = system.n_states, system.basis.n_high
     if n_high == 0:
         return 0.0, None
@@ -247,14 +272,16 @@ def coupling_norm_pair(system, dense=None, *, start: np.ndarray | None = None
     # (the structured system's solves to COUPLING_SOLVE_RTOL)
     op = (system.coupling_operator(rtol=COUPLING_SOLVE_RTOL) if local_route
           else system.coupling_operator())
+    if start is not None and np.size(start) != min(op.shape):
+        start = None
     return top_singular_pair(op, tol=COUPLING_NORM_TOL, start=start)
 
 
 #: :func:`coupling_norm` stops Lanczos at this relative residual ...
 COUPLING_NORM_TOL = 1e-7
-#: ... with the solves of the low system inside each product to this residual: a
-#: thousandth of the stopping rule, so the products' errors (about the system's condition
-#: times this) stay far below what the rule resolves.
+#: ... with the solves of the low system inside each product to this residual, a
+#: thousandth of the stopping rule: the norm's error from them is about the low system's
+#: condition times this (1e-13 against strict solves at S = 800, discount 0.999).
 COUPLING_SOLVE_RTOL = 1e-10
 #: :func:`mll_condition`'s ``onenormest`` of ``M_LL^{-1}`` (an estimate of a few
 #: significant digits at best) solves to this residual.
@@ -383,10 +410,10 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
         Seed of the random start (the result is reproducible).
     max_basis : int, optional
         Vectors before a restart (at least 5).
-    start : ndarray, optional
-        A warm start on the shorter side (``min(m, n)`` entries), e.g. the top vector of
-        a neighbouring problem (:func:`top_singular_pair`); mixed with the random start
-        at weight :data:`WARM_START_NOISE`. Ignored when its length differs or it is 0.
+    start : (min(m, n),) ndarray, optional
+        A warm start on the shorter side, e.g. the top vector of a neighbouring problem
+        (:func:`top_singular_pair`); mixed with the random start at weight
+        :data:`WARM_START_NOISE`. Nonzero and finite.
 
     Returns
     -------
@@ -401,16 +428,27 @@ def top_singular_value(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int
     ...      < 1e-10 * np.linalg.norm(A, 2))
     True
     """
-    return top_singular_pair(op, tol=tol, max_steps=max_steps, seed=seed,
-                             max_basis=max_basis, start=start)[0]
+    return _top_singular(op, tol, max_steps, seed, max_basis, start, stacklevel=3)[0]
 
 
 def top_singular_pair(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int = 0,
                       max_basis: int | None = None, start: np.ndarray | None = None
                       ) -> tuple[float, np.ndarray | None]:
-    """:func:`top_singular_value` and its top singular vector on the shorter side (unit,
-    ``min(m, n)`` entries; None for an empty operator), to warm-start a neighbouring
-    problem.
+    """:func:`top_singular_value` and its top singular vector, to warm-start a
+    neighbouring problem.
+
+    Parameters
+    ----------
+    op, tol, max_steps, seed, max_basis, start
+        As for :func:`top_singular_value`.
+
+    Returns
+    -------
+    sigma : float
+    vector : (min(m, n),) ndarray or None
+        The top Ritz vector of the shorter side's Gram operator (unit norm; the right
+        singular vector when ``n <= m``, the left one otherwise), None for an empty
+        operator. Without convergence (a warning), the last step's Ritz vector.
 
     Examples
     --------
@@ -422,8 +460,13 @@ def top_singular_pair(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int 
     >>> bool(abs(warm - np.linalg.norm(A + 1e-3, 2)) < 1e-10 * warm)
     True
     """
+    return _top_singular(op, tol, max_steps, seed, max_basis, start, stacklevel=3)
+
+
+def _top_singular(op, tol, max_steps, seed, max_basis, start, stacklevel):
     import warnings
 
+    max_steps = check_int(max_steps, "max_steps", minimum=1)
     op = spla.aslinearoperator(op)
     m, n = op.shape
     if min(m, n) == 0:
@@ -443,16 +486,21 @@ def top_singular_pair(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int 
     keep = max(3, size // 2)    # Ritz vectors kept at a restart (half the basis)
     q = np.random.default_rng(seed).standard_normal(length)
     if start is not None:
-        warm = np.asarray(start, dtype=float).ravel()
-        if warm.shape == (length,) and np.isfinite(warm).all() and np.linalg.norm(warm) > 0:
-            q = warm / np.linalg.norm(warm) + WARM_START_NOISE * q / np.linalg.norm(q)
+        warm = as_float_array(start, "start", ndim=1)
+        if warm.shape != (length,) or not np.linalg.norm(warm) > 0:
+            raise ValidationError(
+                f"start must be a nonzero vector of min(m, n) = {length} entries (the "
+                f"shorter side of the {m} x {n} operator), got shape {warm.shape}"
+                + ("" if warm.shape != (length,) else " and norm 0"))
+        q = warm / np.linalg.norm(warm) + WARM_START_NOISE * q / np.linalg.norm(q)
     Q = _Basis(length, block=min(8, size))
     Q.append(q / np.linalg.norm(q))
     # T = Q^T C Q, its upper triangle recorded from the Gram-Schmidt coefficients
     T = np.zeros((size, size))
     lam, scale = 0.0, 0.0
     breakdown = 1e-13           # a new direction this small (relative): the space is exhausted
-    for _ in range(max_steps):
+    vector = None
+    for step in range(max_steps):
         j = Q.size - 1
         w = gram(Q.last)
         T[:Q.size, j] = Q.orthogonalise(w)
@@ -465,6 +513,9 @@ def top_singular_pair(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int 
         residual = beta * abs(evecs[-1, -1])
         if beta <= breakdown * scale or residual <= tol * lam:
             return float(np.sqrt(lam)), Q.combine(evecs[:, -1:])[0]
+        if step == max_steps - 1:   # (the Ritz vector of this basis, before it changes)
+            vector = Q.combine(evecs[:, -1:])[0]
+            break
         if k == size:           # thick restart: the top Ritz vectors and the next vector
             Q.restart(evecs[:, -keep:][:, ::-1])
             T[:] = 0.0
@@ -473,5 +524,5 @@ def top_singular_pair(op, *, tol: float = 1e-8, max_steps: int = 300, seed: int 
         Q.append(w / beta)
     warnings.warn(f"top_singular_value: no convergence in {max_steps} steps (relative "
                   f"residual above {tol:g}); returning the estimate", RuntimeWarning,
-                  stacklevel=2)
-    return float(np.sqrt(lam)), Q.combine(evecs[:, -1:])[0]
+                  stacklevel=stacklevel)
+    return float(np.sqrt(lam)), vector

@@ -163,6 +163,6 @@ def test_a_call_may_relax_the_krylov_target_within_the_acceptance():
     X = system.solve(B, rtol=MAX_CALL_RTOL)
     assert np.linalg.norm(A @ X - B, axis=0).max() <= 2 * MAX_CALL_RTOL * np.linalg.norm(
         B, axis=0).max()
-    for bad in (1e-6, 0.0, -1e-10):
-        with pytest.raises(fs.ValidationError, match="rtol must be in"):
+    for bad in (1e-6, 0.0, -1e-10, float("nan"), True, np.array([1e-10])):
+        with pytest.raises(fs.ValidationError, match="rtol must be a number in"):
             system.solve(b, rtol=bad)

@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 from conftest import random_mdp, random_policy
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import fourier_sac as fs
@@ -112,6 +112,25 @@ def test_coupling_norm_of_the_operator_is_the_dense_svd(monkeypatch, target, den
     assert fs.spectral.coupling_norm(fp.system) == pytest.approx(dense, rel=1e-6)
 
 
+@pytest.mark.parametrize("target", ["bandlimited", "sinc:3"])
+def test_coupling_norm_through_relaxed_krylov_solves_is_the_dense_svd(target):
+    """Above DENSE_SOLVE_MAX and COUPLING_LOWRANK_MAX the low system is solved by Krylov,
+    to COUPLING_SOLVE_RTOL inside Lanczos: the norm still matches the SVD of the dense
+    coupling (LAPACK solves) to the stopping rule."""
+    S, A = _limits.DENSE_SOLVE_MAX + 100, 8
+    assert S > _limits.COUPLING_LOWRANK_MAX
+    mdp = fs.garnet(S, A, 4, discount=0.99, sparse=True, rng=5)
+    basis = fs.FourierBasis(A, 1, 2)                    # 3 low and 2 high columns
+    pi = fs.boltzmann_policy(mdp.rewards, 0.5)
+    fp = fs.solve_fixed_point(mdp, pi, basis, 0.5, target)
+    assert fp.system.solver_low.method == "krylov"
+    dense = np.linalg.norm(fp.system.coupling(), 2)
+    assert fs.spectral.coupling_norm(fp.system) == pytest.approx(dense, rel=1e-6)
+    assert fp.system.solver_low.info.method in ("bicgstab", "gmres")
+    with pytest.raises(fs.ValidationError, match="rtol"):       # refused when built
+        fp.system.coupling_operator(rtol=1e-3)
+
+
 def _nd_problem(S, shape, seed, kind, sparse):
     """A random MDP on the action grid ``shape`` (one axis or a product) and a basis on it
     with a high band."""
@@ -143,7 +162,10 @@ def test_local_coupling_norm_is_the_dense_norm_where_the_coupling_is_local(
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", fs.IllConditionedWarning)
-        system = fs.solve_fixed_point(mdp, pi, basis, 0.3, "classic", density).system
+        try:
+            system = fs.solve_fixed_point(mdp, pi, basis, 0.3, "classic", density).system
+        except fs.SingularSystemError:      # (a peaked policy on a small grid)
+            assume(False)
     local = system.local_coupling_norm()
     if basis.n_high == 0:           # (a small product grid's basis may have no high band)
         assert local == 0.0
@@ -211,7 +233,7 @@ def test_chain_radius_with_the_row_sum_eigenvalue_deflated_is_the_dense_radius(
         S, A, seed, target, density, temperature):
     """Every target's chain in a basis with the constant has equal row sums c; the
     deflated power check gives |c| only where the dense spectrum says so (signed chains
-    included), and otherwise the eigensolver's answer stands."""
+    included), and chain_radius is the dense radius."""
     from fourier_sac import spectral
 
     mdp = random_mdp(S, A, rng=seed, sparse=True, sparsity=3)
@@ -225,6 +247,29 @@ def test_chain_radius_with_the_row_sum_eigenvalue_deflated_is_the_dense_radius(
     deflated = spectral._deflated_radius(chain)
     if deflated is not None:
         assert deflated == pytest.approx(dense, rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 7, 16])
+def test_chain_radius_above_the_dense_size_takes_the_deflated_check(monkeypatch, seed):
+    """Signed band-limited chains (replay density) above RADIUS_DENSE_MAX (forced down):
+    the radius is |c| from the deflated check, with no eigensolver, and equals the dense
+    spectral radius."""
+    import scipy.sparse.linalg as spla
+
+    S, A = 300, 16
+    mdp = random_mdp(S, A, rng=seed, sparse=True, sparsity=3)
+    pi = random_policy(S, A, 0.3, rng=seed + 1)
+    chain = fs.projected_system(mdp, pi, fs.FourierBasis(A, 1, 3), 0.3, "bandlimited",
+                                "replay").chain
+    assert chain.data.min() < 0
+    dense = np.abs(np.linalg.eigvals(chain.toarray())).max()
+    monkeypatch.setattr(_limits, "RADIUS_DENSE_MAX", 50)
+
+    def no_eigensolver(*args, **kwargs):
+        raise AssertionError("ARPACK called")
+
+    monkeypatch.setattr(spla, "eigs", no_eigensolver)
+    assert fs.spectral.chain_radius(chain, 0.9) == pytest.approx(0.9 * dense, rel=1e-12)
 
 
 def test_deflated_radius_refuses_a_chain_with_an_eigenvalue_beyond_its_row_sum():
@@ -293,9 +338,29 @@ def test_a_warm_start_orthogonal_to_the_top_direction_still_finds_it():
     A = np.diag(sigma)
     trap = np.eye(60)[1]
     assert top_singular_value(A, tol=1e-10, start=trap) == pytest.approx(1.0, rel=1e-10)
-    # wrong-length or zero starts are ignored
-    assert top_singular_value(A, tol=1e-10, start=np.ones(7)) == pytest.approx(1.0, rel=1e-10)
-    assert top_singular_value(A, tol=1e-10, start=np.zeros(60)) == pytest.approx(1.0, rel=1e-10)
+    # a start of another length, zero or not finite is refused by name
+    for bad in (np.ones(7), np.zeros(60), np.full(60, np.nan)):
+        with pytest.raises(fs.ValidationError, match="start"):
+            top_singular_value(A, start=bad)
+
+
+def test_lanczos_without_convergence_warns_and_returns_the_last_ritz_pair():
+    """max_steps ends the iteration with a warning (pointing at the caller), the estimate
+    below the top and its Ritz vector, a unit vector whose Rayleigh quotient is the
+    estimate squared; with and without a restart at the last step."""
+    from fourier_sac.spectral import top_singular_pair
+
+    A = np.diag(np.r_[1.0, 0.9999, np.linspace(0.5, 0.1, 40)])
+    for max_steps, max_basis in ((3, None), (8, None), (9, 5)):
+        with pytest.warns(RuntimeWarning, match="no convergence") as record:
+            sigma, v = top_singular_pair(A, tol=1e-14, max_steps=max_steps,
+                                         max_basis=max_basis)
+        assert record[0].filename == __file__
+        assert 0.9 < sigma <= 1.0 + 1e-12
+        assert np.linalg.norm(v) == pytest.approx(1.0, rel=1e-12)
+        assert v @ (A.T @ (A @ v)) == pytest.approx(sigma**2, rel=1e-10)
+    with pytest.raises(fs.ValidationError, match="max_steps"):
+        top_singular_pair(A, max_steps=0)
 
 
 @pytest.mark.parametrize("temperature", [3.0, 10.0, 100.0])

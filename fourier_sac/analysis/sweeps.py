@@ -148,7 +148,7 @@ def point_metrics(mdp: TabularMDP, basis: FourierBasis, policy: np.ndarray,
         if "m_lh_norm" in wanted and "m_lh_norm" not in values:
             values["m_lh_norm"] = system.lh_norms()["m_lh_norm"]
         if "coupling_norm" in wanted:
-            key = ("coupling", tgt.name)
+            key = ("coupling", tgt.name, mdp.n_states, basis.n_low)
             values["coupling_norm"], vector = coupling_norm_pair(
                 system, lambda fp=fp: fp.coupling, start=None if warm is None else warm.get(key))
             if warm is not None and vector is not None:
@@ -393,6 +393,11 @@ def _run_point(mdp, basis: FourierBasis, point: dict, targets, options: dict,
     if kind == "cutoff":
         shape = basis.action_shape if basis.n_dims > 1 else basis.n_actions
         basis = FourierBasis(shape, int(value), basis.max_frequency, basis.kind, basis.band)
+    if warm is not None and warm.get("coupling_seed") != point.get("seed"):
+        # another MDP: the coupling vectors of the last one are not kept
+        for key in [k for k in warm if isinstance(k, tuple) and k[0] == "coupling"]:
+            del warm[key]
+        warm["coupling_seed"] = point.get("seed")
     dens_spec = options["density_arrays"].get(point["density"], point["density"])
     try:
         n = (density_by_name(mdp, policy, dens_spec, mixing=options["mixing"],
@@ -491,6 +496,14 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
       taps (:meth:`~fourier_sac.targets.Target.sinc`: std from the policy, per state) added
       as a target ``"sinc K=<taps>"``.
 
+    Where ``coupling_norm`` needs Lanczos (above the dense size, when the coupling is not
+    local), each point starts it from the previous point's top vector on the same worker
+    (:func:`~fourier_sac.spectral.coupling_norm_pair`; that of the same MDP, seed and
+    target). Lanczos stops at a relative residual of ``1e-7``, so this column, too,
+    depends on the worker count and on where a run was resumed below that accuracy:
+    typically in the 14th digit, by up to ``5e-8`` relative where the top singular
+    values of ``Gamma^LH`` are clustered.
+
     Parameters
     ----------
     mdp : TabularMDP or callable ``seed -> TabularMDP``
@@ -515,10 +528,11 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     results : path, optional
         A CSV file that finished points are appended to as they complete; points already
         in it are skipped, so an interrupted sweep resumes where it stopped and returns
-        the same table as an uninterrupted one. Its first line records the sweep's
-        configuration (:func:`fourier_sac.provenance.read_provenance`); a file written
-        by another configuration (MDP, basis, targets, options) is refused with the
-        first differing setting named. The grid values and densities may differ: a
+        the same table as an uninterrupted one (to the solvers' tolerances, above). Its
+        first line records the sweep's configuration
+        (:func:`fourier_sac.provenance.read_provenance`); a file written by another
+        configuration (MDP, basis, targets, options) is refused with the first differing
+        setting named. The grid values and densities may differ: a
         larger grid resumes the points it shares.
     overwrite : bool
         Replace a ``results`` file written by another configuration instead of
