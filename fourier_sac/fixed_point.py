@@ -457,7 +457,12 @@ class ProjectedSystem:
         """Inverses of the low Gram blocks ``V_LL,s^{-1}``, (S, L, L), built on first use
         (kept in :attr:`shared`)."""
         if "gram_low_inv" not in self.shared:
-            inv = np.linalg.inv(self.gram_ll)
+            if self.holds_gram:     # V_LL's Cholesky factor is the leading block of V's
+                L, S = self.n_low, self.n_states
+                eye = np.ascontiguousarray(np.broadcast_to(np.eye(L)[:, None, :], (L, S, L)))
+                inv = np.ascontiguousarray(np.moveaxis(cho_solve_t(self.chol_t, eye, L), 0, 1))
+            else:
+                inv = np.linalg.inv(self.gram_ll)
             inv.flags.writeable = False
             self.shared["gram_low_inv"] = inv
         return self.shared["gram_low_inv"]
