@@ -113,9 +113,11 @@ def _several_classes(detail: str) -> SingularSystemError:
     )
 
 
-def _stationary(mdp: TabularMDP, pi: np.ndarray) -> np.ndarray:
+def _stationary(mdp: TabularMDP, pi: np.ndarray, chain=None) -> np.ndarray:
+    """The stationary law of ``pi``'s state chain (``chain``, ``P_pi``, when the caller
+    has it)."""
     S = mdp.n_states
-    Ppi = mdp.state_matrix(pi)
+    Ppi = mdp.state_matrix(pi) if chain is None else chain
     rhs = np.full(S, 1.0 / S)
     if sp.issparse(Ppi) and S > DENSE_SOLVE_MAX:
         classes = _closed_classes(Ppi)

@@ -67,7 +67,7 @@ from ._validation import (
 )
 from .basis import FourierBasis
 from .bellman import soft_reward
-from .densities import resolve_density, stationary_state_distribution
+from .densities import _stationary, resolve_density
 from .errors import ValidationError, ValidationTypeError
 from .mdp import TabularMDP
 from .policies import entropy
@@ -196,15 +196,35 @@ class _Density:
         return float(sla.norm(np.asarray(parts), check_finite=False))
 
 
-def _on_policy_density(mdp, pi: np.ndarray) -> _Density:
-    """The on-policy density ``d(s) pi(a|s)`` (unit total) as :class:`_Density`: held up
-    to :data:`~fourier_sac._limits.DENSITY_HOLD_MAX_BYTES`, else factored."""
+def _on_policy_density(mdp, pi: np.ndarray, chain) -> _Density:
+    """The on-policy density ``d(s) pi(a|s)`` (unit total) as :class:`_Density`, from the
+    state chain ``chain = P_pi``: held up to
+    :data:`~fourier_sac._limits.DENSITY_HOLD_MAX_BYTES`, else factored."""
+    d = _stationary(mdp, pi, chain)
     if 8.0 * mdp.n_states * mdp.n_actions <= DENSITY_HOLD_MAX_BYTES:
-        return _Density(resolve_density(mdp, pi, None))
-    d = stationary_state_distribution(mdp, pi)
+        # (as resolve_density(mdp, pi, None): checked, scaled to a unit total in place)
+        n = check_density(d[:, None] * pi, mdp.n_states, mdp.n_actions)
+        n /= n.sum()
+        return _Density(n)
     check_density(d[:, None], mdp.n_states, 1)      # the same checks as a held one's
     total = float(d @ pi.sum(axis=1))
     return _Density(state=d / total, policy=pi)
+
+
+def _equals_policy(weights, pi: np.ndarray, ranges) -> bool:
+    """Whether chain weights ``weights(s0, s1)`` equal the policy to rounding
+    (:data:`_SAME_AS_POLICY`; the classic target under ``d(s) pi(a|s)``, where
+    ``P_G = P_pi``), a few states first (weights that are not the policy are told at
+    once), then each block of ``ranges``."""
+    first = min(pi.shape[0], LOCAL_COUPLING_PROBE_STATES)
+    return all(np.abs(weights(s0, s1) - pi[s0:s1]).max(initial=0.0) <= _SAME_AS_POLICY
+               for s0, s1 in [(0, first)] + list(ranges))
+
+
+#: Chain weights within this of the policy (whose entries are at most 1) are the policy:
+#: a chain from them differs from ``P_pi`` by at most this per row sum, far below the
+#: solvers' tolerances (the classic target on-policy gives about ``K u cond(V_s)``).
+_SAME_AS_POLICY = 1e-12
 
 
 @dataclass(eq=False)
@@ -279,10 +299,18 @@ class ProjectedSystem:
 
     @cached_property
     def chain_low(self):
-        """The ``S x S`` map ``P_G^low`` of the low-resolution problem."""
+        """The ``S x S`` map ``P_G^low`` of the low-resolution problem (``P_pi`` itself
+        where its weights are the policy, as for the classic target on-policy)."""
         rows, solved, low = self.density.rows, self.gram_low_solved, self.basis.low
-        # the (S, A) weights one block of states at a time
-        return self.mdp.state_matrix(lambda s0, s1: rows(s0, s1) * (solved[s0:s1] @ low.T))
+
+        def weights(s0, s1):        # the (S, A) weights one block of states at a time
+            return rows(s0, s1) * (solved[s0:s1] @ low.T)
+
+        state_chain = self.shared.get("state_chain")
+        if state_chain is not None and _equals_policy(weights, self.policy,
+                                                      self.mdp.state_ranges()):
+            return state_chain
+        return self.mdp.state_matrix(weights)
 
     @property
     def holds_gram(self) -> bool:
@@ -610,9 +638,19 @@ class ProjectedSystem:
                 # (L, S, A) stack of weights would hold L times the density's memory (1 GB
                 # at S = 2e5, A = 128, L = 5); as fast, L passes for a store
                 rows = self.density.rows
-                self.shared["x_low"] = sp.vstack(
-                    [self.mdp.state_matrix(lambda s0, s1, k=k: rows(s0, s1) * low[:, k])
-                     for k in range(self.n_low)], format="csr")
+                blocks = [None] * self.n_low
+                state_chain = self.shared.get("state_chain")
+                if state_chain is not None and np.ptp(low[:, 0]) == 0.0:
+                    # the constant column on-policy: c d(s) P_pi (no pass), with
+                    # d(s) = sum_a n_s(a)
+                    d = np.concatenate([rows(s0, s1).sum(axis=1)
+                                        for s0, s1 in self.mdp.state_ranges()])
+                    blocks[0] = (sp.diags(low[0, 0] * d) @ state_chain).tocsr()
+                for k in range(self.n_low):
+                    if blocks[k] is None:
+                        blocks[k] = self.mdp.state_matrix(
+                            lambda s0, s1, k=k: rows(s0, s1) * low[:, k])
+                self.shared["x_low"] = sp.vstack(blocks, format="csr")
             else:    # dense transitions hold S times more: one batched product
                 w = low.T[:, None, :] * self.n[None, :, :]  # (L, S, A)
                 self.shared["x_low"] = self.mdp.state_matrix(w)
@@ -928,9 +966,12 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
         ent = like.entropy
     else:
         on_policy = density is None or (isinstance(density, str) and density == "on-policy")
-        n = (_on_policy_density(mdp, pi) if on_policy
-             else _Density(resolve_density(mdp, pi, density)))
         shared, ent = {}, entropy(pi)
+        if on_policy:       # P_pi kept: the classic chain and a block of X_L can be it
+            shared["state_chain"] = mdp.state_matrix(pi)
+            n = _on_policy_density(mdp, pi, shared["state_chain"])
+        else:
+            n = _Density(resolve_density(mdp, pi, density))
         chol = diag = cond = None
         if 8.0 * basis.n_columns**2 * mdp.n_states <= GRAM_HOLD_MAX_BYTES:
             # the blocks kept once, with L
@@ -958,7 +999,11 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     def weights(s0, s1):     # the chain's (S, A) weights, one block of states at a time
         return n.rows(s0, s1) * (Vm[s0:s1] @ phi.T)
 
-    chain = mdp.state_matrix(weights)
+    state_chain = shared.get("state_chain")
+    if state_chain is not None and _equals_policy(weights, pi, mdp.state_ranges()):
+        chain = state_chain         # (the classic target on-policy: w = pi, P_G = P_pi)
+    else:
+        chain = mdp.state_matrix(weights)
     return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, ent, diag, chol, m, Vm,
                            chain, cond, method, shared)
 
