@@ -70,7 +70,7 @@ from .bellman import soft_reward
 from .densities import _stationary, resolve_density
 from .errors import ValidationError, ValidationTypeError
 from .mdp import TabularMDP
-from .policies import entropy
+from .policies import _entropy
 from .spectral import chain_radius, coupling_norm, mll_condition
 from .targets import Target
 
@@ -966,7 +966,7 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
         ent = like.entropy
     else:
         on_policy = density is None or (isinstance(density, str) and density == "on-policy")
-        shared, ent = {}, entropy(pi)
+        shared, ent = {}, _entropy(pi)     # (pi checked above)
         if on_policy:       # P_pi kept: the classic chain and a block of X_L can be it
             shared["state_chain"] = mdp.state_matrix(pi)
             n = _on_policy_density(mdp, pi, shared["state_chain"])

@@ -204,7 +204,11 @@ def entropy(policy: np.ndarray) -> np.ndarray:
     >>> entropy(np.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]]))
     array([0.69314718, 0.        ])
     """
-    p = check_distributions(policy)
+    return _entropy(check_distributions(policy))
+
+
+def _entropy(p: np.ndarray) -> np.ndarray:
+    """:func:`entropy` of distributions already checked (a projected system's policy)."""
     if p.ndim != 2:
         return entr(p).sum(axis=-1) + 0.0  # -0.0 -> 0.0
     # rows in blocks: no second (S, A) array (205 MB at S = 2e5, A = 128)
