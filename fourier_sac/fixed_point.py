@@ -211,14 +211,18 @@ def _on_policy_density(mdp, pi: np.ndarray, chain) -> _Density:
     return _Density(state=d / total, policy=pi)
 
 
-def _equals_policy(weights, pi: np.ndarray, ranges) -> bool:
-    """Whether chain weights ``weights(s0, s1)`` equal the policy to rounding
-    (:data:`_SAME_AS_POLICY`; the classic target under ``d(s) pi(a|s)``, where
-    ``P_G = P_pi``), a few states first (weights that are not the policy are told at
-    once), then each block of ``ranges``."""
-    first = min(pi.shape[0], LOCAL_COUPLING_PROBE_STATES)
-    return all(np.abs(weights(s0, s1) - pi[s0:s1]).max(initial=0.0) <= _SAME_AS_POLICY
-               for s0, s1 in [(0, first)] + list(ranges))
+def _chain_from(mdp, weights, pi: np.ndarray, shared: dict):
+    """The state matrix of chain weights ``weights(s0, s1)``: the on-policy ``P_pi`` kept in
+    ``shared`` where the weights equal the policy to rounding (:data:`_SAME_AS_POLICY`; the
+    classic target under ``d(s) pi(a|s)``, where ``P_G = P_pi``), checked on a few states
+    first (weights that are not the policy are told at once), else a pass."""
+    state_chain = shared.get("state_chain")
+    if state_chain is not None:
+        first = min(pi.shape[0], PROBE_STATES)
+        if all(np.abs(weights(s0, s1) - pi[s0:s1]).max(initial=0.0) <= _SAME_AS_POLICY
+               for s0, s1 in [(0, first)] + list(mdp.state_ranges())):
+            return state_chain
+    return mdp.state_matrix(weights)
 
 
 #: Chain weights within this of the policy (whose entries are at most 1) are the policy:
@@ -306,11 +310,7 @@ class ProjectedSystem:
         def weights(s0, s1):        # the (S, A) weights one block of states at a time
             return rows(s0, s1) * (solved[s0:s1] @ low.T)
 
-        state_chain = self.shared.get("state_chain")
-        if state_chain is not None and _equals_policy(weights, self.policy,
-                                                      self.mdp.state_ranges()):
-            return state_chain
-        return self.mdp.state_matrix(weights)
+        return _chain_from(self.mdp, weights, self.policy, self.shared)
 
     @property
     def holds_gram(self) -> bool:
@@ -791,7 +791,7 @@ class ProjectedSystem:
         phi_sq = (self.basis.matrix ** 2).sum(axis=1)         # |phi(a)|^2, (A,)
         top = 0.0
         # a few states first: a coupling that is not local is told at once
-        first = min(S, LOCAL_COUPLING_PROBE_STATES)
+        first = min(S, PROBE_STATES)
         ranges = [(0, first)] + [(first + a, first + b) for a, b in _gram_ranges(S - first)]
         for s0, s1 in ranges:
             if self.holds_gram:
@@ -999,11 +999,7 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     def weights(s0, s1):     # the chain's (S, A) weights, one block of states at a time
         return n.rows(s0, s1) * (Vm[s0:s1] @ phi.T)
 
-    state_chain = shared.get("state_chain")
-    if state_chain is not None and _equals_policy(weights, pi, mdp.state_ranges()):
-        chain = state_chain         # (the classic target on-policy: w = pi, P_G = P_pi)
-    else:
-        chain = mdp.state_matrix(weights)
+    chain = _chain_from(mdp, weights, pi, shared)    # (classic on-policy: P_G = P_pi)
     return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, ent, diag, chol, m, Vm,
                            chain, cond, method, shared)
 
@@ -1020,8 +1016,9 @@ LOCAL_COUPLING_ROUNDING = 4.0
 #: ... and only when that rounding allowance, ``c u tau_s``, is at most this: a larger
 #: one could hide a real, small ``g_s`` (the Krylov route is then taken).
 LOCAL_COUPLING_MAX_ERROR = 1e-8
-#: ... checked on this many states before the rest.
-LOCAL_COUPLING_PROBE_STATES = 64
+#: Whole-array tests that usually fail at once (a local coupling, chain weights that are
+#: the policy) look at this many states before the rest.
+PROBE_STATES = 64
 
 
 def _gram_ranges(n_states: int) -> list[tuple[int, int]]:
