@@ -304,13 +304,17 @@ class ProjectedSystem:
     @cached_property
     def chain_low(self):
         """The ``S x S`` map ``P_G^low`` of the low-resolution problem (``P_pi`` itself
-        where its weights are the policy, as for the classic target on-policy)."""
-        rows, solved, low = self.density.rows, self.gram_low_solved, self.basis.low
+        where its weights are the policy, as for the classic target on-policy; shared by
+        the systems of :meth:`_low_problem`)."""
+        low_problem = self._low_problem()
+        if "chain" not in low_problem:
+            rows, solved, low = self.density.rows, self.gram_low_solved, self.basis.low
 
-        def weights(s0, s1):        # the (S, A) weights one block of states at a time
-            return rows(s0, s1) * (solved[s0:s1] @ low.T)
+            def weights(s0, s1):        # the (S, A) weights one block of states at a time
+                return rows(s0, s1) * (solved[s0:s1] @ low.T)
 
-        return _chain_from(self.mdp, weights, self.policy, self.shared)
+            low_problem["chain"] = _chain_from(self.mdp, weights, self.policy, self.shared)
+        return low_problem["chain"]
 
     @property
     def holds_gram(self) -> bool:
@@ -411,10 +415,27 @@ class ProjectedSystem:
 
     @cached_property
     def solver_low(self) -> LinearSystem:
-        """``I - discount P_G^low``, the low-resolution twin of :attr:`solver`."""
-        return LinearSystem(self.system_matrix(low=True),
-                            "I - discount * P_G^low (the low-resolution system)",
-                            method=self.method)
+        """``I - discount P_G^low``, the low-resolution twin of :attr:`solver` (shared by
+        the systems of :meth:`_low_problem`)."""
+        low = self._low_problem()
+        if "solver" not in low:
+            low["solver"] = LinearSystem(self.system_matrix(low=True),
+                                         "I - discount * P_G^low (the low-resolution system)",
+                                         method=self.method)
+        return low["solver"]
+
+    def _low_problem(self) -> dict:
+        """The pieces of the low-resolution problem, kept in :attr:`shared` for the systems
+        built alike whose low mean features ``m_L`` are the same: ``M_LL``, ``P_G^low``
+        and ``omega^lowres`` depend on the target only through them, and the classic and
+        band-limited targets have the same (the band-limited one keeps the low band of
+        ``m``), so a sweep point or ``fourier-sac solve`` forms them once for both."""
+        mL = self.mean_features[:, :self.n_low]
+        entry = self.shared.get("low_problem")
+        if entry is None or entry[1] != self.method or not np.array_equal(entry[0], mL):
+            entry = (mL, self.method, {})     # (the latest target's, when they differ)
+            self.shared["low_problem"] = entry
+        return entry[2]
 
     @cached_property
     def reward_features(self) -> np.ndarray:
@@ -508,7 +529,15 @@ class ProjectedSystem:
         return Id - self.discount * chain
 
     def lowres_solution(self) -> np.ndarray:
-        """``omega^lowres = M_LL^{-1} r_soft^L``, (S, L), through the low ``S x S`` system."""
+        """``omega^lowres = M_LL^{-1} r_soft^L``, (S, L), through the low ``S x S`` system
+        (solved once for the systems of :meth:`_low_problem`: each call returns its own
+        copy)."""
+        low_problem = self._low_problem()
+        if "lowres" not in low_problem:
+            low_problem["lowres"] = self._lowres_solved()
+        return low_problem["lowres"].copy()
+
+    def _lowres_solved(self) -> np.ndarray:
         mdp, n = self.mdp, self.density
         gamma, alpha = self.discount, self.temperature
         low = self.basis.low
@@ -700,8 +729,12 @@ class ProjectedSystem:
                 "m_lh_norm": m_lh}
 
     def mll_condition(self) -> float:
-        """Condition number of ``M_LL`` (:func:`fourier_sac.spectral.mll_condition`)."""
-        return mll_condition(self)
+        """Condition number of ``M_LL`` (:func:`fourier_sac.spectral.mll_condition`; once
+        for the systems of :meth:`_low_problem`)."""
+        low = self._low_problem()
+        if "mll_condition" not in low:
+            low["mll_condition"] = mll_condition(self)
+        return low["mll_condition"]
 
     def mll_norm_1(self) -> float:
         """The exact 1-norm of ``M_LL``, from its structure (never formed).

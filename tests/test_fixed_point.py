@@ -733,3 +733,28 @@ def test_rebuilt_gram_blocks_name_the_singular_state(small_mdp, gram_rebuilt):
     q = np.random.default_rng(0).standard_normal((7, 12))
     with pytest.warns(fs.IllConditionedWarning, match=r"ill-conditioned: condition \d"):
         fs.solve_fixed_point(small_mdp, fs.boltzmann_policy(q, 0.1), basis, 0.1)
+
+
+def test_targets_with_the_same_low_band_share_the_low_problem():
+    """The classic and band-limited targets have the same low mean features: systems built
+    alike share P_G^low, its solver, cond(M_LL) and omega^lowres (each caller its own copy),
+    which equal those of a system built alone; a target with another low band (sinc) and
+    another solver method get their own."""
+    mdp = random_mdp(40, 16, rng=3, sparse=True, sparsity=4)
+    basis = fs.FourierBasis(16, 2, 6)
+    pi = random_policy(40, 16, 0.5)
+    c = fs.projected_system(mdp, pi, basis, 0.3, "classic", "replay")
+    b = fs.projected_system(mdp, pi, basis, 0.3, "bandlimited", like=c)
+    L = basis.n_low
+    assert np.array_equal(c.mean_features[:, :L], b.mean_features[:, :L])
+    assert b.chain_low is c.chain_low and b.solver_low is c.solver_low
+    lc, lb = c.lowres_solution(), b.lowres_solution()
+    assert lb is not lc and np.array_equal(lb, lc)
+    assert b.mll_condition() == c.mll_condition()
+    alone = fs.projected_system(mdp, pi, basis, 0.3, "bandlimited", "replay")
+    np.testing.assert_allclose(alone.lowres_solution(), lb, rtol=1e-12, atol=1e-14)
+    assert alone.mll_condition() == pytest.approx(b.mll_condition(), rel=1e-12)
+    sinc = fs.projected_system(mdp, pi, basis, 0.3, "sinc:2", like=c)
+    assert sinc.chain_low is not c.chain_low and sinc.solver_low is not c.solver_low
+    gm = fs.projected_system(mdp, pi, basis, 0.3, "bandlimited", like=c, method="gmres")
+    assert gm.solver_low is not c.solver_low and gm.solver_low.method == "gmres"
