@@ -76,12 +76,13 @@ def boltzmann_policy(q: np.ndarray, temperature: float) -> np.ndarray:
     if temperature == 0.0:
         greedy = (q == qmax).astype(float)
         return greedy / greedy.sum(axis=1, keepdims=True)
+    z = q - qmax
     with np.errstate(over="ignore"):
-        z = (q - qmax) / temperature  # <= 0; -inf at tiny temperatures is harmless
-    z = np.where(np.isfinite(z), z, -np.inf)
-    z[q == qmax] = 0.0
-    p = np.exp(z - logsumexp(z, axis=1, keepdims=True))
-    return p / p.sum(axis=1, keepdims=True)
+        z /= temperature          # <= 0; -inf at tiny temperatures is harmless
+    z[q == qmax] = 0.0            # (each row's largest term exp(0) = 1: no under- or
+    np.exp(z, out=z)              # overflow in the sum, which lies in [1, A])
+    z /= z.sum(axis=1, keepdims=True)
+    return z
 
 
 def gaussian_policy(mean, std, n_actions, grid: str = "periodic") -> np.ndarray:
