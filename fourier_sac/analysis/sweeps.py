@@ -501,8 +501,8 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     (:func:`~fourier_sac.spectral.coupling_norm_pair`; that of the same MDP, seed and
     target). Lanczos stops at a relative residual of ``1e-7``, so this column, too,
     depends on the worker count and on where a run was resumed below that accuracy:
-    typically in the 14th digit, by up to ``5e-8`` relative where the top singular
-    values of ``Gamma^LH`` are clustered.
+    by about ``1e-11`` relative in the cases measured (``S = 10^4``), by up to ``5e-8``
+    relative where the top singular values of ``Gamma^LH`` are clustered.
 
     Parameters
     ----------
