@@ -8,7 +8,8 @@ processes; then the time per point as ``S`` grows to 10 000 (sparse transitions)
 size the serial time per point is also given as a ratio to its floor (issue 9, target 1:
 at most 2x), what a point cannot avoid: the soft-optimal policy, the exact soft ``Q^pi``
 and one ``solve_fixed_point`` per target, timed in the same run; for all columns and for
-``metrics=["coupling_norm"]``; each floor and sweep time is the best of ``--repeat`` runs.
+``metrics=["coupling_norm"]``; each of these floor and sweep times is the best of
+``--repeat`` runs (the 1- and 2-worker times of the 100-point sweep are single runs).
 """
 
 from __future__ import annotations
@@ -67,6 +68,8 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3,
                     help="best of this many runs for each floor and sweep time")
     args = ap.parse_args(argv)
+    if args.repeat < 1:
+        ap.error(f"--repeat must be at least 1, got {args.repeat}")
     mdp = fs.garnet(200, 64, 5, discount=0.9, rng=0)
     basis = fs.FourierBasis(64, cutoff=2, max_frequency=8)
     temps = np.geomspace(0.03, 30.0, args.points)

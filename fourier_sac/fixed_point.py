@@ -29,6 +29,7 @@ to the same numbers.
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -219,15 +220,18 @@ def _chain_from(mdp, weights, pi: np.ndarray, shared: dict):
     state_chain = shared.get("state_chain")
     if state_chain is not None:
         first = min(pi.shape[0], PROBE_STATES)
+        blocks = [(0, first)] + [(s0 + t0, s0 + t1) for s0, s1 in mdp.state_ranges()
+                                 for t0, t1 in row_blocks(s1 - s0, pi.shape[1])]
         if all(np.abs(weights(s0, s1) - pi[s0:s1]).max(initial=0.0) <= _SAME_AS_POLICY
-               for s0, s1 in [(0, first)] + list(mdp.state_ranges())):
+               for s0, s1 in blocks):
             return state_chain
     return mdp.state_matrix(weights)
 
 
 #: Chain weights within this of the policy (whose entries are at most 1) are the policy:
-#: a chain from them differs from ``P_pi`` by at most this per row sum, far below the
-#: solvers' tolerances (the classic target on-policy gives about ``K u cond(V_s)``).
+#: a chain from them differs from ``P_pi`` by at most ``A`` times this in each row's
+#: absolute sum, far below the solvers' tolerances (the classic target on-policy gives
+#: about ``K u cond(V_s)``).
 _SAME_AS_POLICY = 1e-12
 
 
@@ -266,9 +270,10 @@ class ProjectedSystem:
     chain: object
     condition_blocks: float
     method: str = "auto"
-    #: Pieces that depend on the density and basis but not on the target (the Gram
-    #: blocks, their factors, ``X_L``), shared by the systems of several targets at one
-    #: (policy, density): see :func:`_shared_pieces`.
+    #: Pieces shared by the systems of several targets at one (policy, density), built
+    #: with ``like=`` (:func:`projected_system`): those that do not depend on the target
+    #: (the Gram blocks' derived parts, ``X_L``, the on-policy ``P_pi``) and the low
+    #: problems, one per set of low mean features (:meth:`ProjectedSystem._low_problem`).
     shared: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __repr__(self) -> str:
@@ -429,13 +434,15 @@ class ProjectedSystem:
         built alike whose low mean features ``m_L`` are the same: ``M_LL``, ``P_G^low``
         and ``omega^lowres`` depend on the target only through them, and the classic and
         band-limited targets have the same (the band-limited one keeps the low band of
-        ``m``), so a sweep point or ``fourier-sac solve`` forms them once for both."""
-        mL = self.mean_features[:, :self.n_low]
-        entry = self.shared.get("low_problem")
-        if entry is None or entry[1] != self.method or not np.array_equal(entry[0], mL):
-            entry = (mL, self.method, {})     # (the latest target's, when they differ)
-            self.shared["low_problem"] = entry
-        return entry[2]
+        ``m``), so a sweep point or ``fourier-sac solve`` forms them once for both (the
+        low system's solver too: its factorisation and its conditioning warning are then
+        those of the pair). Keyed by the solver method and a 128-bit digest of ``m_L``."""
+        return self.shared.setdefault("low_problems", {}).setdefault(self._low_key, {})
+
+    @cached_property
+    def _low_key(self) -> tuple[str, str]:
+        mL = np.ascontiguousarray(self.mean_features[:, :self.n_low])
+        return self.method, hashlib.blake2b(mL.tobytes(), digest_size=16).hexdigest()
 
     @cached_property
     def reward_features(self) -> np.ndarray:
@@ -671,8 +678,10 @@ class ProjectedSystem:
                 state_chain = self.shared.get("state_chain")
                 if state_chain is not None and np.ptp(low[:, 0]) == 0.0:
                     # the constant column on-policy: c d(s) P_pi (no pass), with
-                    # d(s) = sum_a n_s(a)
-                    d = np.concatenate([rows(s0, s1).sum(axis=1)
+                    # n_s(a) = d(s) pi(a|s): d(s) = sum_a n_s(a) / sum_a pi(a|s) (a policy's
+                    # rows may sum to 1 only within 1e-8)
+                    pi = self.policy
+                    d = np.concatenate([rows(s0, s1).sum(axis=1) / pi[s0:s1].sum(axis=1)
                                         for s0, s1 in self.mdp.state_ranges()])
                     blocks[0] = (sp.diags(low[0, 0] * d) @ state_chain).tocsr()
                 for k in range(self.n_low):

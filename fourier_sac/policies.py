@@ -76,8 +76,8 @@ def boltzmann_policy(q: np.ndarray, temperature: float) -> np.ndarray:
     if temperature == 0.0:
         greedy = (q == qmax).astype(float)
         return greedy / greedy.sum(axis=1, keepdims=True)
-    z = q - qmax
     with np.errstate(over="ignore"):
+        z = q - qmax              # (a range beyond the float range: -inf, harmless)
         z /= temperature          # <= 0; -inf at tiny temperatures is harmless
     z[q == qmax] = 0.0            # (each row's largest term exp(0) = 1: no under- or
     np.exp(z, out=z)              # overflow in the sum, which lies in [1, A])

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import scipy.linalg as sla
+import scipy.sparse as sp
 from conftest import random_mdp, random_policy
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -758,3 +759,42 @@ def test_targets_with_the_same_low_band_share_the_low_problem():
     assert sinc.chain_low is not c.chain_low and sinc.solver_low is not c.solver_low
     gm = fs.projected_system(mdp, pi, basis, 0.3, "bandlimited", like=c, method="gmres")
     assert gm.solver_low is not c.solver_low and gm.solver_low.method == "gmres"
+
+
+@pytest.mark.parametrize("factored", [False, True])
+def test_x_low_from_p_pi_equals_the_passes_for_a_policy_within_the_row_sum_tolerance(
+        monkeypatch, factored):
+    """On-policy, X_L's constant-column block is built from the kept P_pi; for a policy
+    whose rows sum to 1 only within the accepted 1e-8 it still equals the per-column
+    passes (and M_LL M_LL^{-1} is the identity through the low system), held or factored
+    density."""
+    from fourier_sac import fixed_point
+
+    if factored:
+        monkeypatch.setattr(fixed_point, "DENSITY_HOLD_MAX_BYTES", 0)
+    mdp = random_mdp(30, 16, rng=6, sparse=True, sparsity=4)
+    basis = fs.FourierBasis(16, 2, 6)
+    pi = random_policy(30, 16, 0.7) * (1 + 9e-9 * np.random.default_rng(2).random((30, 1)))
+    system = fs.projected_system(mdp, pi, basis, 0.3, "bandlimited")
+    assert "state_chain" in system.shared and system.density.factored is factored
+    low, n = basis.low, system.n
+    passes = sp.vstack([mdp.state_matrix(n * low[:, k]) for k in range(system.n_low)])
+    X = system._x_low_matrix
+    assert abs(X - passes).max() <= 1e-14 * abs(passes).max()
+    y = np.random.default_rng(3).standard_normal((30, system.n_low))
+    np.testing.assert_allclose(system.apply_mll(system.apply_mll_inv(y)), y, atol=1e-12)
+
+
+def test_alternating_low_bands_keep_each_low_problem():
+    """Systems alike with two different low bands, built in turns, each find their own low
+    problem again (keyed by the low mean features), not a rebuilt one."""
+    mdp = random_mdp(25, 16, rng=8, sparse=True, sparsity=4)
+    basis = fs.FourierBasis(16, 2, 6)
+    pi = random_policy(25, 16, 0.5)
+    c = fs.projected_system(mdp, pi, basis, 0.3, "classic", "replay")
+    s = fs.projected_system(mdp, pi, basis, 0.3, "sinc:2", like=c)
+    b = fs.projected_system(mdp, pi, basis, 0.3, "bandlimited", like=s)
+    s2 = fs.projected_system(mdp, pi, basis, 0.3, "sinc:2", like=b)
+    assert s.solver_low is not c.solver_low
+    assert b.solver_low is c.solver_low and s2.solver_low is s.solver_low
+    assert len(c.shared["low_problems"]) == 2
