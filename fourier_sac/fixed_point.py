@@ -218,14 +218,18 @@ def _chain_from(mdp, weights, pi: np.ndarray, shared: dict):
     classic target under ``d(s) pi(a|s)``, where ``P_G = P_pi``), checked on a few states
     first (weights that are not the policy are told at once), else a pass."""
     state_chain = shared.get("state_chain")
-    if state_chain is not None:
-        first = min(pi.shape[0], PROBE_STATES)
-        blocks = [(0, first)] + [(s0 + t0, s0 + t1) for s0, s1 in mdp.state_ranges()
-                                 for t0, t1 in row_blocks(s1 - s0, pi.shape[1])]
-        if all(np.abs(weights(s0, s1) - pi[s0:s1]).max(initial=0.0) <= _SAME_AS_POLICY
-               for s0, s1 in blocks):
-            return state_chain
+    if state_chain is not None and all(
+            np.abs(weights(s0, s1) - pi[s0:s1]).max(initial=0.0) <= _SAME_AS_POLICY
+            for s0, s1 in _probe_first(pi.shape[0], lambda n: row_blocks(n, pi.shape[1]))):
+        return state_chain
     return mdp.state_matrix(weights)
+
+
+def _probe_first(n_states: int, blocks) -> list[tuple[int, int]]:
+    """The first :data:`PROBE_STATES` states, then the rest in ``blocks(n)`` ranges: a
+    whole-array test that usually fails fails at once."""
+    first = min(n_states, PROBE_STATES)
+    return [(0, first)] + [(first + a, first + b) for a, b in blocks(n_states - first)]
 
 
 #: Chain weights within this of the policy (whose entries are at most 1) are the policy:
@@ -833,14 +837,12 @@ class ProjectedSystem:
         phi_sq = (self.basis.matrix ** 2).sum(axis=1)         # |phi(a)|^2, (A,)
         top = 0.0
         # a few states first: a coupling that is not local is told at once
-        first = min(S, PROBE_STATES)
-        ranges = [(0, first)] + [(first + a, first + b) for a, b in _gram_ranges(S - first)]
-        for s0, s1 in ranges:
+        for s0, s1 in _probe_first(S, _gram_ranges):
             if self.holds_gram:
                 VLL, VLH = self.gram_ll[s0:s1], self.gram_lh[s0:s1]
-            else:
-                VLL = self._gram_part(slice(0, L), slice(0, L), (s0, s1))
-                VLH = self._gram_part(slice(0, L), slice(L, None), (s0, s1))
+            else:       # (the L rows of V_s in one product over the actions)
+                rows = self._gram_part(slice(0, L), slice(None), (s0, s1))
+                VLL, VLH = rows[:, :, :L], rows[:, :, L:]
             low = np.linalg.eigvalsh(VLL)[:, 0]
             if not np.all(low > 0):
                 return None
