@@ -250,7 +250,9 @@ def coupling_norm_pair(system, dense=None, *, start: np.ndarray | None = None
         The vector this returned for a neighbouring problem (the previous point of a
         sweep): it warm-starts Lanczos (:func:`top_singular_pair`), and the norm is the
         same to the stopping rule. A vector of another length (another basis) is not
-        used.
+        used. Without one, a structured system starts from
+        :meth:`ProjectedSystem.coupling_start
+        <fourier_sac.fixed_point.ProjectedSystem.coupling_start>`.
 
     Returns
     -------
@@ -274,6 +276,8 @@ def coupling_norm_pair(system, dense=None, *, start: np.ndarray | None = None
           else system.coupling_operator())
     if start is not None and np.size(start) != min(op.shape):
         start = None
+    if start is None and local_route:       # no neighbour's vector: a structured start
+        start = system.coupling_start()
     return top_singular_pair(op, tol=COUPLING_NORM_TOL, start=start)
 
 

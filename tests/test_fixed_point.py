@@ -624,6 +624,71 @@ def test_coupling_lowrank_form_is_the_dense_coupling(sparse, target):
     assert abs(fs.spectral.top_singular_value(op, tol=1e-10) - norm) < 1e-9 * norm
 
 
+@pytest.mark.parametrize("held", [True, False])
+@pytest.mark.parametrize("target,density", [("classic", "replay"), ("bandlimited", None),
+                                            ("sinc:3", None), ("bandlimited", "behaviour")])
+def test_coupling_operator_by_solves_is_the_dense_coupling(monkeypatch, target, density,
+                                                            held):
+    """Above COUPLING_LOWRANK_MAX each product applies the Woodbury form with one solve of
+    the low system: the products equal the dense M_LL^{-1} M_LH and M_LL^{-1} applied to
+    M_LH x (the blocks taken apart), for vectors and blocks, with the Gram blocks held or
+    rebuilt from the density."""
+    from fourier_sac import fixed_point
+
+    S, A = 36, 16
+    if not held:
+        monkeypatch.setattr(fixed_point, "GRAM_HOLD_MAX_BYTES", 0)
+    mdp = fs.garnet(S, A, 4, rng=8, sparse=True)
+    basis = fs.FourierBasis(A, 2, 6)
+    pi = fs.boltzmann_policy(np.random.default_rng(8).standard_normal((S, A)), 0.7)
+    system = fs.solve_fixed_point(mdp, pi, basis, 0.5, target, density).system
+    assert system.holds_gram is held
+    G = system.coupling()
+    monkeypatch.setattr(fixed_point, "COUPLING_LOWRANK_MAX", 0)
+    assert not system.uses_lowrank
+    op = system.coupling_operator()
+    L, n_high = basis.n_low, basis.n_high
+    rng = np.random.default_rng(9)
+    x, z = rng.standard_normal((G.shape[1], 3)), rng.standard_normal((G.shape[0], 3))
+    scale = np.abs(G).max() * 1e-10      # (per unit of |x|_1: solves meet 1e-12 relative)
+    np.testing.assert_allclose(op.matmat(x), G @ x, rtol=0, atol=scale * np.abs(x).sum(0).max())
+    np.testing.assert_allclose(op.rmatmat(z), G.T @ z, rtol=0, atol=scale * np.abs(z).sum(0).max())
+    np.testing.assert_allclose(op.matvec(x[:, 0]), G @ x[:, 0], rtol=0,
+                               atol=scale * np.abs(x[:, 0]).sum())
+    np.testing.assert_allclose(op.rmatvec(z[:, 0]), G.T @ z[:, 0], rtol=0,
+                               atol=scale * np.abs(z[:, 0]).sum())
+    apart = system.apply_mll_inv(system.apply_mlh(x.reshape(S, n_high, 3)))
+    np.testing.assert_allclose(op.matmat(x), apart.reshape(S * L, 3), rtol=0,
+                               atol=scale * np.abs(x).sum(0).max())
+    apart_t = system.apply_mlh_t(system.apply_mll_inv_t(z.reshape(S, L, 3)))
+    np.testing.assert_allclose(op.rmatmat(z), apart_t.reshape(S * n_high, 3), rtol=0,
+                               atol=scale * np.abs(z).sum(0).max())
+
+
+@pytest.mark.parametrize("kind", ["dft", "dct"])
+@pytest.mark.parametrize("density", [None, "replay", "behaviour"])
+def test_coupling_start_is_the_image_of_the_constant(kind, density):
+    """coupling_start is V_LL^{-1} X_L 1 (from the assembled X_L), which is e_0 / phi_0 in
+    every state when the basis holds the constant; None when the low side is longer."""
+    S, A = 25, 16
+    mdp = fs.garnet(S, A, 3, rng=2, sparse=True,
+                    grid="periodic" if kind == "dft" else "interval")
+    basis = fs.FourierBasis(A, 1, 5, kind)
+    pi = fs.boltzmann_policy(np.random.default_rng(2).standard_normal((S, A)), 0.6)
+    system = fs.projected_system(mdp, pi, basis, 0.5, "bandlimited", density)
+    L = basis.n_low
+    image = system._x_low(np.ones(S))                      # X_L 1, (S, L)
+    expected = np.linalg.solve(system.gram_ll, image[..., None])[..., 0]
+    start = system.coupling_start()
+    np.testing.assert_allclose(start, expected.ravel(), rtol=0, atol=1e-12)
+    constant = np.zeros((S, L))
+    constant[:, 0] = 1.0 / basis.low[0, 0]
+    np.testing.assert_allclose(start, constant.ravel(), rtol=0, atol=1e-10)
+    wide = fs.FourierBasis(A, 5, 6, kind)
+    assert wide.n_low > wide.n_high
+    assert fs.projected_system(mdp, pi, wide, 0.5, "bandlimited").coupling_start() is None
+
+
 def test_coupling_operator_without_high_band():
     """A basis whose columns are all low: Gamma^LH has no columns, its products are empty."""
     mdp = fs.garnet(10, 8, rng=1)

@@ -431,17 +431,22 @@ def test_warm_started_coupling_norms_are_each_points_own(monkeypatch):
     basis = fs.FourierBasis(32, 2, 8)
     assert mdp.n_states * basis.n_high > fs._limits.DENSE_SPECTRAL_MAX   # Lanczos runs
     temps = [0.4, 0.45, 0.5, 0.55]
-    starts = []
+    starts, found = [], []
     real = spectral.top_singular_pair
 
     def recording(op, **kw):
-        starts.append(kw.get("start") is not None)
-        return real(op, **kw)
+        starts.append(kw.get("start"))
+        found.append(real(op, **kw))
+        return found[-1]
 
     monkeypatch.setattr(spectral, "top_singular_pair", recording)
     df = coupling_sweep(mdp, basis, temperatures=temps, progress=False,
                         metrics=["coupling_norm"])
-    assert any(starts[2:]) and not any(starts[:1])
+    # (one Lanczos run a point: the classic coupling is local) the first point from the
+    # structured start, each later one from the previous point's vector
+    assert len(starts) == len(temps) and starts[0] is not None
+    assert all(np.array_equal(start, before[1])
+               for start, before in zip(starts[1:], found[:-1], strict=True))
     for T in temps:
         pi = fs.soft_value_iteration(mdp, T).policy
         for target in ("classic", "bandlimited"):
