@@ -27,7 +27,6 @@ __all__ = [
     "NOISE_DENSE_SA_MAX",
     "NOISE_CHUNK_ELEMENTS",
     "NOISE_SOLVE_COLUMNS",
-    "KRYLOV_BLOCK_COLUMNS",
     "LANCZOS_BASIS_MAX_BYTES",
     "SAMPLE_CHUNK",
     "ROW_BLOCK_ELEMENTS",
@@ -113,11 +112,6 @@ MANY_RHS = 8
 #: sides; fewer (a Monte Carlo batch) are solved by Krylov one column at a time (tens of
 #: milliseconds each at 10^4 states).
 SPARSE_FACTOR_RHS_FRACTION = 10
-#: Block Krylov solves run their right-hand sides in slices of this many columns: the
-#: dozen ``n x m`` work vectors of a slice then stay in a core's cache. Columns of
-#: ``(I - 0.9 P_G)^{-1}`` of a 10^4-state Garnet, per column: 12 ms in slices of 512,
-#: 7.6 ms of 128, 4.5-4.9 ms of 16-64, 5.3 ms of 8.
-KRYLOV_BLOCK_COLUMNS = 32
 
 #: The Lanczos basis of ``spectral.top_singular_value`` (``coupling_norm``; vectors of
 #: the shorter side, ``S * n_low`` entries) holds at most this many bytes before a thick
@@ -132,9 +126,9 @@ NOISE_DENSE_SA_MAX = 5000
 #: a chunk and its square stay far below memory while the products stay BLAS-sized.
 NOISE_CHUNK_ELEMENTS = 2**22
 #: Columns of ``(I - discount P_G)^{-1}`` solved for at once by the exact noise gains (the
-#: unit of work a thread takes): two slices of ``KRYLOV_BLOCK_COLUMNS`` for block
-#: BiCGSTAB, or one triangular solve with the factorisation; 64 columns of ``S = 10^4``
-#: hold 5 MB, and ``S / 64`` blocks keep two threads evenly busy.
+#: unit of work a thread takes): 64 Krylov solves, or one triangular solve with the
+#: factorisation; 64 columns of ``S = 10^4`` hold 5 MB, and ``S / 64`` blocks keep two
+#: threads evenly busy.
 NOISE_SOLVE_COLUMNS = 64
 #: Sampled TD draws the transitions of this many samples at once (steps * batch): 32 KB of
 #: indices, large enough to amortise the vectorised inverse-CDF draw, small enough that a

@@ -10,6 +10,7 @@ system of the toolkit goes through it.
 
 from __future__ import annotations
 
+import functools
 import numbers
 import threading
 import warnings
@@ -23,7 +24,6 @@ import scipy.sparse.linalg as spla
 from ._limits import (
     DENSE_FACTOR_MAX,
     DENSE_SOLVE_MAX,
-    KRYLOV_BLOCK_COLUMNS,
     MANY_RHS,
     SPARSE_FACTOR_RHS_FRACTION,
 )
@@ -85,9 +85,8 @@ class LinearSystem:
       call with more than :data:`~fourier_sac._limits.MANY_RHS` right-hand sides
       factorises instead, once: a dense LU up to
       :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` unknowns; above, a sparse LU only when
-      the columns number at least ``n / SPARSE_FACTOR_RHS_FRACTION`` (else block BiCGSTAB
-      on slices of :data:`~fourier_sac._limits.KRYLOV_BLOCK_COLUMNS` columns, then the
-      one-column route for any that did not converge). A Krylov failure falls back to a
+      the columns number at least ``n / SPARSE_FACTOR_RHS_FRACTION`` (else the
+      one-column Krylov route for each column). A Krylov failure falls back to a
       sparse LU. Threads may share a system (it is factorised once, and LAPACK is entered
       by one thread at a time); :attr:`info` then describes the last solve to finish.
 
@@ -234,36 +233,36 @@ class LinearSystem:
         return self._krylov(b, transpose, x0, rtol)
 
     def _krylov_columns(self, B, transpose, X0, rtol=None):
-        """Many right-hand sides by Krylov: BiCGSTAB on a slice of up to
-        ``KRYLOV_BLOCK_COLUMNS`` columns at once (each column with its own scalars, one
-        sparse product per step for the slice; the columns are independent and a slice's
-        work vectors stay in cache), then the one-column route (BiCGSTAB, GMRES, sparse LU)
-        for any column whose true residual is not below ``1e-8``."""
+        """Many right-hand sides by Krylov, one column at a time: :func:`_bicgstab`, then
+        the rest of the one-column route (GMRES, sparse LU) for a column whose true
+        residual is not below ``1e-8``; once such a fallback has factorised the system,
+        the remaining columns by that factorisation.
+
+        A block recurrence over (n, m) work arrays (one sparse product per step for the
+        block) is slower here: its dozen work arrays leave the cache, while one column's
+        stay in it. Columns of ``(I - 0.9 P_G)^{-1}`` at 10^4 states: 2.8 ms a column one
+        at a time, 3.7-5.4 ms in blocks of 8-64 columns.
+        """
         A = self._matrix(transpose)
+        tol = self.tol if rtol is None else rtol
         X = np.empty_like(B)
         iters, worst = 0, 0.0
-        for lo in range(0, B.shape[1], KRYLOV_BLOCK_COLUMNS):
-            cols = slice(lo, min(B.shape[1], lo + KRYLOV_BLOCK_COLUMNS))
+        for j in range(B.shape[1]):
             if self._factor is not None:   # a column's fallback factorised: use it
-                X[:, cols] = self._solve_factored(np.ascontiguousarray(B[:, cols]), transpose)
-                worst = np.inf
-                continue
-            Bs = np.ascontiguousarray(B[:, cols])
-            X0s = None if X0 is None else np.ascontiguousarray(np.asarray(X0, float)[:, cols])
-            Xs, it = _block_bicgstab(A, Bs, X0s, self.tol if rtol is None else rtol, 2000)
-            iters = max(iters, it)
-            norms = np.sqrt(_column_dots(Bs, Bs))
-            norms[norms == 0] = 1.0
-            Rs = A @ Xs - Bs
-            res = np.sqrt(_column_dots(Rs, Rs)) / norms
-            bad = ~(np.isfinite(res) & (res < 1e-8))
-            for j in np.flatnonzero(bad):
-                Xs[:, j] = self._krylov(Bs[:, j], transpose,
-                                        None if X0s is None else X0s[:, j], rtol)
-            worst = max(worst, float(res[~bad].max(initial=0.0)))
-            if bad.any():
-                worst = np.inf      # some columns took the one-column route; info is theirs
-            X[:, cols] = Xs
+                X[:, j:] = self._solve_factored(np.ascontiguousarray(B[:, j:]), transpose)
+                return X
+            b = np.ascontiguousarray(B[:, j])
+            x0 = None if X0 is None else np.asarray(X0, dtype=float)[:, j]
+            x, it = _bicgstab(A, b, x0, tol, 2000)
+            # BLAS nrm2 (scaled): no overflow for values near the float range
+            res = float(sla.norm(A @ x - b, check_finite=False)
+                        / (sla.norm(b, check_finite=False) or 1.0))
+            if np.all(np.isfinite(x)) and res < 1e-8:
+                iters, worst = max(iters, it), max(worst, res)
+            else:
+                x = self._krylov(b, transpose, x0, rtol)
+                worst = np.inf      # a column took the rest of the route; info is its own
+            X[:, j] = x
         if np.isfinite(worst):
             self.info = SolveInfo("bicgstab", worst, None, iters)
         return X
@@ -304,18 +303,21 @@ class LinearSystem:
     def _krylov(self, b, transpose, x0, rtol=None):
         A = self._matrix(transpose)
         res, count = float("nan"), [0]
-        for name_k, solver, kw in (("bicgstab", spla.bicgstab, dict(maxiter=2000)),
-                                   ("gmres", spla.gmres, dict(restart=30, maxiter=100,
-                                                               callback_type="pr_norm"))):
+        tol = self.tol if rtol is None else rtol
+        for name_k in ("bicgstab", "gmres"):
             if self.method == "gmres" and name_k == "bicgstab":
                 continue
-            count = [0]
+            if name_k == "bicgstab":
+                x, iterations = _bicgstab(A, b, x0, tol, 2000)
+                count = [iterations]
+            else:
+                count = [0]
 
-            def cb(_, count=count):
-                count[0] += 1
+                def cb(_, count=count):
+                    count[0] += 1
 
-            x, _ = solver(A, b, x0=x0, rtol=self.tol if rtol is None else rtol, atol=0.0,
-                          callback=cb, **kw)
+                x, _ = spla.gmres(A, b, x0=x0, rtol=tol, atol=0.0, restart=30, maxiter=100,
+                                  callback_type="pr_norm", callback=cb)
             # judged by the true residual, not by whether the strict rtol was met
             res = self._residual(x, b, transpose)
             if np.all(np.isfinite(x)) and res < 1e-8:
@@ -349,71 +351,72 @@ def check_rtol(rtol) -> None:
                               f"{rtol!r}")
 
 
-def _column_dots(U: np.ndarray, W: np.ndarray) -> np.ndarray:
-    """Column-wise inner products of two (n, m) arrays, (m,)."""
-    return np.einsum("ij,ij->j", U, W)
+@functools.lru_cache(maxsize=4)
+def _shadow(n: int) -> np.ndarray:
+    """The seeded random shadow residual of :func:`_bicgstab` for ``n`` unknowns (read-only,
+    drawn once per size)."""
+    out = np.random.default_rng(0).standard_normal(n)
+    out.flags.writeable = False
+    return out
 
 
-def _block_bicgstab(A, B: np.ndarray, X0, tol: float, maxiter: int):
-    """Unpreconditioned BiCGSTAB on every column of ``B`` (n, m) at once.
+def _bicgstab(A, b: np.ndarray, x0, tol: float, maxiter: int) -> tuple[np.ndarray, int]:
+    """Unpreconditioned BiCGSTAB on one right-hand side ``b`` (n,), to the recursive
+    residual ``tol |b|``.
 
-    The same recurrence as for one column, with the scalars ``rho, alpha, omega`` per
-    column and one sparse product per half-step for the whole block; a column is frozen
-    once its recursive residual is below ``tol`` times its right-hand side's norm or its
-    recurrence breaks down, so the caller must judge the result by the true residual.
-    Returns ``(X, iterations)``.
+    The recurrence of van der Vorst (1992) with a random shadow residual (the usual
+    ``r_hat = r_0`` breaks down on a sparse right-hand side, such as the unit vectors
+    ``onenormest`` applies: scipy's ``bicgstab`` then fell back to GMRES, 13 instead of
+    5 ms at 10^4 states), on 1-D arrays updated in place with scalar coefficients: 110
+    instead of 180 us an iteration at 10^4 states with 5 entries a row. It stops at a
+    breakdown (``rho``, ``r_hat . v`` or ``|t|^2`` zero), so the caller judges the
+    answer by its true residual. Returns ``(x, iterations)``.
     """
-    m = B.shape[1]
-    X = np.zeros_like(B) if X0 is None else X0.copy()
-    R = B - A @ X if X0 is not None else B.copy()
-
-    bnorm2 = _column_dots(B, B)
-    bnorm2[bnorm2 == 0] = 1.0
-    limit = tol**2 * bnorm2                      # squared residual norms to reach
-    active = _column_dots(R, R) > limit
-    # a random shadow residual: with the usual r_hat = r_0 a sparse right-hand side (a
-    # unit vector, e.g. a column of the inverse) makes rho = r_hat . r vanish and the
-    # recurrence break down
-    Rhat = np.random.default_rng(0).standard_normal(B.shape)
-    P = np.zeros_like(B)
-    V = np.zeros_like(B)
-    S_ = np.empty_like(B)
-    rho_old, alpha, omega = np.ones(m), np.ones(m), np.ones(m)
+    x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=float)
+    r = b.copy() if x0 is None else b - A @ x
+    bnorm2 = float(b @ b) or 1.0
+    limit = tol * tol * bnorm2          # squared residual norm to reach
+    if float(r @ r) <= limit:
+        return x, 0
+    rhat = _shadow(b.shape[0])
+    p, v, s = np.zeros_like(b), np.zeros_like(b), np.empty_like(b)
+    rho_old = alpha = omega = 1.0
     tiny = np.finfo(float).tiny
-
-    def safe(x, ok):
-        return np.where(ok, x, 1.0)
-
     it = 0
-    while active.any() and it < maxiter:
+    while it < maxiter:
         it += 1
-        rho = _column_dots(Rhat, R)
-        ok = active & (np.abs(rho) > tiny)
-        beta = rho / safe(rho_old, ok) * alpha / safe(omega, np.abs(omega) > tiny)
-        V *= omega                               # P = R + beta (P - omega V), in place
-        P -= V
-        P *= beta
-        P += R
-        V = A @ P
-        denom = _column_dots(Rhat, V)
-        ok &= np.abs(denom) > tiny
-        a = np.where(ok, rho / safe(denom, ok), 0.0)
-        np.multiply(V, a, out=S_)                # S = R - a V
-        np.subtract(R, S_, out=S_)
-        T = A @ S_
-        tt = _column_dots(T, T)
-        ok &= tt > tiny
-        w = _column_dots(T, S_) / safe(tt, ok)
-        a, w = np.where(ok, a, 0.0), np.where(ok, w, 0.0)   # frozen columns do not move
-        X += a * P
-        X += w * S_
-        T *= w                                   # R = S - w T where the column moved
-        S_ -= T
-        np.copyto(R, S_, where=ok)
-        rho_old = np.where(ok, rho, rho_old)
-        alpha, omega = np.where(ok, a, alpha), np.where(ok, w, omega)
-        active &= ok & (_column_dots(R, R) > limit)
-    return X, it
+        rho = float(rhat @ r)
+        if abs(rho) <= tiny:
+            break
+        beta = (rho / rho_old) * (alpha / omega)
+        v *= omega                       # p = r + beta (p - omega v), in place
+        p -= v
+        p *= beta
+        p += r
+        v = A @ p
+        denom = float(rhat @ v)
+        if abs(denom) <= tiny:
+            break
+        alpha = rho / denom
+        np.multiply(v, alpha, out=s)     # s = r - alpha v
+        np.subtract(r, s, out=s)
+        if float(s @ s) <= limit:
+            x += alpha * p
+            break
+        t = A @ s
+        tt = float(t @ t)
+        if tt <= tiny:
+            x += alpha * p
+            break
+        omega = float(t @ s) / tt
+        x += alpha * p
+        x += omega * s
+        t *= omega                       # r = s - omega t
+        np.subtract(s, t, out=r)
+        if float(r @ r) <= limit or omega == 0.0:
+            break
+        rho_old = rho
+    return x, it
 
 
 def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto",

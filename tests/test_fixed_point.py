@@ -348,8 +348,15 @@ def test_mll_condition_estimate_above_the_low_rank_form_is_reproducible():
     assert sys_.mll_norm_1() == pytest.approx(np.linalg.norm(M, 1), rel=1e-12)
     est = [sys_.mll_condition() for _ in range(3)]
     exact = np.linalg.cond(M, 1)
-    # |M_LL|_1 exact times a lower-bound estimate of |M_LL^-1|_1 (onenormest, t = 4)
-    assert est[0] == est[1] == est[2] and 0.3 * exact <= est[0] <= exact * (1 + 1e-9)
+    # |M_LL|_1 exact times a lower-bound estimate of |M_LL^-1|_1 (onenormest, t = 4),
+    # whose columns come from solves of I - discount P to a relative residual
+    # CONDITION_SOLVE_RTOL (2-norm): in the 1-norm, through that system's condition
+    # (1 + discount) / (1 - discount), each column carries up to sqrt(S) times that
+    from fourier_sac.spectral import CONDITION_SOLVE_RTOL
+
+    g = mdp.discount
+    slack = np.sqrt(S) * (1 + g) / (1 - g) * CONDITION_SOLVE_RTOL
+    assert est[0] == est[1] == est[2] and 0.3 * exact <= est[0] <= exact * (1 + slack)
 
 
 def test_reprs_are_one_line_and_compute_nothing_lazy():

@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 import fourier_sac as fs
-from fourier_sac._limits import DENSE_FACTOR_MAX, DENSE_SOLVE_MAX, KRYLOV_BLOCK_COLUMNS, MANY_RHS
+from fourier_sac._limits import DENSE_FACTOR_MAX, DENSE_SOLVE_MAX, MANY_RHS
 from fourier_sac._linalg import LinearSystem, solve_linear
 
 
@@ -51,14 +51,14 @@ def test_many_right_hand_sides_factorise_once():
     np.testing.assert_allclose(A.T @ Y, B[:, :2], atol=1e-10)
 
 
-def test_many_columns_by_block_krylov_above_the_dense_factor_limit():
+def test_many_columns_by_krylov_above_the_dense_factor_limit():
     """Above DENSE_FACTOR_MAX, fewer than n / SPARSE_FACTOR_RHS_FRACTION columns go to
-    block BiCGSTAB in slices of KRYLOV_BLOCK_COLUMNS (the last one partial), with and
-    without a warm start: residuals at the solver's tolerance, the sparse LU's answer."""
+    BiCGSTAB one column at a time, with and without a warm start: residuals at the
+    solver's tolerance, the sparse LU's answer."""
     n = DENSE_FACTOR_MAX + 500
     A = _chain_system(n, seed=6)
     rng = np.random.default_rng(7)
-    B = rng.standard_normal((n, 2 * KRYLOV_BLOCK_COLUMNS + 3))
+    B = rng.standard_normal((n, 2 * MANY_RHS + 3))
     B[:, 0] = 0.0                                     # a zero column stays zero
     B[:, 1] = 0.0
     B[5, 1] = 1.0                                     # a unit vector (a column of A^-1)
@@ -71,8 +71,8 @@ def test_many_columns_by_block_krylov_above_the_dense_factor_limit():
     assert not X[:, 0].any()
     warm = system.solve(B, x0=reference + 1e-6 * rng.standard_normal(B.shape))
     np.testing.assert_allclose(warm, reference, rtol=0, atol=1e-10)
-    Y = system.solve(B[:, :KRYLOV_BLOCK_COLUMNS + 1], transpose=True)
-    np.testing.assert_allclose(A.T @ Y, B[:, :KRYLOV_BLOCK_COLUMNS + 1], rtol=0, atol=1e-9)
+    Y = system.solve(B[:, :MANY_RHS + 1], transpose=True)
+    np.testing.assert_allclose(A.T @ Y, B[:, :MANY_RHS + 1], rtol=0, atol=1e-9)
 
 
 def test_threads_factorise_a_shared_system_once():
@@ -166,3 +166,51 @@ def test_a_call_may_relax_the_krylov_target_within_the_acceptance():
     for bad in (1e-6, 0.0, -1e-10, float("nan"), True, np.array([1e-10])):
         with pytest.raises(fs.ValidationError, match="rtol must be a number in"):
             system.solve(b, rtol=bad)
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_one_column_krylov_solves_sparse_right_hand_sides_by_bicgstab(transpose):
+    """The one-column BiCGSTAB's random shadow residual: a unit vector (what onenormest
+    applies) and a vector with a few entries are solved by BiCGSTAB itself, to the
+    solver's tolerance, as the sparse LU solves them (r_hat = r_0 breaks down there);
+    a warm start from near the answer takes fewer iterations."""
+    n = DENSE_SOLVE_MAX + 200
+    A = _chain_system(n, discount=0.95, seed=8)
+    system = LinearSystem(A, "test system")
+    assert system.method == "krylov"
+    lu = sp.linalg.splu(sp.csc_matrix(A))
+    rng = np.random.default_rng(9)
+    few = np.zeros(n)
+    few[rng.choice(n, 3, replace=False)] = rng.standard_normal(3)
+    unit = np.zeros(n)
+    unit[7] = 1.0
+    for b in (unit, few, rng.standard_normal(n)):
+        x = system.solve(b, transpose=transpose)
+        assert system.info.method == "bicgstab" and system.info.residual < 1e-10
+        np.testing.assert_allclose(x, lu.solve(b, trans="T" if transpose else "N"),
+                                   rtol=0, atol=1e-10 * np.abs(x).max())
+        cold = system.info.iterations
+        system.solve(b, transpose=transpose, x0=x + 1e-8 * rng.standard_normal(n))
+        assert system.info.iterations < cold
+    assert not system.solve(np.zeros(n), transpose=transpose).any()
+    assert system.info.iterations == 0
+
+
+def test_one_column_bicgstab_failing_goes_to_the_fallback():
+    """A system BiCGSTAB cannot solve still gets its answer: for a skew-symmetric A
+    (2 x 2 rotations), ``A s`` is orthogonal to ``s``, so the minimal-residual step
+    ``omega = t.s / t.t`` vanishes and the iteration stalls; the true residual sends the
+    solve to GMRES."""
+    from fourier_sac._linalg import _bicgstab
+
+    n = DENSE_SOLVE_MAX + 10
+    rows = np.arange(n)
+    swap = rows.reshape(-1, 2)[:, ::-1].ravel()
+    A = sp.csr_matrix((np.where(rows % 2 == 0, 1.0, -1.0), (rows, swap)), shape=(n, n))
+    b = np.random.default_rng(10).standard_normal(n)
+    x, iterations = _bicgstab(A, b, None, 1e-12, 50)
+    assert np.all(np.isfinite(x)) and np.linalg.norm(A @ x - b) > 1e-3 * np.linalg.norm(b)
+    system = LinearSystem(A, "rotations")
+    y = system.solve(b)
+    assert system.info.method == "gmres"
+    np.testing.assert_allclose(A @ y, b, rtol=0, atol=1e-10 * np.abs(b).max())

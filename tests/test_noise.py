@@ -152,12 +152,12 @@ def test_threads_and_block_krylov_give_the_dense_gains(monkeypatch):
     nm = _noise_map(mdp, pi, basis, "bandlimited", None)
     assert nm.system.solver.method == "krylov"
     calls = []
-    block = _linalg._block_bicgstab
-    monkeypatch.setattr(_linalg, "_block_bicgstab",
-                        lambda *a, **k: calls.append(a[1].shape) or block(*a, **k))
+    one = _linalg._bicgstab
+    monkeypatch.setattr(_linalg, "_bicgstab",
+                        lambda *a, **k: calls.append(a[1].shape) or one(*a, **k))
     krylov = [_vals(noise_gain(mdp, pi, basis, "bandlimited", length=0.3, threads=t))
               for t in (1, 3)]
-    assert len(calls) >= 6                      # every block by BiCGSTAB, twice over
+    assert len(calls) >= 2 * S                  # every column by BiCGSTAB, twice over
     nm.prepare(2)
     assert nm.system.solver._factor is None and nm.system.solver.info.method == "bicgstab"
     np.testing.assert_array_equal(lu[0], lu[1])
