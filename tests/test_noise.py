@@ -288,6 +288,24 @@ def test_monte_carlo_per_state_covariance_and_reproducible(problem):
     assert again == mc
 
 
+def test_monte_carlo_draws_do_not_depend_on_the_chunking(problem, monkeypatch):
+    """The draws come from one stream consumed in order: batches of any size, and the
+    memory cap on a chunk (NOISE_CHUNK_ELEMENTS), give the same estimate to rounding."""
+    from fourier_sac.analysis import noise
+
+    mdp, basis, pi = problem
+    S, A = mdp.n_states, mdp.n_actions
+    runs = [noise_monte_carlo(mdp, pi, basis, "bandlimited", n_samples=50, rng=3,
+                              batch=b) for b in (50, 7, 1)]
+    monkeypatch.setattr(noise, "NOISE_CHUNK_ELEMENTS", 3 * S * A)     # chunks of 3 draws
+    runs.append(noise_monte_carlo(mdp, pi, basis, "bandlimited", n_samples=50, rng=3))
+    for run in runs[1:]:
+        for f in GAIN_FIELDS:
+            assert getattr(run, f) == pytest.approx(getattr(runs[0], f), rel=1e-12)
+            assert getattr(run, f + "_se") == pytest.approx(getattr(runs[0], f + "_se"),
+                                                            rel=1e-9)
+
+
 # ------------------------------------------------------------------ sweeps
 def test_noise_sweep_matches_noise_gain(problem):
     mdp, basis, pi = problem

@@ -281,8 +281,8 @@ class _NoiseMap:
     # ---------------------------------------------------------------- solves
     def _solve(self, rhs: np.ndarray) -> np.ndarray:
         """``(I - discount P_G)^{-1} rhs`` by the system's solver, under the toolkit's one
-        factorisation policy (a block of columns: one dense LU for small ``S``, block
-        BiCGSTAB above)."""
+        factorisation policy (a block of columns: one dense LU for small ``S``, Krylov one
+        column at a time above)."""
         return self.system.solver.solve(rhs)
 
     # -------------------------------------------------------------- the map
@@ -522,7 +522,9 @@ def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     n_samples : int, >= 2
     rng : int, numpy.random.Generator or None
     batch : int
-        Draws mapped at once.
+        Draws mapped at once, at most (fewer when ``batch * S * A`` would exceed
+        :data:`~fourier_sac._limits.NOISE_CHUNK_ELEMENTS`; the draws and the estimate do
+        not depend on it beyond rounding).
 
     Returns
     -------
@@ -550,6 +552,12 @@ def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     lam, U = np.linalg.eigh(cov)
     root = U * np.sqrt(np.clip(lam, 0.0, None))[..., None, :]  # cov = root root^T
     S, A = mdp.n_states, mdp.n_actions
+    # draws of at most NOISE_CHUNK_ELEMENTS entries at a time: the (m, S, A) draws and
+    # their temporaries stay a few tens of MB, reused from one chunk to the next (fresh
+    # memory is slow to touch: 32 draws at S = 10^4, A = 64 at once held 1.1 GB and took
+    # 5-12 s on their first call); the draws are the same whatever the chunking (one
+    # stream, consumed in order)
+    batch = min(batch, max(1, NOISE_CHUNK_ELEMENTS // (S * A)))
     errs = []
     for lo in range(0, n_samples, batch):
         m = min(batch, n_samples - lo)
