@@ -48,6 +48,25 @@ def test_gaussian_policy_moments_and_limits():
         fs.gaussian_policy([0.0], [-0.1], 5)
 
 
+def test_entropy_is_scipys_entr_summed_blocks_and_zeros_included(monkeypatch):
+    """The entropy of the checked path (log where p > 0, row blocks) against scipy's entr,
+    rows with zeros and a subnormal probability included, in one block and in many."""
+    from scipy.special import entr
+
+    from fourier_sac import policies
+
+    rng = np.random.default_rng(5)
+    pi = rng.random((37, 9)) ** 4
+    pi[3, :4] = 0.0
+    pi[5, 1] = 1e-310
+    pi /= pi.sum(axis=1, keepdims=True)
+    expected = entr(pi).sum(axis=1)
+    np.testing.assert_allclose(fs.entropy(pi), expected, rtol=1e-14, atol=1e-300)
+    monkeypatch.setattr(policies, "row_blocks", lambda n, m: [(i, min(n, i + 4))
+                                                              for i in range(0, n, 4)])
+    np.testing.assert_allclose(fs.entropy(pi), expected, rtol=1e-14, atol=1e-300)
+
+
 def test_entropy_with_zero_probabilities():
     pi = np.array([[1.0, 0.0, 0.0], [1 / 3, 1 / 3, 1 / 3]])
     assert np.allclose(fs.entropy(pi), [0.0, np.log(3)])

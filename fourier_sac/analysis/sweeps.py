@@ -230,12 +230,12 @@ def _digest(h, obj) -> None:
         h.update(repr(obj).encode())
 
 
-def _config_digest(mdp, basis, targets, options) -> str:
+def _config_digest(mdp, basis, targets, options, mdp_hash=None) -> str:
     """A fingerprint of everything a point's result depends on besides the point itself,
-    so a results file is never resumed with another MDP, basis, target set or option."""
-    h = hashlib.sha1()
-    for obj in (mdp, basis):
-        _digest(h, mdp if obj is mdp and not callable(obj) else obj)
+    so a results file is never resumed with another MDP, basis, target set or option
+    (``mdp_hash``: :func:`_hashed` of ``mdp``, when already computed)."""
+    h = (mdp_hash or _hashed(mdp)).copy()
+    _digest(h, basis)
     for t in targets:
         _digest(h, t if isinstance(t, (str, Target)) else np.asarray(t, dtype=float))
     for key in sorted(options):
@@ -250,24 +250,31 @@ def _config_digest(mdp, basis, targets, options) -> str:
     return h.hexdigest()[:16]
 
 
-def _fingerprint(obj) -> str:
+def _hashed(obj):
+    """A sha1 object fed with ``obj`` (:func:`_digest`)."""
     h = hashlib.sha1()
     _digest(h, obj)
-    return h.hexdigest()[:16]
+    return h
 
 
-def _sweep_settings(mdp, basis, targets, options) -> dict:
+def _fingerprint(obj) -> str:
+    return _hashed(obj).hexdigest()[:16]
+
+
+def _sweep_settings(mdp, basis, targets, options, mdp_print: str | None = None) -> dict:
     """The configuration of a sweep in readable form, recorded in its results file.
 
     Two sweeps may share a results file only when these agree (the grid values and the
-    densities swept may differ: they are points, keyed one by one).
+    densities swept may differ: they are points, keyed one by one). ``mdp_print``: the
+    MDP's :func:`_fingerprint`, when already computed.
     """
+    mdp_print = mdp_print or _fingerprint(mdp)
     if isinstance(mdp, TabularMDP):
-        m = dict(mdp=f"sha1:{_fingerprint(mdp)}", n_states=mdp.n_states,
+        m = dict(mdp=f"sha1:{mdp_print}", n_states=mdp.n_states,
                  n_actions=mdp.n_actions, discount=mdp.discount, grid=mdp.grid)
     else:
         m = dict(mdp=f"factory {getattr(mdp, '__qualname__', type(mdp).__name__)} "
-                     f"sha1:{_fingerprint(mdp)}")
+                     f"sha1:{mdp_print}")
     out = dict(m, basis=basis.kind, basis_actions=basis.n_actions, cutoff=basis.cutoff,
                max_frequency=basis.max_frequency, band=basis.band,
                action_shape=list(basis.action_shape),
@@ -629,10 +636,12 @@ def coupling_sweep(mdp: TabularMDP | Callable[[int], TabularMDP], basis: Fourier
     if wanted != METRIC_COLUMNS:   # (absent for all: the records of earlier sweeps hold)
         options["metrics"] = list(wanted)
     target_list = list(targets)
-    config = _config_digest(mdp, basis, target_list, options)
+    mdp_hash = _hashed(mdp)         # (the MDP's arrays read once for both records)
+    config = _config_digest(mdp, basis, target_list, options, mdp_hash)
     # the densities are part of the configuration: a file is resumed only by a sweep over
     # the same ones (the grid values may grow)
-    settings = dict(_sweep_settings(mdp, basis, target_list, options),
+    settings = dict(_sweep_settings(mdp, basis, target_list, options,
+                                    mdp_hash.hexdigest()[:16]),
                     densities=list(density_names), config=config)
     for p in points:
         p["config"] = config
