@@ -854,14 +854,19 @@ class ProjectedSystem:
             D = np.linalg.solve(VLL, VLH)                              # (n, L, n_high)
             mL = m[s0:s1, :L]
             g = np.einsum("slh,sl->sh", D, mL) - m[s0:s1, L:]
-            # |D_s|_2 from the L x L eigenproblem of D_s D_s^T
-            norm_d = np.sqrt(np.maximum(np.linalg.eigvalsh(D @ np.swapaxes(D, 1, 2))[:, -1],
-                                        0.0))
             allowed = c * (tau * np.linalg.norm(mL, axis=1)
                            + np.linalg.norm(m[s0:s1], axis=1))
             if not np.all(np.linalg.norm(g, axis=1) <= allowed):
                 return None
-            top = max(top, float(norm_d.max()))
+            # max_s |D_s|_2 (L x L eigenproblems of D_s D_s^T) only where the Frobenius
+            # norm, an upper bound, exceeds the largest found: the states of the largest
+            # bounds first (about 5 % of the states at 10^4 then remain)
+            bound = np.sqrt(np.einsum("slh,slh->s", D, D))
+            first = np.argsort(bound)[-8:]
+            top = max(top, _largest_two_norm(D[first]))
+            rest = np.flatnonzero(bound > top)
+            if rest.size:
+                top = max(top, _largest_two_norm(D[rest]))
         return top
 
     def coupling(self) -> np.ndarray:
@@ -1106,6 +1111,13 @@ LOCAL_COUPLING_MAX_ERROR = 1e-8
 #: Whole-array tests that usually fail at once (a local coupling, chain weights that are
 #: the policy) look at this many states before the rest.
 PROBE_STATES = 64
+
+
+def _largest_two_norm(blocks: np.ndarray) -> float:
+    """``max_s |B_s|_2`` of blocks (n, r, c), from the r x r eigenproblems of
+    ``B_s B_s^T``."""
+    return float(np.sqrt(max(np.linalg.eigvalsh(blocks @ np.swapaxes(blocks, 1, 2))[:, -1]
+                             .max(initial=0.0), 0.0)))
 
 
 def _gram_ranges(n_states: int) -> list[tuple[int, int]]:

@@ -183,6 +183,28 @@ def test_local_coupling_norm_is_the_dense_norm_where_the_coupling_is_local(
     assert local == pytest.approx(dense, rel=1e-10 + 100 * tau * allowance, abs=1e-12)
 
 
+@pytest.mark.parametrize("block", [None, 37])
+def test_local_coupling_norm_screens_by_frobenius_and_misses_no_state(monkeypatch, block):
+    """The local norm takes exact 2-norms only where |D_s|_F, an upper bound, exceeds the
+    largest found: it is max_s |D_s|_2 over every state (SVDs of all the blocks), in one
+    block of states and in many, with a planted state whose norm is the largest."""
+    from fourier_sac import fixed_point
+
+    if block is not None:
+        monkeypatch.setattr(fixed_point, "GRAM_BLOCK_STATES", block)
+    S, A = 300, 16
+    mdp = fs.garnet(S, A, 4, rng=11, sparse=True)
+    basis = fs.FourierBasis(A, 1, 5)
+    logits = np.random.default_rng(11).standard_normal((S, A))
+    logits[250] *= 6.0          # a peaked state: a large D_s
+    pi = fs.boltzmann_policy(logits, 1.0)
+    system = fs.projected_system(mdp, pi, basis, 0.5, "classic")
+    D = np.linalg.solve(system.gram_ll, system.gram_lh)
+    norms = np.linalg.norm(D, 2, axis=(1, 2))
+    assert int(np.argmax(norms)) == 250
+    assert system.local_coupling_norm() == pytest.approx(norms.max(), rel=1e-12)
+
+
 @pytest.mark.parametrize("target, density", [("bandlimited", None), ("sinc:3", None),
                                              ("classic", "replay"), ("classic", "behaviour"),
                                              ("bandlimited", "discounted")])
