@@ -10,8 +10,9 @@ Reports, measured in the same run:
    successors, sparse transitions, discount 0.99, on-policy stationary density: the time of
    ``exact_soft_q`` and of the classic and band-limited ``solve_fixed_point`` (density
    included) as ratios to a baseline of one pass over the transitions plus one Krylov
-   solve of a tabular policy evaluation (BiCGSTAB, the toolkit's first Krylov method;
-   the ratio to a GMRES baseline is also given); every ``FixedPoint`` metric together
+   solve of a tabular policy evaluation (BiCGSTAB, the toolkit's first Krylov method:
+   the faster of scipy's and the toolkit's own, so that a faster Krylov method speeds
+   the baseline too; the ratio to a GMRES baseline is also given); every ``FixedPoint`` metric together
    (the solve, ``omega_lowres``, ``coupling_norm``, ``radius``) as a ratio to the same
    baseline, and each metric's own time; the peak traced memory.
 2. At ``S = 200``, ``A = 64``: the speed-up over the dense reference (explicit ``P_pi``,
@@ -50,6 +51,8 @@ def baseline(mdp, pi, krylov: str):
     A = sp.identity(mdp.n_states, format="csr") - mdp.discount * Ppi
     if krylov == "gmres":  # scipy's default restart length
         v, info = spla.gmres(A, r, rtol=1e-12, atol=0.0, restart=20, maxiter=100)
+    elif krylov == "toolkit":   # the toolkit's own BiCGSTAB (LinearSystem), true residual
+        return fs._linalg.LinearSystem(A, "floor", tol=1e-12).solve(r)
     else:
         v, info = spla.bicgstab(A, r, rtol=1e-12, atol=0.0, maxiter=2000)
     assert info == 0
@@ -61,7 +64,11 @@ def large(S: int, A: int, repeat: int):
     basis = fs.FourierBasis(A, cutoff=2, max_frequency=8, kind="dft")
     pi = fs.boltzmann_policy(mdp.rewards, 0.3)
     t_gm, _ = best_of(lambda: baseline(mdp, pi, "gmres"), repeat)
-    t_base, _ = best_of(lambda: baseline(mdp, pi, "bicgstab"), repeat)
+    t_scipy, _ = best_of(lambda: baseline(mdp, pi, "bicgstab"), repeat)
+    t_own, _ = best_of(lambda: baseline(mdp, pi, "toolkit"), repeat)
+    # the floor is the faster of the two BiCGSTABs: a faster Krylov method inside the
+    # toolkit speeds the floor as much as the solves
+    t_base = min(t_scipy, t_own)
     t_q, _ = best_of(lambda: fs.exact_soft_q(mdp, pi, 0.3), repeat)
     t_c, fc = best_of(lambda: fs.solve_fixed_point(mdp, pi, basis, 0.3, "classic"), repeat)
     t_b, fb = best_of(lambda: fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited"), repeat)
@@ -90,7 +97,8 @@ def large(S: int, A: int, repeat: int):
     tracemalloc.stop()
     return dict(
         S=S, A=A, K=basis.n_columns, nnz=mdp.nnz,
-        baseline_bicgstab_s=t_base, baseline_gmres_s=t_gm, exact_soft_q_s=t_q,
+        baseline_s=t_base, baseline_scipy_bicgstab_s=t_scipy, baseline_toolkit_bicgstab_s=t_own,
+        baseline_gmres_s=t_gm, exact_soft_q_s=t_q,
         classic_s=t_c, bandlimited_s=t_b, bandlimited_with_lowres_s=t_low,
         exact_ratio=t_q / t_base, classic_ratio=t_c / t_base, bandlimited_ratio=t_b / t_base,
         bandlimited_with_lowres_ratio=t_low / t_base,
