@@ -12,9 +12,9 @@ Reports, measured in the same run:
    included) as ratios to a baseline of one pass over the transitions plus one Krylov
    solve of a tabular policy evaluation (BiCGSTAB, the toolkit's first Krylov method:
    the faster of scipy's and the toolkit's own, so that a faster Krylov method speeds
-   the baseline too; the ratio to a GMRES baseline is also given); every ``FixedPoint`` metric together
-   (the solve, ``omega_lowres``, ``coupling_norm``, ``radius``) as a ratio to the same
-   baseline, and each metric's own time; the peak traced memory.
+   the baseline too; the ratio to a GMRES baseline is also given); every ``FixedPoint``
+   metric together (the solve, ``omega_lowres``, ``coupling_norm``, ``radius``) as a
+   ratio to the same baseline, and each metric's own time; the peak traced memory.
 2. At ``S = 200``, ``A = 64``: the speed-up over the dense reference (explicit ``P_pi``,
    ``Phi``, ``numpy.linalg.solve``).
 3. Against QuantEcon's ``DiscreteDP.evaluate_policy`` (sparse) at ``S = 10 000``: the
@@ -97,7 +97,8 @@ def large(S: int, A: int, repeat: int):
     tracemalloc.stop()
     return dict(
         S=S, A=A, K=basis.n_columns, nnz=mdp.nnz,
-        baseline_s=t_base, baseline_scipy_bicgstab_s=t_scipy, baseline_toolkit_bicgstab_s=t_own,
+        baseline_s=t_base, baseline_scipy_bicgstab_s=t_scipy,
+        baseline_toolkit_bicgstab_s=t_own,
         baseline_gmres_s=t_gm, exact_soft_q_s=t_q,
         classic_s=t_c, bandlimited_s=t_b, bandlimited_with_lowres_s=t_low,
         exact_ratio=t_q / t_base, classic_ratio=t_c / t_base, bandlimited_ratio=t_b / t_base,

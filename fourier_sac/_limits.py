@@ -109,8 +109,8 @@ GRAM_BLOCK_STATES = 4096
 MANY_RHS = 8
 #: Above ``DENSE_FACTOR_MAX`` unknowns a sparse LU (with its fill-in on a random transition
 #: graph: about a minute at 10^4 states) is worth it only for at least ``n / 10`` right-hand
-#: sides; fewer (a Monte Carlo batch) are solved by Krylov one column at a time (tens of
-#: milliseconds each at 10^4 states).
+#: sides; fewer (a Monte Carlo batch) are solved by Krylov one column at a time (a few
+#: milliseconds each at 10^4 states with 5 entries a row).
 SPARSE_FACTOR_RHS_FRACTION = 10
 
 #: The Lanczos basis of ``spectral.top_singular_value`` (``coupling_norm``; vectors of
@@ -122,8 +122,9 @@ LANCZOS_BASIS_MAX_BYTES = 48 * 1024**2
 #: The dense route of ``noise_gain`` forms several ``SA x SA`` matrices (200 MB each at
 #: 5000); above, only the structured route.
 NOISE_DENSE_SA_MAX = 5000
-#: Elements per chunk of ``B @ R[:, chunk]`` in the noise analysis: 32 MB of float64, so
-#: a chunk and its square stay far below memory while the products stay BLAS-sized.
+#: Elements per chunk of ``B @ R[:, chunk]`` in the noise analysis, and of the ``(m, S, A)``
+#: draws of ``noise_monte_carlo``: 32 MB of float64, so a chunk and its square stay far
+#: below memory (and are reused, not freshly touched) while the products stay BLAS-sized.
 NOISE_CHUNK_ELEMENTS = 2**22
 #: Columns of ``(I - discount P_G)^{-1}`` solved for at once by the exact noise gains (the
 #: unit of work a thread takes): 64 Krylov solves, or one triangular solve with the

@@ -213,6 +213,12 @@ class LinearSystem:
         """
         check_rtol(rtol)
         b = np.asarray(b, dtype=float)
+        if x0 is not None:
+            x0 = np.asarray(x0, dtype=float)
+            if x0.size != b.size:
+                raise ValidationError(f"x0 must have the right-hand side's shape {b.shape}, "
+                                      f"got shape {x0.shape}")
+            x0 = x0.reshape(b.shape)
         # many columns pay for a factorisation: a dense LU while it is cheap; above
         # DENSE_FACTOR_MAX a sparse LU (which fills in) only for a column count that is a
         # sizeable fraction of n, else one Krylov solve per column
@@ -252,15 +258,19 @@ class LinearSystem:
                 X[:, j:] = self._solve_factored(np.ascontiguousarray(B[:, j:]), transpose)
                 return X
             b = np.ascontiguousarray(B[:, j])
-            x0 = None if X0 is None else np.asarray(X0, dtype=float)[:, j]
+            x0 = None if X0 is None else X0[:, j]
+            if self.method == "gmres":      # (without BiCGSTAB, as for one column)
+                X[:, j] = self._krylov(b, transpose, x0, rtol)
+                worst = np.inf
+                continue
             x, it = _bicgstab(A, b, x0, tol, 2000)
             # BLAS nrm2 (scaled): no overflow for values near the float range
             res = float(sla.norm(A @ x - b, check_finite=False)
                         / (sla.norm(b, check_finite=False) or 1.0))
             if np.all(np.isfinite(x)) and res < 1e-8:
                 iters, worst = max(iters, it), max(worst, res)
-            else:
-                x = self._krylov(b, transpose, x0, rtol)
+            else:           # the rest of the route (BiCGSTAB would fail the same way)
+                x = self._krylov(b, transpose, x0, rtol, tried_bicgstab=True)
                 worst = np.inf      # a column took the rest of the route; info is its own
             X[:, j] = x
         if np.isfinite(worst):
@@ -300,12 +310,12 @@ class LinearSystem:
         self.info = SolveInfo("dense" if kind == "dense" else "splu", res, self._rcond)
         return x
 
-    def _krylov(self, b, transpose, x0, rtol=None):
+    def _krylov(self, b, transpose, x0, rtol=None, tried_bicgstab: bool = False):
         A = self._matrix(transpose)
         res, count = float("nan"), [0]
         tol = self.tol if rtol is None else rtol
         for name_k in ("bicgstab", "gmres"):
-            if self.method == "gmres" and name_k == "bicgstab":
+            if name_k == "bicgstab" and (self.method == "gmres" or tried_bicgstab):
                 continue
             if name_k == "bicgstab":
                 x, iterations = _bicgstab(A, b, x0, tol, 2000)
@@ -367,26 +377,39 @@ def _bicgstab(A, b: np.ndarray, x0, tol: float, maxiter: int) -> tuple[np.ndarra
     The recurrence of van der Vorst (1992) with a random shadow residual (the usual
     ``r_hat = r_0`` breaks down on a sparse right-hand side, such as the unit vectors
     ``onenormest`` applies: scipy's ``bicgstab`` then fell back to GMRES, 13 instead of
-    5 ms at 10^4 states), on 1-D arrays updated in place with scalar coefficients: 110
-    instead of 180 us an iteration at 10^4 states with 5 entries a row. It stops at a
-    breakdown (``rho``, ``r_hat . v`` or ``|t|^2`` zero), so the caller judges the
-    answer by its true residual. Returns ``(x, iterations)``.
+    2.6 ms a solve at 10^4 states), on 1-D arrays updated in place with scalar
+    coefficients (about 140 instead of 180 us an iteration there, 5 entries a row). It
+    solves for ``b / |b|`` (scale-invariant, no overflow in the inner products; a zero
+    ``b`` gives ``x = 0`` exactly) and stops at a breakdown or a stagnation: ``r_hat``
+    (nearly) orthogonal to ``r`` or to ``A p``, or ``A s`` (nearly) orthogonal to ``s``
+    (the minimal-residual step then moves nothing), each to working precision relative
+    to the vectors' norms. The caller judges the answer by its true residual. Returns
+    ``(x, iterations)``.
     """
-    x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=float)
-    r = b.copy() if x0 is None else b - A @ x
-    bnorm2 = float(b @ b) or 1.0
-    limit = tol * tol * bnorm2          # squared residual norm to reach
-    if float(r @ r) <= limit:
-        return x, 0
+    scale = float(sla.norm(b, check_finite=False))      # BLAS nrm2, scaled
+    if scale == 0.0:
+        return np.zeros_like(b), 0
+    if not np.isfinite(scale):                          # (refused by the true residual)
+        return np.full_like(b, np.nan), 0
+    eps = np.finfo(float).eps
+    x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=float).reshape(b.shape)
+    x /= scale
+    r = b / scale
+    if x0 is not None:
+        r -= A @ x
+    limit = tol * tol                   # squared residual norm to reach (|b| = 1 now)
+    rr = float(r @ r)
+    if rr <= limit:
+        return x * scale, 0
     rhat = _shadow(b.shape[0])
+    rhat_norm = float(np.sqrt(rhat @ rhat))
     p, v, s = np.zeros_like(b), np.zeros_like(b), np.empty_like(b)
     rho_old = alpha = omega = 1.0
-    tiny = np.finfo(float).tiny
     it = 0
     while it < maxiter:
         it += 1
         rho = float(rhat @ r)
-        if abs(rho) <= tiny:
+        if abs(rho) <= eps * rhat_norm * np.sqrt(rr):
             break
         beta = (rho / rho_old) * (alpha / omega)
         v *= omega                       # p = r + beta (p - omega v), in place
@@ -395,28 +418,29 @@ def _bicgstab(A, b: np.ndarray, x0, tol: float, maxiter: int) -> tuple[np.ndarra
         p += r
         v = A @ p
         denom = float(rhat @ v)
-        if abs(denom) <= tiny:
+        if abs(denom) <= eps * rhat_norm * np.sqrt(float(v @ v)):
             break
         alpha = rho / denom
         np.multiply(v, alpha, out=s)     # s = r - alpha v
         np.subtract(r, s, out=s)
-        if float(s @ s) <= limit:
+        ss = float(s @ s)
+        if ss <= limit:
             x += alpha * p
             break
         t = A @ s
-        tt = float(t @ t)
-        if tt <= tiny:
-            x += alpha * p
-            break
-        omega = float(t @ s) / tt
+        tt, ts = float(t @ t), float(t @ s)
         x += alpha * p
+        if abs(ts) <= eps * np.sqrt(tt * ss):
+            break
+        omega = ts / tt
         x += omega * s
         t *= omega                       # r = s - omega t
         np.subtract(s, t, out=r)
-        if float(r @ r) <= limit or omega == 0.0:
+        rr = float(r @ r)
+        if rr <= limit:
             break
         rho_old = rho
-    return x, it
+    return x * scale, it
 
 
 def solve_linear(A, b: np.ndarray, name: str = "system", *, method: str = "auto",

@@ -674,15 +674,24 @@ def test_coupling_operator_by_solves_is_the_dense_coupling(monkeypatch, target, 
 
 @pytest.mark.parametrize("kind", ["dft", "dct"])
 @pytest.mark.parametrize("density", [None, "replay", "behaviour"])
-def test_coupling_start_is_the_image_of_the_constant(kind, density):
+@pytest.mark.parametrize("shape, held", [(16, True), (16, False), ((6, 6), True)])
+def test_coupling_start_is_the_image_of_the_constant(monkeypatch, kind, density, shape,
+                                                     held):
     """coupling_start is V_LL^{-1} X_L 1 (from the assembled X_L), which is e_0 / phi_0 in
-    every state when the basis holds the constant; None when the low side is longer."""
-    S, A = 25, 16
-    mdp = fs.garnet(S, A, 3, rng=2, sparse=True,
+    every state when the basis holds the constant, on one axis and a product grid, with
+    the Gram blocks held or not; None when the low side is longer."""
+    from fourier_sac import fixed_point
+
+    if not held:
+        monkeypatch.setattr(fixed_point, "GRAM_HOLD_MAX_BYTES", 0)
+    S, A = 25, int(np.prod(shape))
+    mdp = fs.garnet(S, shape, 3, rng=2, sparse=True,
                     grid="periodic" if kind == "dft" else "interval")
-    basis = fs.FourierBasis(A, 1, 5, kind)
+    basis = (fs.FourierBasis(A, 1, 5, kind) if shape == 16
+             else fs.FourierBasis(shape, 1, 3, kind))
     pi = fs.boltzmann_policy(np.random.default_rng(2).standard_normal((S, A)), 0.6)
     system = fs.projected_system(mdp, pi, basis, 0.5, "bandlimited", density)
+    assert system.holds_gram is held
     L = basis.n_low
     image = system._x_low(np.ones(S))                      # X_L 1, (S, L)
     expected = np.linalg.solve(system.gram_ll, image[..., None])[..., 0]
@@ -691,7 +700,8 @@ def test_coupling_start_is_the_image_of_the_constant(kind, density):
     constant = np.zeros((S, L))
     constant[:, 0] = 1.0 / basis.low[0, 0]
     np.testing.assert_allclose(start, constant.ravel(), rtol=0, atol=1e-10)
-    wide = fs.FourierBasis(A, 5, 6, kind)
+    wide = fs.FourierBasis(A, 5, 6, kind) if shape == 16 else fs.FourierBasis(shape, 1, 1,
+                                                                              kind)
     assert wide.n_low > wide.n_high
     assert fs.projected_system(mdp, pi, wide, 0.5, "bandlimited").coupling_start() is None
 

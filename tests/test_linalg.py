@@ -196,21 +196,55 @@ def test_one_column_krylov_solves_sparse_right_hand_sides_by_bicgstab(transpose)
     assert system.info.iterations == 0
 
 
-def test_one_column_bicgstab_failing_goes_to_the_fallback():
+def test_one_column_bicgstab_failing_goes_to_the_fallback(monkeypatch):
     """A system BiCGSTAB cannot solve still gets its answer: for a skew-symmetric A
     (2 x 2 rotations), ``A s`` is orthogonal to ``s``, so the minimal-residual step
-    ``omega = t.s / t.t`` vanishes and the iteration stalls; the true residual sends the
-    solve to GMRES."""
-    from fourier_sac._linalg import _bicgstab
+    ``omega = t.s / t.t`` vanishes: BiCGSTAB stops at once on that stagnation, and the
+    true residual sends the solve to GMRES, one BiCGSTAB run per column (not a second,
+    bound to fail the same way); ``method="gmres"`` runs none."""
+    from fourier_sac import _linalg
 
     n = DENSE_SOLVE_MAX + 10
     rows = np.arange(n)
     swap = rows.reshape(-1, 2)[:, ::-1].ravel()
     A = sp.csr_matrix((np.where(rows % 2 == 0, 1.0, -1.0), (rows, swap)), shape=(n, n))
     b = np.random.default_rng(10).standard_normal(n)
-    x, iterations = _bicgstab(A, b, None, 1e-12, 50)
+    x, iterations = _linalg._bicgstab(A, b, None, 1e-12, 50)
+    assert iterations <= 2
     assert np.all(np.isfinite(x)) and np.linalg.norm(A @ x - b) > 1e-3 * np.linalg.norm(b)
+    runs = []
+    one = _linalg._bicgstab
+    monkeypatch.setattr(_linalg, "_bicgstab", lambda *a: runs.append(1) or one(*a))
     system = LinearSystem(A, "rotations")
     y = system.solve(b)
-    assert system.info.method == "gmres"
+    assert system.info.method == "gmres" and len(runs) == 1
     np.testing.assert_allclose(A @ y, b, rtol=0, atol=1e-10 * np.abs(b).max())
+    B = np.stack([b, -2 * b], axis=1)
+    Y = system.solve(B)
+    assert system.info.method == "gmres" and len(runs) == 3
+    np.testing.assert_allclose(A @ Y, B, rtol=0, atol=1e-10 * np.abs(B).max())
+    chain = _chain_system(n, seed=12)
+    LinearSystem(chain, "chain", method="gmres").solve(np.ones((n, 2)))
+    assert len(runs) == 3
+
+
+def test_krylov_solves_are_scale_invariant_and_take_any_x0_shape():
+    """The BiCGSTAB route solves for b / |b|: right-hand sides near the float range's ends
+    (whose squared norms under- or overflow) are solved by BiCGSTAB itself, to the same
+    relative residual; x0 of shape (n, 1) for a vector b is taken, a zero b gives exact
+    zeros whatever x0, and an x0 of another size is refused by name."""
+    n = DENSE_SOLVE_MAX + 100
+    A = _chain_system(n, seed=13)
+    system = LinearSystem(A, "test system")
+    b = np.random.default_rng(14).standard_normal(n)
+    x = system.solve(b)
+    for scale in (1e-200, 1e200):
+        y = system.solve(scale * b)
+        assert system.info.method == "bicgstab" and system.info.residual < 1e-10
+        np.testing.assert_allclose(y / scale, x, rtol=1e-9, atol=1e-12)
+    warm = system.solve(b, x0=x[:, None] + 1e-6)
+    np.testing.assert_allclose(warm, x, rtol=0, atol=1e-9)
+    zero = system.solve(np.zeros(n), x0=x)
+    assert not zero.any()
+    with pytest.raises(fs.ValidationError, match=r"x0 must have the right-hand side's shape"):
+        system.solve(b, x0=np.zeros(n + 1))

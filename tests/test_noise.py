@@ -131,10 +131,11 @@ def test_structured_on_sparse_mdp_equals_dense():
         np.testing.assert_allclose(_vals(g), _vals(d), rtol=1e-10, atol=0)
 
 
-def test_threads_and_block_krylov_give_the_dense_gains(monkeypatch):
+def test_threads_and_krylov_give_the_dense_gains(monkeypatch):
     """The structured route's S solves in blocks of NOISE_SOLVE_COLUMNS, on threads, by the
-    dense LU and (sizes made small) by the block BiCGSTAB used above DENSE_FACTOR_MAX: the
-    same gains as the dense route, and bit for bit the same whatever the thread count."""
+    dense LU and (sizes made small) by the column-by-column BiCGSTAB used above
+    DENSE_FACTOR_MAX: the same gains as the dense route, and bit for bit the same whatever
+    the thread count."""
     from fourier_sac import _linalg
     from fourier_sac._limits import NOISE_SOLVE_COLUMNS
 
@@ -298,7 +299,12 @@ def test_monte_carlo_draws_do_not_depend_on_the_chunking(problem, monkeypatch):
     runs = [noise_monte_carlo(mdp, pi, basis, "bandlimited", n_samples=50, rng=3,
                               batch=b) for b in (50, 7, 1)]
     monkeypatch.setattr(noise, "NOISE_CHUNK_ELEMENTS", 3 * S * A)     # chunks of 3 draws
+    sizes = []
+    apply = noise._NoiseMap.apply
+    monkeypatch.setattr(noise._NoiseMap, "apply",
+                        lambda self, eps: sizes.append(len(eps)) or apply(self, eps))
     runs.append(noise_monte_carlo(mdp, pi, basis, "bandlimited", n_samples=50, rng=3))
+    assert max(sizes) == 3 and sum(sizes) == 50
     for run in runs[1:]:
         for f in GAIN_FIELDS:
             assert getattr(run, f) == pytest.approx(getattr(runs[0], f), rel=1e-12)

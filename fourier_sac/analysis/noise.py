@@ -43,7 +43,8 @@ the transitions, ``sigma_t = w_t^T Sigma_t w_t``)::
 
 The quantities ``ed P_s R e_s`` and ``Z[row, t] = sum_s (ed P_s R e_t)^2`` do not depend on
 ``Sigma``: they cost ``S`` solves with ``I - discount P_G`` (the columns of ``R`` in
-blocks, by one dense LU for small ``S``, block BiCGSTAB above, on several threads if asked)
+blocks, by one dense LU for small ``S``, BiCGSTAB column by column above, on several
+threads if asked)
 and are reused across covariances, so a sweep over correlation lengths costs one
 such pass per target. The **dense route** forms ``J = M^{-1} Phi^T N`` from
 :func:`~fourier_sac.fixed_point.projected_blocks` (small problems), an independent check.
@@ -336,7 +337,7 @@ class _NoiseMap:
         y = np.empty((R_out, S))
         Z = np.empty((R_out, S))
         # columns of (I - discount P_G)^{-1} are solved for in blocks of NOISE_SOLVE_COLUMNS
-        # (one block Krylov or one factorisation serves the block), the products B R in
+        # (Krylov solves or one factorisation serve the block), the products B R in
         # sub-blocks of at most NOISE_CHUNK_ELEMENTS entries
         solve_chunk = max(1, min(S, NOISE_SOLVE_COLUMNS))
         chunk = max(1, min(solve_chunk, NOISE_CHUNK_ELEMENTS // (R_out * S)))
@@ -452,10 +453,9 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target=
         ``length`` and ``white`` are then ignored.
     method : {"structured", "dense"}
         ``"structured"``: ``S`` solves with ``I - discount P_G`` (one dense LU up to
-        :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` states; above, block BiCGSTAB,
-        ``O(S nnz(P_G))`` per iteration for all columns), no ``SA x SA`` matrix; about a
-        second at ``S = 2000, A = 64, K = 13`` and a minute at ``S = 10^4`` on one
-        thread.
+        :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` states; above, BiCGSTAB on each
+        column, ``O(nnz(P_G))`` per iteration), no ``SA x SA`` matrix; about a second at
+        ``S = 2000, A = 64, K = 13`` and under a minute at ``S = 10^4`` on one thread.
         ``"dense"``: ``J`` formed from :func:`~fourier_sac.fixed_point.projected_blocks`
         (``S*A`` up to :data:`~fourier_sac._limits.NOISE_DENSE_SA_MAX`).
     threads : int, >= 1
@@ -512,8 +512,9 @@ def noise_monte_carlo(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
 
     Draws ``eps ~ N(0, Sigma)`` independently per state (the same covariance as
     :func:`noise_gain`), maps each draw to ``Delta omega = J eps`` through the ``S x S``
-    elimination (one LU of ``I - discount P_G`` shared by all draws, ``batch`` draws at a
-    time), and averages the squared errors.
+    elimination (``I - discount P_G`` solved under the toolkit's factorisation policy:
+    one LU shared by a chunk of draws where the policy factorises, a Krylov solve per
+    draw above; ``batch`` draws at a time at most), and averages the squared errors.
 
     Parameters
     ----------
