@@ -212,17 +212,58 @@ def _on_policy_density(mdp, pi: np.ndarray, chain) -> _Density:
     return _Density(state=d / total, policy=pi)
 
 
-def _chain_from(mdp, weights, pi: np.ndarray, shared: dict):
+def _chain_from(mdp, weights, pi: np.ndarray, shared: dict, solved=None, features=None,
+                density: _Density | None = None):
     """The state matrix of chain weights ``weights(s0, s1)``: the on-policy ``P_pi`` kept in
     ``shared`` where the weights equal the policy to rounding (:data:`_SAME_AS_POLICY`; the
-    classic target under ``d(s) pi(a|s)``, where ``P_G = P_pi``), checked on a few states
-    first (weights that are not the policy are told at once), else a pass."""
+    classic target under ``d(s) pi(a|s)``, where ``P_G = P_pi``), else a pass.
+
+    Weights of the form ``n_s(a) (features(a) . solved_s)`` (``solved`` (S, k), ``features``
+    (A, k), ``density`` the on-policy ``n``) are told from the features alone where they
+    can be (:func:`_weights_are_policy`, ``O(S k)``); otherwise the weights are compared
+    with the policy, on a few states first (weights that are not the policy are told at
+    once)."""
     state_chain = shared.get("state_chain")
-    if state_chain is not None and all(
-            np.abs(weights(s0, s1) - pi[s0:s1]).max(initial=0.0) <= _SAME_AS_POLICY
-            for s0, s1 in _probe_first(pi.shape[0], lambda n: row_blocks(n, pi.shape[1]))):
+    if state_chain is None:
+        return mdp.state_matrix(weights)
+    if solved is not None and _weights_are_policy(mdp, solved, features, density, pi, shared):
+        return state_chain
+    if all(np.abs(weights(s0, s1) - pi[s0:s1]).max(initial=0.0) <= _SAME_AS_POLICY
+           for s0, s1 in _probe_first(pi.shape[0], lambda n: row_blocks(n, pi.shape[1]))):
         return state_chain
     return mdp.state_matrix(weights)
+
+
+def _state_density(mdp, density: _Density, pi: np.ndarray, shared: dict) -> np.ndarray:
+    """``d(s)`` of an on-policy density ``n_s(a) = d(s) pi(a|s)``: ``sum_a n_s(a) / sum_a
+    pi(a|s)`` (a policy's rows may sum to 1 only within 1e-8), (S,), kept in ``shared``."""
+    if "state_density" not in shared:
+        shared["state_density"] = np.concatenate(
+            [density.rows(s0, s1).sum(axis=1) / pi[s0:s1].sum(axis=1)
+             for s0, s1 in mdp.state_ranges()])
+    return shared["state_density"]
+
+
+def _weights_are_policy(mdp, solved, features, density, pi, shared) -> bool:
+    """Whether on-policy chain weights ``w = n_s(a) (features(a) . x_s)`` (``x = solved``)
+    are the policy to :data:`_SAME_AS_POLICY`, from ``x`` alone.
+
+    With ``n_s(a) = d_s pi(a|s)`` and the constant ``c0`` as the first feature, write
+    ``x_s = e_0 / (c0 d_s) + delta_s``: then ``w - pi = pi d_s features(a) . delta_s``, at
+    most ``d_s max|features| |delta_s|_1`` (``pi <= 1``), plus the density's rounding
+    (``2u``). This sufficient test costs ``O(S k)`` instead of forming the ``(S, A)``
+    weights; it holds for the classic target, where ``x_s = V_s^{-1} m_s = e_0 / (c0
+    d_s)`` up to rounding. ``False`` leaves the decision to the weights themselves.
+    """
+    if features.shape[1] == 0 or np.ptp(features[:, 0]) != 0.0 or features[0, 0] == 0.0:
+        return False
+    d = _state_density(mdp, density, pi, shared)
+    if not np.all(d > 0):
+        return False
+    delta = np.array(solved, dtype=float)
+    delta[:, 0] -= 1.0 / (features[0, 0] * d)
+    bound = d * float(np.abs(features).max()) * np.abs(delta).sum(axis=1)
+    return bool(np.all(bound <= _SAME_AS_POLICY - 4.0 * np.finfo(float).eps))
 
 
 def _probe_first(n_states: int, blocks) -> list[tuple[int, int]]:
@@ -322,7 +363,8 @@ class ProjectedSystem:
             def weights(s0, s1):        # the (S, A) weights one block of states at a time
                 return rows(s0, s1) * (solved[s0:s1] @ low.T)
 
-            low_problem["chain"] = _chain_from(self.mdp, weights, self.policy, self.shared)
+            low_problem["chain"] = _chain_from(self.mdp, weights, self.policy, self.shared,
+                                               solved, low, self.density)
         return low_problem["chain"]
 
     @property
@@ -684,9 +726,7 @@ class ProjectedSystem:
                     # the constant column on-policy: c d(s) P_pi (no pass), with
                     # n_s(a) = d(s) pi(a|s): d(s) = sum_a n_s(a) / sum_a pi(a|s) (a policy's
                     # rows may sum to 1 only within 1e-8)
-                    pi = self.policy
-                    d = np.concatenate([rows(s0, s1).sum(axis=1) / pi[s0:s1].sum(axis=1)
-                                        for s0, s1 in self.mdp.state_ranges()])
+                    d = _state_density(self.mdp, self.density, self.policy, self.shared)
                     blocks[0] = (sp.diags(low[0, 0] * d) @ state_chain).tocsr()
                 for k in range(self.n_low):
                     if blocks[k] is None:
@@ -1091,7 +1131,7 @@ def projected_system(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis,
     def weights(s0, s1):     # the chain's (S, A) weights, one block of states at a time
         return n.rows(s0, s1) * (Vm[s0:s1] @ phi.T)
 
-    chain = _chain_from(mdp, weights, pi, shared)    # (classic on-policy: P_G = P_pi)
+    chain = _chain_from(mdp, weights, pi, shared, Vm, phi, n)  # (classic on-policy: P_pi)
     return ProjectedSystem(mdp, pi, basis, temperature, tgt, n, ent, diag, chol, m, Vm,
                            chain, cond, method, shared)
 

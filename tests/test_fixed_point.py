@@ -880,3 +880,50 @@ def test_alternating_low_bands_keep_each_low_problem():
     assert s.solver_low is not c.solver_low
     assert b.solver_low is c.solver_low and s2.solver_low is s.solver_low
     assert len(c.shared["low_problems"]) == 2
+
+
+@pytest.mark.parametrize("factored", [False, True])
+@pytest.mark.parametrize("kind, shape", [("dft", 16), ("dct", 16), ("dft", (4, 4))])
+def test_policy_chain_told_from_the_features_agrees_with_the_weights(monkeypatch, factored,
+                                                                     kind, shape):
+    """On-policy, the chain weights n_s(a) (phi(a) . x_s) are told to be the policy from x
+    alone (O(S K)): for the classic target's chain and the low chain of the classic and
+    band-limited targets (whose low mean features are the policy's) it says so, the chain
+    is the kept P_pi, and the weights formed whole are within the bound it uses; for the
+    band-limited and sinc chains, the sinc target's low chain, and x moved by 1e-9, it
+    does not (and the chain is then a pass equal to the weights' state matrix)."""
+    from fourier_sac import fixed_point
+
+    if factored:
+        monkeypatch.setattr(fixed_point, "DENSITY_HOLD_MAX_BYTES", 0)
+    S = 30
+    A = int(np.prod(shape))
+    mdp = fs.garnet(S, shape, 4, rng=7, sparse=True,
+                    grid="periodic" if kind == "dft" else "interval")
+    basis = (fs.FourierBasis(A, 2, 6, kind) if shape == 16
+             else fs.FourierBasis(shape, 1, 2, kind))
+    pi = random_policy(S, A, 0.6, rng=8) * (1 + 9e-9 * np.random.default_rng(9).random((S, 1)))
+    phi = basis.matrix
+    for target, same, same_low in (("classic", True, True), ("bandlimited", False, True),
+                                   ("sinc:2", False, False)):
+        system = fs.projected_system(mdp, pi, basis, 0.3, target)
+        assert system.density.factored is factored
+        shared, n = system.shared, system.density
+        told = fixed_point._weights_are_policy(mdp, system.gram_solved, phi, n, pi, shared)
+        assert told is same
+        assert (system.chain is shared["state_chain"]) is same
+        weights = system.n * (system.gram_solved @ phi.T)
+        if same:
+            assert np.abs(weights - pi).max() <= fixed_point._SAME_AS_POLICY
+        else:
+            exact = mdp.state_matrix(weights)
+            assert abs(system.chain - exact).max() <= 1e-14
+        low = fixed_point._weights_are_policy(mdp, system.gram_low_solved, basis.low, n, pi,
+                                              shared)
+        assert low is same_low
+        assert (system.chain_low is shared["state_chain"]) is same_low
+        if not same_low:
+            low_weights = system.n * (system.gram_low_solved @ basis.low.T)
+            assert abs(system.chain_low - mdp.state_matrix(low_weights)).max() <= 1e-14
+        moved = system.gram_solved + 1e-9
+        assert not fixed_point._weights_are_policy(mdp, moved, phi, n, pi, shared)
