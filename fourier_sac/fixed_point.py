@@ -970,7 +970,9 @@ class ProjectedSystem:
         of the coupling's dominant term when the discount is near 1 (``e_0 / phi_0`` in
         every state when the basis holds the constant). Only a start:
         :func:`~fourier_sac.spectral.top_singular_pair` mixes it with its random one, so
-        a poor guess costs about nothing (1-2 of 4-7 Lanczos steps saved on Garnets).
+        a poor guess costs about nothing: one of 5 Lanczos steps saved on a Garnet of
+        10^4 states at discount 0.99; none at discount 0.9 under soft-optimal policies,
+        where it is about orthogonal to the top vector.
         """
         S, L = self.n_states, self.n_low
         if L > self.basis.n_high:
