@@ -253,7 +253,11 @@ def _weights_are_policy(mdp, solved, features, density, pi, shared) -> bool:
     most ``d_s max|features| |delta_s|_1`` (``pi <= 1``), plus the density's rounding
     (``2u``). This sufficient test costs ``O(S k)`` instead of forming the ``(S, A)``
     weights; it holds for the classic target, where ``x_s = V_s^{-1} m_s = e_0 / (c0
-    d_s)`` up to rounding. ``False`` leaves the decision to the weights themselves.
+    d_s)`` up to rounding. The bound ignores the policy's weight: where ``V_s`` is ill
+    conditioned, ``delta_s`` is large along actions the policy hardly takes, so the few
+    states whose bound fails (at most :data:`_WEIGHT_CHECK_SHARE` of them) are decided
+    by their weights, ``pi (d_s features(a) . x_s - 1)``, ``O(k A)`` each. ``False``
+    leaves the decision to the weights themselves.
     """
     if features.shape[1] == 0 or np.ptp(features[:, 0]) != 0.0 or features[0, 0] == 0.0:
         return False
@@ -263,7 +267,12 @@ def _weights_are_policy(mdp, solved, features, density, pi, shared) -> bool:
     delta = np.array(solved, dtype=float)
     delta[:, 0] -= 1.0 / (features[0, 0] * d)
     bound = d * float(np.abs(features).max()) * np.abs(delta).sum(axis=1)
-    return bool(np.all(bound <= _SAME_AS_POLICY - 4.0 * np.finfo(float).eps))
+    allowed = _SAME_AS_POLICY - 4.0 * np.finfo(float).eps
+    failed = np.flatnonzero(bound > allowed)
+    if failed.size > _WEIGHT_CHECK_SHARE * bound.size:
+        return False
+    off = pi[failed] * np.abs(d[failed, None] * (solved[failed] @ features.T) - 1.0)
+    return bool(np.all(off <= allowed))
 
 
 def _probe_first(n_states: int, blocks) -> list[tuple[int, int]]:
@@ -278,6 +287,10 @@ def _probe_first(n_states: int, blocks) -> list[tuple[int, int]]:
 #: absolute sum, far below the solvers' tolerances (the classic target on-policy gives
 #: about ``K u cond(V_s)``).
 _SAME_AS_POLICY = 1e-12
+#: :func:`_weights_are_policy` decides by the weights themselves the states whose
+#: ``O(k)`` bound fails while they are at most this share of the states (beyond it, the
+#: weights are not the policy's or the caller's whole comparison is as cheap).
+_WEIGHT_CHECK_SHARE = 0.25
 
 
 @dataclass(eq=False)

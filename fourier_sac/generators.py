@@ -463,6 +463,28 @@ def garnet(n_states: int, n_actions, n_successors: int = 5, *, bandwidth: int | 
     return TabularMDP(P, r, discount, grid=grid, action_shape=shape)
 
 
+#: Rows of logits :func:`_logits` forms at a time (a few hundred kB, in cache).
+_LOGIT_ROWS = 512
+
+
+def _logits(coef: np.ndarray, modes_t: np.ndarray) -> np.ndarray:
+    """``coef @ modes_t``, (m, K) x (K, A) -> (m, A), by a sum over the ``K`` modes in a
+    fixed order: every entry is rounded the same whatever ``m``, so :func:`garnet`'s blocks
+    of any size give the same MDP bit for bit (a BLAS product's rounding depends on the
+    number of rows, through the kernel that computes each one)."""
+    m = coef.shape[0]
+    out = np.empty((m, modes_t.shape[1]))
+    term = np.empty((min(m, _LOGIT_ROWS), modes_t.shape[1]))
+    for r0 in range(0, m, _LOGIT_ROWS):
+        r1 = min(m, r0 + _LOGIT_ROWS)
+        rows, t = out[r0:r1], term[:r1 - r0]
+        np.multiply(coef[r0:r1, :1], modes_t[0], out=rows)
+        for j in range(1, modes_t.shape[0]):
+            np.multiply(coef[r0:r1, j:j + 1], modes_t[j], out=t)
+            rows += t
+    return out
+
+
 def _garnet_blocks(S: int, shape: tuple, k: int, bandwidth, grid: str, irreducible: bool,
                    rng: np.random.Generator, chunk_states: int):
     """The transitions of :func:`garnet`, ``chunk_states`` states at a time:
@@ -482,8 +504,8 @@ def _garnet_blocks(S: int, shape: tuple, k: int, bandwidth, grid: str, irreducib
     else:
         succ_all = _distinct_draws(S, k, S, rng)
     if bandwidth is not None:
-        modes = _product_modes(shape, grid, bandwidth)
-        n_modes = modes.shape[1]
+        modes_t = np.ascontiguousarray(_product_modes(shape, grid, bandwidth).T)
+        n_modes = modes_t.shape[0]
     for s0 in range(0, S, chunk_states):
         s1 = min(S, s0 + chunk_states)
         n = s1 - s0
@@ -493,8 +515,8 @@ def _garnet_blocks(S: int, shape: tuple, k: int, bandwidth, grid: str, irreducib
         else:
             coef = rng.standard_normal((n, k, n_modes)) / np.sqrt(n_modes)
             # (n, k, A): successor-major, so the softmax over successors works on
-            # contiguous rows of actions; one BLAS product for the logits
-            p = (coef.reshape(n * k, n_modes) @ modes.T).reshape(n, k, A)
+            # contiguous rows of actions
+            p = _logits(coef.reshape(n * k, n_modes), modes_t).reshape(n, k, A)
             p -= p.max(axis=1, keepdims=True)
             np.exp(p, out=p)
             p /= p.sum(axis=1, keepdims=True)

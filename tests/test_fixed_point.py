@@ -927,3 +927,38 @@ def test_policy_chain_told_from_the_features_agrees_with_the_weights(monkeypatch
             assert abs(system.chain_low - mdp.state_matrix(low_weights)).max() <= 1e-14
         moved = system.gram_solved + 1e-9
         assert not fixed_point._weights_are_policy(mdp, moved, phi, n, pi, shared)
+
+
+def test_weights_told_by_their_values_where_the_bound_fails():
+    """Where the O(k) bound fails on a few states because x_s is off along an action the
+    policy hardly takes, those states are decided by their weights: told the policy when
+    pi (d_s phi(a) . x_s - 1) is within the tolerance there, not told when it is not, and
+    left to the whole comparison when the bound fails on more than the share checked."""
+    from fourier_sac import fixed_point
+
+    S, A = 12, 8
+    mdp = fs.garnet(S, A, 3, rng=4, sparse=True)
+    rng = np.random.default_rng(5)
+    # orthonormal features with the constant first: phi x moves one action only
+    q, _ = np.linalg.qr(np.column_stack([np.ones(A), rng.standard_normal((A, A - 1))]))
+    phi = q * np.sign(q[0, 0])
+    pi = rng.random((S, A)) + 0.1
+    pi[:, 3] = 1e-6
+    pi /= pi.sum(axis=1, keepdims=True)
+    d = rng.random(S) + 0.5
+    d /= d.sum()
+    density = fixed_point._Density(d[:, None] * pi)
+    exact = np.zeros((S, A))
+    exact[:, 0] = 1.0 / (phi[0, 0] * d)
+
+    def told(eps, states):
+        x = exact.copy()
+        x[states] += eps * phi[3]            # phi x_s moves by eps at action 3 alone
+        return fixed_point._weights_are_policy(mdp, x, phi, density, pi, {})
+
+    bound = d[0] * np.abs(phi).max() * np.abs(1e-8 * phi[3]).sum()
+    assert bound > 1e2 * fixed_point._SAME_AS_POLICY        # the bound alone says no ...
+    assert told(1e-8, [0]) is True       # ... the weights, off by 1e-6 d_0 1e-8, say yes
+    assert told(1e-3, [0]) is False      # off by 1e-9 d_0: not the policy
+    assert told(1e-8, list(range(S))) is False          # every state fails the bound
+    assert told(0.0, []) is True

@@ -833,3 +833,20 @@ def test_point_mass_solvers_run(sparse):
 def test_point_mass_rejects_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         point_mass(**(dict(n_positions=3, n_velocities=3, n_forces=3) | kwargs))
+
+
+def test_logits_are_rounded_the_same_for_any_number_of_rows():
+    """garnet's logits, formed for any split of the rows (the blocks of garnet_store), are
+    the same bit for bit, and the product coef @ modes^T to rounding."""
+    from fourier_sac import generators
+
+    rng = np.random.default_rng(3)
+    modes_t = np.ascontiguousarray(generators._product_modes((4, 3), "periodic", 2).T)
+    coef = rng.standard_normal((1100, modes_t.shape[0]))
+    whole = generators._logits(coef, modes_t)
+    for size in (1, 3, 7, 600):
+        parts = np.concatenate([generators._logits(coef[i:i + size], modes_t)
+                                for i in range(0, len(coef), size)])
+        np.testing.assert_array_equal(parts, whole)
+    scale = np.abs(coef) @ np.abs(modes_t)
+    assert np.all(np.abs(whole - coef @ modes_t) <= 1e-14 * scale)
