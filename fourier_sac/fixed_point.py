@@ -644,30 +644,35 @@ class ProjectedSystem:
         (by the :meth:`coupling_lowrank` form once that has been computed); ``rtol``
         relaxes a Krylov solve of that system (:meth:`_solve_low`)."""
         L = self.n_low
-        Vi = self.gram_low_inv
         mL = self.mean_features[:, :L]
-        z0 = np.einsum("skl,sl...->sk...", Vi, y)
+        z0 = self._low_inv_times(y)
         t = np.einsum("sk,sk...->s...", mL, z0)
         if "_lowrank" in self.__dict__:          # M_LL^{-1} = V^{-1} + F T V^{-1}
             F = self._lowrank[1]
             return z0 + np.tensordot(F, t, axes=(2, 0))
         u = self._solve_low(t, rtol=rtol)
-        return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, self._x_low(u))
+        return z0 + self.discount * self._low_inv_times(self._x_low(u))
 
     def apply_mll_inv_t(self, y: np.ndarray, rtol: float | None = None) -> np.ndarray:
         """``M_LL^{-T} y`` for ``y`` (S, L[, m]) (``rtol`` as in :meth:`apply_mll_inv`)."""
         L = self.n_low
-        Vi = self.gram_low_inv  # symmetric blocks
         mL = self.mean_features[:, :L]
-        z0 = np.einsum("skl,sl...->sk...", Vi, y)
+        z0 = self._low_inv_times(y)             # (V^{-1} has symmetric blocks)
         if "_lowrank" in self.__dict__:          # M_LL^{-T} = V^{-1} + V^{-1} T^T F^T
             F = self._lowrank[1]
             u = np.tensordot(F, y, axes=([0, 1], [0, 1]))          # (S[, m])
             mu = mL[..., None] * u[:, None, ...] if u.ndim == 2 else mL * u[:, None]
-            return z0 + np.einsum("skl,sl...->sk...", Vi, mu)
+            return z0 + self._low_inv_times(mu)
         u = self._solve_low(self._x_low_t(z0), transpose=True, rtol=rtol)
         mu = mL[..., None] * u[:, None, ...] if u.ndim == 2 else mL * u[:, None]
-        return z0 + self.discount * np.einsum("skl,sl...->sk...", Vi, mu)
+        return z0 + self.discount * self._low_inv_times(mu)
+
+    def _low_inv_times(self, y: np.ndarray) -> np.ndarray:
+        """``V_LL,s^{-1} y_s`` for ``y`` (S, L[, m]) -> (S, L[, m]), by the block-diagonal
+        form of :attr:`gram_low_inv` (kept in :attr:`shared`)."""
+        if "block_diagonal_low_inv" not in self.shared:
+            self.shared["block_diagonal_low_inv"] = _block_diagonal(self.gram_low_inv)
+        return _times_block_diagonal(self.shared["block_diagonal_low_inv"], y)
 
     def _apply_gram_lh(self, x: np.ndarray, transpose: bool = False) -> np.ndarray:
         """``V_LH,s x_s`` for ``x`` (S, n_high[, m]) (or ``V_HL,s z_s`` for (S, L[, m])).
@@ -677,8 +682,11 @@ class ProjectedSystem:
         the (S, L, n_high) blocks).
         """
         if self.holds_gram or "gram_lh" in self.shared:
-            V = np.swapaxes(self.gram_lh, 1, 2) if transpose else self.gram_lh
-            return np.einsum("skl,sl...->sk...", V, x)
+            key = "block_diagonal_hl" if transpose else "block_diagonal_lh"
+            if key not in self.shared:
+                V = np.swapaxes(self.gram_lh, 1, 2) if transpose else self.gram_lh
+                self.shared[key] = _block_diagonal(V)
+            return _times_block_diagonal(self.shared[key], x)
         L, phi = self.n_low, self.basis.matrix
         into, outof = (phi[:, :L], phi[:, L:]) if not transpose else (phi[:, L:], phi[:, :L])
         out = np.empty((x.shape[0], into.shape[1]) + x.shape[2:])
@@ -1037,7 +1045,7 @@ class ProjectedSystem:
         # X_L W (g . x)) and Gamma^T z = V_HL V^{-1} z + discount g (W^T X_L^T V^{-1} z),
         # one solve, one product with X_L and two with the blocks each (M_LL^{-1} M_LH
         # taken apart costs two products with X_L and twice the block products)
-        Vi, g, gamma = self.gram_low_inv, self._coupling_g, self.discount
+        g, gamma = self._coupling_g, self.discount
 
         def mv(x):
             tail = np.shape(x)[1:]
@@ -1045,12 +1053,12 @@ class ProjectedSystem:
             u = self._solve_low(np.einsum("sh,sh...->s...", g, X), rtol=rtol)
             y = self._apply_gram_lh(X)
             y += gamma * self._x_low(u)
-            return np.einsum("skl,sl...->sk...", Vi, y).reshape((S * L,) + tail)
+            return self._low_inv_times(y).reshape((S * L,) + tail)
 
         def rmv(z):
             tail = np.shape(z)[1:]
             Z = np.asarray(z, dtype=float).reshape((S, L) + tail)
-            z0 = np.einsum("skl,sl...->sk...", Vi, Z)
+            z0 = self._low_inv_times(Z)
             u = gamma * self._solve_low(self._x_low_t(z0), transpose=True, rtol=rtol)
             out = self._apply_gram_lh(z0, transpose=True)
             out += g[..., None] * u[:, None, :] if u.ndim == 2 else g * u[:, None]
@@ -1166,6 +1174,28 @@ LOCAL_COUPLING_MAX_ERROR = 1e-8
 #: Whole-array tests that usually fail at once (a local coupling, chain weights that are
 #: the policy) look at this many states before the rest.
 PROBE_STATES = 64
+
+
+def _block_diagonal(blocks: np.ndarray):
+    """The block-diagonal matrix of per-state blocks (S, p, q), (S p, S q), as BSR (no
+    copy of C-contiguous blocks), or the blocks themselves when ``p`` or ``q`` is 0.
+    Its products cost 0.27-0.53 ms at ``S = 10^4`` with 5 x 5 to 12 x 5 blocks, against
+    0.6-0.8 ms for the same ``einsum`` (which the Woodbury coupling products make four
+    of per Lanczos step)."""
+    S, p, q = blocks.shape
+    if p == 0 or q == 0:
+        return blocks
+    return sp.bsr_matrix((np.ascontiguousarray(blocks), np.arange(S), np.arange(S + 1)),
+                         shape=(S * p, S * q))
+
+
+def _times_block_diagonal(matrix, x: np.ndarray) -> np.ndarray:
+    """``matrix`` from :func:`_block_diagonal` times ``x`` (S, q[, m]) -> (S, p[, m])."""
+    if isinstance(matrix, np.ndarray):
+        return np.einsum("skl,sl...->sk...", matrix, x)
+    S = x.shape[0]
+    flat = np.reshape(x, (S * x.shape[1],) + x.shape[2:])
+    return np.asarray(matrix @ flat).reshape((S, matrix.shape[0] // S) + x.shape[2:])
 
 
 def _largest_two_norm(blocks: np.ndarray) -> float:

@@ -962,3 +962,23 @@ def test_weights_told_by_their_values_where_the_bound_fails():
     assert told(1e-3, [0]) is False      # off by 1e-9 d_0: not the policy
     assert told(1e-8, list(range(S))) is False          # every state fails the bound
     assert told(0.0, []) is True
+
+
+@pytest.mark.parametrize("p, q", [(3, 5), (5, 3), (2, 0)])
+def test_block_diagonal_products_are_the_blockwise_products(p, q):
+    """The block-diagonal form of per-state blocks times one and many right-hand sides is
+    each block times its state's part (einsum), to rounding; empty blocks give zeros."""
+    from fourier_sac import fixed_point
+
+    rng = np.random.default_rng(2)
+    blocks = rng.standard_normal((7, p, q))
+    for x in (rng.standard_normal((7, q)), rng.standard_normal((7, q, 4))):
+        want = np.einsum("skl,sl...->sk...", blocks, x)
+        got = fixed_point._times_block_diagonal(fixed_point._block_diagonal(blocks), x)
+        assert got.shape == want.shape
+        np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
+    view = np.swapaxes(rng.standard_normal((7, q, p)), 1, 2)[:, ::-1]   # not contiguous
+    x = rng.standard_normal((7, q))
+    np.testing.assert_allclose(
+        fixed_point._times_block_diagonal(fixed_point._block_diagonal(view), x),
+        np.einsum("skl,sl->sk", view, x), rtol=1e-14, atol=1e-14)
