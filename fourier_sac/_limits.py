@@ -20,6 +20,7 @@ __all__ = [
     "DENSE_FACTOR_MAX",
     "GRAM_STATE_MAJOR_MIN",
     "GRAM_HOLD_MAX_BYTES",
+    "BLOCK_COPY_MAX_BYTES",
     "DENSITY_HOLD_MAX_BYTES",
     "GRAM_BLOCK_STATES",
     "MANY_RHS",
@@ -92,6 +93,14 @@ GRAM_STATE_MAJOR_MIN = 64
 #: density and policy together. 256 MB keeps them held for every in-memory benchmark
 #: (``S = 10^5, A = 256, K = 17``: 231 MB).
 GRAM_HOLD_MAX_BYTES = 2**28
+
+#: A projected system keeps contiguous copies of its off-diagonal Gram blocks ``V_LH``
+#: and ``V_HL`` (``2 x 8 S L n_high`` bytes, for block-diagonal BSR products: 0.46 and
+#: 0.53 ms against 0.75 and 0.79 ms for ``einsum`` on the strided views at ``S = 10^4``,
+#: four of them a Lanczos step of ``coupling_norm``) up to this many bytes; above, the
+#: products read the views (no copies: up to half the held Gram buffer again).
+#: 64 MB keeps the copies for ``S <= 7 x 10^4`` at ``K = 17``.
+BLOCK_COPY_MAX_BYTES = 2**26
 
 #: A projected system holds its on-policy density ``N = d pi`` whole (``8 S A`` bytes) up
 #: to this size; above, it keeps the state distribution ``d`` and makes ``N``'s rows a

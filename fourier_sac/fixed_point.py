@@ -42,6 +42,7 @@ import scipy.sparse.linalg as spla
 from ._batched import cho_solve_t, cholesky_t, gram_blocks_t, gram_from_factor
 from ._blocks import row_blocks
 from ._limits import (
+    BLOCK_COPY_MAX_BYTES,
     COUPLING_LOWRANK_MAX,
     DENSE_REFERENCE_MAX_BYTES,
     DENSITY_HOLD_MAX_BYTES,
@@ -219,8 +220,9 @@ def _chain_from(mdp, weights, pi: np.ndarray, shared: dict, solved=None, feature
     classic target under ``d(s) pi(a|s)``, where ``P_G = P_pi``), else a pass.
 
     Weights of the form ``n_s(a) (features(a) . solved_s)`` (``solved`` (S, k), ``features``
-    (A, k), ``density`` the on-policy ``n``) are told from the features alone where they
-    can be (:func:`_weights_are_policy`, ``O(S k)``); otherwise the weights are compared
+    (A, k), ``density`` the on-policy ``n``) are told from the features where they can be
+    (:func:`_weights_are_policy`: ``O(S k)``, and the weights of the few states its bound
+    leaves undecided); otherwise the weights are compared
     with the policy, on a few states first (weights that are not the policy are told at
     once)."""
     state_chain = shared.get("state_chain")
@@ -268,11 +270,15 @@ def _weights_are_policy(mdp, solved, features, density, pi, shared) -> bool:
     delta[:, 0] -= 1.0 / (features[0, 0] * d)
     bound = d * float(np.abs(features).max()) * np.abs(delta).sum(axis=1)
     allowed = _SAME_AS_POLICY - 4.0 * np.finfo(float).eps
-    failed = np.flatnonzero(bound > allowed)
+    failed = np.flatnonzero(~(bound <= allowed))            # (a NaN fails)
     if failed.size > _WEIGHT_CHECK_SHARE * bound.size:
         return False
-    off = pi[failed] * np.abs(d[failed, None] * (solved[failed] @ features.T) - 1.0)
-    return bool(np.all(off <= allowed))
+    for i0, i1 in row_blocks(failed.size, pi.shape[1]):      # (no (S, A) temporaries)
+        rows = failed[i0:i1]
+        off = pi[rows] * np.abs(d[rows, None] * (solved[rows] @ features.T) - 1.0)
+        if not np.all(off <= allowed):
+            return False
+    return True
 
 
 def _probe_first(n_states: int, blocks) -> list[tuple[int, int]]:
@@ -685,7 +691,9 @@ class ProjectedSystem:
             key = "block_diagonal_hl" if transpose else "block_diagonal_lh"
             if key not in self.shared:
                 V = np.swapaxes(self.gram_lh, 1, 2) if transpose else self.gram_lh
-                self.shared[key] = _block_diagonal(V)
+                # contiguous copies of the strided views within BLOCK_COPY_MAX_BYTES
+                self.shared[key] = (_block_diagonal(V) if 16.0 * V.size <= BLOCK_COPY_MAX_BYTES
+                                    else V)
             return _times_block_diagonal(self.shared[key], x)
         L, phi = self.n_low, self.basis.matrix
         into, outof = (phi[:, :L], phi[:, L:]) if not transpose else (phi[:, L:], phi[:, :L])
@@ -1177,11 +1185,11 @@ PROBE_STATES = 64
 
 
 def _block_diagonal(blocks: np.ndarray):
-    """The block-diagonal matrix of per-state blocks (S, p, q), (S p, S q), as BSR (no
-    copy of C-contiguous blocks), or the blocks themselves when ``p`` or ``q`` is 0.
-    Its products cost 0.27-0.53 ms at ``S = 10^4`` with 5 x 5 to 12 x 5 blocks, against
-    0.6-0.8 ms for the same ``einsum`` (which the Woodbury coupling products make four
-    of per Lanczos step)."""
+    """The block-diagonal matrix of per-state blocks (S, p, q), (S p, S q), as BSR (a
+    view of C-contiguous blocks, else a contiguous copy), or the blocks themselves when
+    ``p`` or ``q`` is 0. Its products cost 0.27-0.53 ms at ``S = 10^4`` with 5 x 5 to
+    12 x 5 blocks, against 0.6-0.8 ms for the same ``einsum`` (which the Woodbury
+    coupling products make four of per Lanczos step)."""
     S, p, q = blocks.shape
     if p == 0 or q == 0:
         return blocks
@@ -1190,11 +1198,12 @@ def _block_diagonal(blocks: np.ndarray):
 
 
 def _times_block_diagonal(matrix, x: np.ndarray) -> np.ndarray:
-    """``matrix`` from :func:`_block_diagonal` times ``x`` (S, q[, m]) -> (S, p[, m])."""
+    """``matrix`` from :func:`_block_diagonal` (or per-state blocks (S, p, q)) times ``x``
+    (S, q, ...) -> (S, p, ...)."""
     if isinstance(matrix, np.ndarray):
         return np.einsum("skl,sl...->sk...", matrix, x)
     S = x.shape[0]
-    flat = np.reshape(x, (S * x.shape[1],) + x.shape[2:])
+    flat = np.reshape(x, (S * x.shape[1],) if x.ndim == 2 else (S * x.shape[1], -1))
     return np.asarray(matrix @ flat).reshape((S, matrix.shape[0] // S) + x.shape[2:])
 
 

@@ -463,8 +463,8 @@ def garnet(n_states: int, n_actions, n_successors: int = 5, *, bandwidth: int | 
     return TabularMDP(P, r, discount, grid=grid, action_shape=shape)
 
 
-#: Rows of logits :func:`_logits` forms at a time (a few hundred kB, in cache).
-_LOGIT_ROWS = 512
+#: Entries of logits :func:`_logits` forms at a time (256 kB, in cache).
+_LOGIT_ENTRIES = 2**15
 
 
 def _logits(coef: np.ndarray, modes_t: np.ndarray) -> np.ndarray:
@@ -473,10 +473,11 @@ def _logits(coef: np.ndarray, modes_t: np.ndarray) -> np.ndarray:
     of any size give the same MDP bit for bit (a BLAS product's rounding depends on the
     number of rows, through the kernel that computes each one)."""
     m = coef.shape[0]
+    step = max(1, _LOGIT_ENTRIES // modes_t.shape[1])
     out = np.empty((m, modes_t.shape[1]))
-    term = np.empty((min(m, _LOGIT_ROWS), modes_t.shape[1]))
-    for r0 in range(0, m, _LOGIT_ROWS):
-        r1 = min(m, r0 + _LOGIT_ROWS)
+    term = np.empty((min(m, step), modes_t.shape[1]))
+    for r0 in range(0, m, step):
+        r1 = min(m, r0 + step)
         rows, t = out[r0:r1], term[:r1 - r0]
         np.multiply(coef[r0:r1, :1], modes_t[0], out=rows)
         for j in range(1, modes_t.shape[0]):

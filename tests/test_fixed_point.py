@@ -929,11 +929,13 @@ def test_policy_chain_told_from_the_features_agrees_with_the_weights(monkeypatch
         assert not fixed_point._weights_are_policy(mdp, moved, phi, n, pi, shared)
 
 
-def test_weights_told_by_their_values_where_the_bound_fails():
+@pytest.mark.parametrize("factored", [False, True])
+def test_weights_told_by_their_values_where_the_bound_fails(factored):
     """Where the O(k) bound fails on a few states because x_s is off along an action the
     policy hardly takes, those states are decided by their weights: told the policy when
-    pi (d_s phi(a) . x_s - 1) is within the tolerance there, not told when it is not, and
-    left to the whole comparison when the bound fails on more than the share checked."""
+    the weights n_s(a) phi(a) . x_s are within the tolerance of it there, not told when
+    they are not or x_s is NaN, and left to the whole comparison when the bound fails on
+    more than the share checked; for a held density and a factored one."""
     from fourier_sac import fixed_point
 
     S, A = 12, 8
@@ -947,38 +949,85 @@ def test_weights_told_by_their_values_where_the_bound_fails():
     pi /= pi.sum(axis=1, keepdims=True)
     d = rng.random(S) + 0.5
     d /= d.sum()
-    density = fixed_point._Density(d[:, None] * pi)
+    density = (fixed_point._Density(state=d, policy=pi) if factored
+               else fixed_point._Density(d[:, None] * pi))
     exact = np.zeros((S, A))
     exact[:, 0] = 1.0 / (phi[0, 0] * d)
 
     def told(eps, states):
         x = exact.copy()
         x[states] += eps * phi[3]            # phi x_s moves by eps at action 3 alone
-        return fixed_point._weights_are_policy(mdp, x, phi, density, pi, {})
+        verdict = fixed_point._weights_are_policy(mdp, x, phi, density, pi, {})
+        off = np.abs(density.whole() * (x @ phi.T) - pi).max()
+        return verdict, off
 
     bound = d[0] * np.abs(phi).max() * np.abs(1e-8 * phi[3]).sum()
     assert bound > 1e2 * fixed_point._SAME_AS_POLICY        # the bound alone says no ...
-    assert told(1e-8, [0]) is True       # ... the weights, off by 1e-6 d_0 1e-8, say yes
-    assert told(1e-3, [0]) is False      # off by 1e-9 d_0: not the policy
-    assert told(1e-8, list(range(S))) is False          # every state fails the bound
-    assert told(0.0, []) is True
+    verdict, off = told(1e-8, [0])       # ... the weights, off by 1e-6 d_0 1e-8, say yes
+    assert verdict is True and off <= fixed_point._SAME_AS_POLICY
+    verdict, off = told(1e-3, [0])       # off by 1e-9 d_0: not the policy
+    assert verdict is False and off > fixed_point._SAME_AS_POLICY
+    assert told(np.nan, [0])[0] is False
+    assert told(1e-8, list(range(S)))[0] is False       # every state fails the bound
+    verdict, off = told(0.0, [])
+    assert verdict is True and off <= fixed_point._SAME_AS_POLICY
 
 
-@pytest.mark.parametrize("p, q", [(3, 5), (5, 3), (2, 0)])
+@pytest.mark.parametrize("p, q", [(3, 5), (5, 3), (2, 0), (0, 3)])
 def test_block_diagonal_products_are_the_blockwise_products(p, q):
-    """The block-diagonal form of per-state blocks times one and many right-hand sides is
-    each block times its state's part (einsum), to rounding; empty blocks give zeros."""
+    """The block-diagonal form of per-state blocks times one and many right-hand sides
+    (one or two trailing axes) is each block times its state's part, to rounding; empty
+    blocks give zeros."""
     from fourier_sac import fixed_point
 
     rng = np.random.default_rng(2)
     blocks = rng.standard_normal((7, p, q))
-    for x in (rng.standard_normal((7, q)), rng.standard_normal((7, q, 4))):
-        want = np.einsum("skl,sl...->sk...", blocks, x)
+    for x in (rng.standard_normal((7, q)), rng.standard_normal((7, q, 4)),
+              rng.standard_normal((7, q, 2, 3))):
+        want = np.stack([blocks[s] @ x[s].reshape(q, int(np.prod(x.shape[2:])))
+                         for s in range(7)]).reshape((7, p) + x.shape[2:])
         got = fixed_point._times_block_diagonal(fixed_point._block_diagonal(blocks), x)
         assert got.shape == want.shape
         np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
+        if q == 0:
+            assert not got.any()
     view = np.swapaxes(rng.standard_normal((7, q, p)), 1, 2)[:, ::-1]   # not contiguous
     x = rng.standard_normal((7, q))
     np.testing.assert_allclose(
         fixed_point._times_block_diagonal(fixed_point._block_diagonal(view), x),
         np.einsum("skl,sl->sk", view, x), rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("held", [True, False])
+def test_off_diagonal_gram_products_are_the_gram_blocks(monkeypatch, held):
+    """V_LH x and V_HL z of a system, its Gram blocks held or rebuilt (after lh_norms has
+    kept V_LH), by copies or, above BLOCK_COPY_MAX_BYTES, the views, and V_LL^-1 y, are
+    the blocks of system.gram (formed whole) applied state by state."""
+    from fourier_sac import fixed_point
+
+    if not held:
+        monkeypatch.setattr(fixed_point, "GRAM_HOLD_MAX_BYTES", 0)
+    mdp = fs.garnet(40, 16, 3, rng=3, sparse=True)
+    basis = fs.FourierBasis(16, 2, 6)
+    pi = random_policy(40, 16, 0.5, rng=4)
+    rng = np.random.default_rng(5)
+    L = basis.n_low
+    for copy_limit in (2**26, 0):
+        monkeypatch.setattr(fixed_point, "BLOCK_COPY_MAX_BYTES", copy_limit)
+        system = fs.projected_system(mdp, pi, basis, 0.3, "bandlimited")
+        assert system.holds_gram is held
+        system.lh_norms()
+        V = np.einsum("ak,sa,al->skl", basis.matrix, system.n, basis.matrix)
+        x = rng.standard_normal((40, basis.n_high, 2))
+        z = rng.standard_normal((40, L))
+        np.testing.assert_allclose(system._apply_gram_lh(x),
+                                   np.einsum("skl,sl...->sk...", V[:, :L, L:], x),
+                                   rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(system._apply_gram_lh(z, transpose=True),
+                                   np.einsum("slk,sl->sk", V[:, :L, L:], z),
+                                   rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(system._low_inv_times(z),
+                                   np.linalg.solve(V[:, :L, :L], z[..., None])[..., 0],
+                                   rtol=1e-9, atol=1e-12)
+        as_views = isinstance(system.shared["block_diagonal_hl"], np.ndarray)
+        assert as_views is (copy_limit == 0)
