@@ -53,6 +53,7 @@ from ._linalg import (
     RCOND_SINGULAR,
     RCOND_WARN,
     SOLVE_METHODS,
+    Deflation,
     IllConditionedWarning,
     LinearSystem,
     SingularSystemError,
@@ -481,7 +482,7 @@ class ProjectedSystem:
     def solver(self) -> LinearSystem:
         """``I - discount P_G`` under the toolkit's one factorisation policy (built once)."""
         return LinearSystem(self.system_matrix(), "I - discount * P_G (the projected system)",
-                            method=self.method)
+                            method=self.method, deflation=self._deflation(self.chain))
 
     @cached_property
     def solver_low(self) -> LinearSystem:
@@ -491,8 +492,20 @@ class ProjectedSystem:
         if "solver" not in low:
             low["solver"] = LinearSystem(self.system_matrix(low=True),
                                          "I - discount * P_G^low (the low-resolution system)",
-                                         method=self.method)
+                                         method=self.method,
+                                         deflation=self._deflation(self.chain_low))
         return low["solver"]
+
+    def _deflation(self, chain) -> Deflation | None:
+        """For a chain that is the on-policy ``P_pi`` kept in :attr:`shared` (the classic
+        chain, and the low chain of the classic and band-limited targets, under ``d(s)
+        pi(a|s)``): the eigenvalue ``1 - discount`` of ``I - discount P_pi`` with its
+        vectors ``1`` and the stationary law ``d`` (:class:`~fourier_sac._linalg.Deflation`);
+        else None."""
+        if chain is not self.shared.get("state_chain") or not sp.issparse(chain):
+            return None
+        d = _state_density(self.mdp, self.density, self.policy, self.shared)
+        return Deflation(np.ones(self.n_states), d / d.sum(), 1.0 - self.discount)
 
     def _low_problem(self) -> dict:
         """The pieces of the low-resolution problem, kept in :attr:`shared` for the systems

@@ -248,3 +248,78 @@ def test_krylov_solves_are_scale_invariant_and_take_any_x0_shape():
     assert not zero.any()
     with pytest.raises(fs.ValidationError, match=r"x0 must have the right-hand side's shape"):
         system.solve(b, x0=np.zeros(n + 1))
+
+
+def _stochastic(n, rng, per_row=5):
+    """A random sparse stochastic matrix, ``per_row`` entries a row."""
+    rows = np.repeat(np.arange(n), per_row)
+    cols = rng.integers(0, n, n * per_row)
+    P = sp.csr_matrix((rng.random(n * per_row), (rows, cols)), shape=(n, n))
+    return sp.diags(1.0 / np.asarray(P.sum(axis=1)).ravel()) @ P
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_a_deflated_solve_is_the_solve_in_fewer_iterations(transpose):
+    """With the eigenvalue 1 - discount of I - discount P and its vectors (1 and the
+    stationary law), Krylov solves give the undeflated answers to the tolerance, in fewer
+    iterations; vectors that are only roughly right still give exact answers, as do a
+    right-hand side along the eigenvector, a warm start and many columns."""
+    from fourier_sac._linalg import Deflation
+
+    rng = np.random.default_rng(3)
+    n, discount = 3000, 0.99
+    P = _stochastic(n, rng)
+    A = (sp.identity(n, format="csr") - discount * P).tocsr()
+    d = np.abs(sp.linalg.eigs(P.T, k=1, which="LM")[1][:, 0].real)
+    d /= d.sum()
+    plain = LinearSystem(A, "plain", method="krylov")
+    deflated = LinearSystem(A, "deflated", method="krylov",
+                            deflation=Deflation(np.ones(n), d, 1.0 - discount))
+    rough = LinearSystem(A, "rough", method="krylov", deflation=Deflation(
+        np.ones(n), d * (1 + 0.1 * rng.random(n)), 1.0 - discount))
+    Aside = A.T if transpose else A
+    b = rng.random(n)
+    x = plain.solve(b, transpose=transpose)
+    it_plain = plain.info.iterations
+    for system in (deflated, rough):
+        y = system.solve(b, transpose=transpose)
+        assert np.linalg.norm(Aside @ y - b) <= 1e-11 * np.linalg.norm(b)
+        np.testing.assert_allclose(y, x, rtol=1e-9)
+    assert deflated.info.iterations < it_plain
+    along = d if transpose else np.ones(n)          # the eigenvector itself: no iterations
+    z = deflated.solve(Aside @ along, transpose=transpose)
+    np.testing.assert_allclose(z, along, rtol=1e-10)
+    warm = deflated.solve(b, transpose=transpose, x0=x)
+    np.testing.assert_allclose(warm, x, rtol=1e-9)
+    B = rng.random((n, 3))
+    X = deflated.solve(B, transpose=transpose)
+    assert np.linalg.norm(Aside @ X - B, axis=0).max() <= 1e-11 * np.linalg.norm(B, axis=0).min()
+
+
+def test_projected_systems_deflate_the_on_policy_chain_only():
+    """The classic target's system and the low system of the classic and band-limited
+    targets on-policy deflate P_pi's eigenvalue (vectors 1 and d); the band-limited full
+    chain, the sinc target's low chain and a replay density do not; the answers are the
+    undeflated ones."""
+    from fourier_sac._linalg import Deflation
+
+    mdp = fs.garnet(700, 16, 4, rng=2, sparse=True, discount=0.95)
+    basis = fs.FourierBasis(16, 2, 6)
+    pi = fs.boltzmann_policy(mdp.rewards, 0.5)
+    classic = fs.projected_system(mdp, pi, basis, 0.5, "classic", method="krylov")
+    band = fs.projected_system(mdp, pi, basis, 0.5, "bandlimited", like=classic,
+                               method="krylov")
+    sinc = fs.projected_system(mdp, pi, basis, 0.5, "sinc:2", like=classic, method="krylov")
+    replay = fs.projected_system(mdp, pi, basis, 0.5, "classic", "replay", method="krylov")
+    assert isinstance(classic.solver.deflation, Deflation)
+    assert isinstance(band.solver_low.deflation, Deflation)
+    assert band.solver.deflation is None and sinc.solver_low.deflation is None
+    assert replay.solver.deflation is None and replay.solver_low.deflation is None
+    dfl = classic.solver.deflation
+    P = classic.chain
+    np.testing.assert_allclose(P @ dfl.right, dfl.right, rtol=1e-10)
+    np.testing.assert_allclose(P.T @ dfl.left, dfl.left, rtol=1e-8, atol=1e-14)
+    A = classic.system_matrix()
+    b = np.random.default_rng(0).random(700)
+    want = LinearSystem(A, "plain", method="krylov").solve(b)
+    np.testing.assert_allclose(classic.solver.solve(b), want, rtol=1e-9)
