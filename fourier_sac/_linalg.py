@@ -75,19 +75,41 @@ class Deflation:
     """A known eigenvalue of a system ``A`` with its right and left vectors: ``A right =
     value right`` and ``left^T A = value left^T``, ``left^T right = 1``, to rounding.
 
-    A Krylov solve of ``A x = b`` then solves ``A y = b - c A right`` with ``c = left^T
-    b / value`` and returns ``x = c right + y`` (the transpose swaps the vectors). The
-    answer is exact to the solve's residual whatever the vectors' accuracy (which sets
-    only what is saved): the right-hand side has (nearly) no part along the eigenvector,
-    and an eigenvalue near 0 (``1 - discount`` for ``I - discount P_pi``, whose vectors
-    are ``1`` and the stationary law) is what slows a Krylov method most. At ``S = 10^4``
-    BiCGSTAB took 15 instead of 17.5 iterations at discount 0.9, 17.4 instead of 21.3 at
-    0.99.
+    A one-column BiCGSTAB solve of ``A x = b`` then solves ``A y = b - c A right`` with
+    ``c = left^T b / value`` and returns ``x = c right + y`` (the transpose swaps the
+    vectors; the GMRES fallback and factorised solves do not deflate). The answer is
+    exact to the solve's residual whatever the vectors; the saving needs them accurate to
+    about the solve's tolerance (poor ones can cost iterations): the right-hand side then
+    has no part along the eigenvector, and an eigenvalue near 0 (``1 - discount`` for
+    ``I - discount P_pi``, whose vectors are ``1`` and the stationary law) is what slows a
+    Krylov method most. At ``S = 10^4`` BiCGSTAB took 15 instead of 17.5 iterations at
+    discount 0.9, 17.4 instead of 21.3 at 0.99. The vectors are kept as read-only copies.
     """
 
     right: np.ndarray
     left: np.ndarray
     value: float
+
+    def __post_init__(self):
+        value = self.value
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) \
+                or not np.isfinite(value) or value == 0.0:
+            raise ValidationError(f"value must be a finite nonzero number (the eigenvalue "
+                                  f"divides), got {value!r}")
+        vectors = {}
+        for name in ("right", "left"):
+            v = np.array(getattr(self, name), dtype=float)
+            if v.ndim != 1 or not np.all(np.isfinite(v)):
+                raise ValidationError(f"{name} must be a 1-D array of finite numbers, got "
+                                      f"shape {v.shape}")
+            v.flags.writeable = False
+            vectors[name] = v
+        if vectors["right"].shape != vectors["left"].shape:
+            raise ValidationError(f"right and left must have the same length, got "
+                                  f"{vectors['right'].size} and {vectors['left'].size}")
+        object.__setattr__(self, "right", vectors["right"])
+        object.__setattr__(self, "left", vectors["left"])
+        object.__setattr__(self, "value", float(value))
 
 
 class LinearSystem:
@@ -311,7 +333,11 @@ class LinearSystem:
         u, v = ((self.deflation.left, self.deflation.right) if transpose
                 else (self.deflation.right, self.deflation.left))
         if transpose not in self._deflated_images:
-            self._deflated_images[transpose] = np.asarray(A @ u, dtype=float)
+            if u.shape != b.shape:
+                raise ValidationError(f"deflation: vectors of {u.size} entries for a system "
+                                      f"of {b.size} unknowns")
+            self._deflated_images[transpose] = np.asarray(self._matrix(transpose) @ u,
+                                                          dtype=float)
         c = float(v @ b) / self.deflation.value
         rhs = b - c * self._deflated_images[transpose]
         scale = float(sla.norm(rhs, check_finite=False))

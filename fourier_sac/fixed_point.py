@@ -298,6 +298,10 @@ _SAME_AS_POLICY = 1e-12
 #: ``O(k)`` bound fails while they are at most this share of the states (beyond it, the
 #: weights are not the policy's or the caller's whole comparison is as cheap).
 _WEIGHT_CHECK_SHARE = 0.25
+#: :meth:`ProjectedSystem._deflation` deflates ``I - discount P_pi`` only for a policy
+#: whose rows sum to 1 within this (a policy is accepted within 1e-8): rows off by 1e-8
+#: left BiCGSTAB's iterations unchanged in a review's measurement.
+_DEFLATION_ROW_SUM_TOL = 1e-12
 
 
 @dataclass(eq=False)
@@ -499,10 +503,14 @@ class ProjectedSystem:
     def _deflation(self, chain) -> Deflation | None:
         """For a chain that is the on-policy ``P_pi`` kept in :attr:`shared` (the classic
         chain, and the low chain of the classic and band-limited targets, under ``d(s)
-        pi(a|s)``): the eigenvalue ``1 - discount`` of ``I - discount P_pi`` with its
-        vectors ``1`` and the stationary law ``d`` (:class:`~fourier_sac._linalg.Deflation`);
-        else None."""
+        pi(a|s)``, sparse): the eigenvalue ``1 - discount`` of ``I - discount P_pi`` with
+        its vectors ``1`` and the stationary law ``d``
+        (:class:`~fourier_sac._linalg.Deflation`); else None, and None for a policy whose
+        rows sum to 1 only to more than :data:`_DEFLATION_ROW_SUM_TOL` (``P_pi 1 != 1``
+        then by more than the solves' tolerance, and deflating saves nothing)."""
         if chain is not self.shared.get("state_chain") or not sp.issparse(chain):
+            return None
+        if np.abs(self.policy.sum(axis=1) - 1.0).max(initial=0.0) > _DEFLATION_ROW_SUM_TOL:
             return None
         d = _state_density(self.mdp, self.density, self.policy, self.shared)
         return Deflation(np.ones(self.n_states), d / d.sum(), 1.0 - self.discount)

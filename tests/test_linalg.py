@@ -323,3 +323,67 @@ def test_projected_systems_deflate_the_on_policy_chain_only():
     b = np.random.default_rng(0).random(700)
     want = LinearSystem(A, "plain", method="krylov").solve(b)
     np.testing.assert_allclose(classic.solver.solve(b), want, rtol=1e-9)
+
+
+def test_deflation_checks_its_inputs_and_keeps_copies():
+    """A Deflation refuses a zero, infinite or non-number eigenvalue and vectors that are
+    not finite, 1-D or of one length, naming the argument; it keeps read-only copies; a
+    system refuses vectors of another size at its first deflated solve."""
+    from fourier_sac._linalg import Deflation
+
+    ones = np.ones(4)
+    for value in (0.0, np.inf, np.nan, True, "1"):
+        with pytest.raises(fs.ValidationError, match="value must be"):
+            Deflation(ones, ones, value)
+    with pytest.raises(fs.ValidationError, match="right must be a 1-D"):
+        Deflation(np.ones((2, 2)), ones, 0.5)
+    with pytest.raises(fs.ValidationError, match="left must be a 1-D"):
+        Deflation(ones, np.array([1.0, np.nan, 1.0, 1.0]), 0.5)
+    with pytest.raises(fs.ValidationError, match="same length"):
+        Deflation(ones, np.ones(3), 0.5)
+    right = ones.copy()
+    dfl = Deflation(right, ones / 4, 0.5)
+    right[0] = 7.0
+    assert dfl.right[0] == 1.0 and not dfl.right.flags.writeable
+    A = (sp.identity(700, format="csr") - 0.5 * sp.eye(700, k=1, format="csr")).tocsr()
+    with pytest.raises(fs.ValidationError, match="4 entries for a system of 700"):
+        LinearSystem(A, "A", method="krylov", deflation=dfl).solve(np.ones(700))
+
+
+def test_a_deflated_system_takes_zero_and_refuses_nan_right_hand_sides():
+    """With a deflation, a zero right-hand side gives zeros and a NaN one the same named
+    error as without."""
+    from fourier_sac._linalg import Deflation
+
+    rng = np.random.default_rng(4)
+    n = 800
+    A = (sp.identity(n, format="csr") - 0.9 * _stochastic(n, rng)).tocsr()
+    dfl = Deflation(np.ones(n), np.full(n, 1.0 / n), 0.1)
+    system = LinearSystem(A, "I - 0.9 P", method="krylov", deflation=dfl)
+    assert not system.solve(np.zeros(n)).any()
+    b = np.ones(n)
+    b[3] = np.nan
+    with pytest.raises(fs.SingularSystemError) as plain:
+        LinearSystem(A, "I - 0.9 P", method="krylov").solve(b)
+    with pytest.raises(fs.SingularSystemError) as deflated:
+        system.solve(b)
+    assert str(deflated.value) == str(plain.value)
+
+
+def test_the_deflated_low_system_solves_both_sides_as_the_undeflated_one():
+    """The on-policy low system's deflated solves, both sides, are the undeflated ones to
+    the tolerance; a policy whose rows sum to 1 only within 1e-9 is not deflated."""
+    mdp = fs.garnet(700, 16, 4, rng=6, sparse=True, discount=0.99)
+    basis = fs.FourierBasis(16, 2, 6)
+    pi = fs.boltzmann_policy(mdp.rewards, 0.5)
+    band = fs.projected_system(mdp, pi, basis, 0.5, "bandlimited", method="krylov")
+    assert band.solver_low.deflation is not None
+    plain = LinearSystem(band.system_matrix(low=True), "plain", method="krylov")
+    b = np.random.default_rng(1).standard_normal(700)
+    for transpose in (False, True):
+        np.testing.assert_allclose(band.solver_low.solve(b, transpose=transpose),
+                                   plain.solve(b, transpose=transpose), rtol=1e-8,
+                                   atol=1e-10 * np.abs(plain.solve(b)).max())
+    off = pi * (1 + 1e-9)
+    assert fs.projected_system(mdp, off, basis, 0.5, "classic",
+                               method="krylov").solver.deflation is None
