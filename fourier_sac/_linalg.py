@@ -311,7 +311,7 @@ class LinearSystem:
                 X[:, j] = self._krylov(b, transpose, x0, rtol)
                 worst = np.inf
                 continue
-            x, it = self._bicgstab(A, b, x0, tol, transpose)
+            x, it = self._bicgstab_column(A, b, x0, tol, transpose)
             # BLAS nrm2 (scaled): no overflow for values near the float range
             res = float(sla.norm(A @ x - b, check_finite=False)
                         / (sla.norm(b, check_finite=False) or 1.0))
@@ -325,7 +325,7 @@ class LinearSystem:
             self.info = SolveInfo("bicgstab", worst, None, iters)
         return X
 
-    def _bicgstab(self, A, b: np.ndarray, x0, tol: float, transpose: bool):
+    def _bicgstab_column(self, A, b: np.ndarray, x0, tol: float, transpose: bool):
         """:func:`_bicgstab` on one column, through :attr:`deflation` when there is one:
         ``x = c u + y`` with ``A y = b - c A u`` solved to ``tol |b|``."""
         if self.deflation is None:
@@ -392,7 +392,7 @@ class LinearSystem:
             if name_k == "bicgstab" and (self.method == "gmres" or tried_bicgstab):
                 continue
             if name_k == "bicgstab":
-                x, iterations = self._bicgstab(A, b, x0, tol, transpose)
+                x, iterations = self._bicgstab_column(A, b, x0, tol, transpose)
                 count = [iterations]
             else:
                 count = [0]
