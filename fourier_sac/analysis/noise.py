@@ -455,7 +455,8 @@ def noise_gain(mdp: TabularMDP, policy: np.ndarray, basis: FourierBasis, target=
         ``"structured"``: ``S`` solves with ``I - discount P_G`` (one dense LU up to
         :data:`~fourier_sac._limits.DENSE_FACTOR_MAX` states; above, BiCGSTAB on each
         column, ``O(nnz(P_G))`` per iteration), no ``SA x SA`` matrix; about a second at
-        ``S = 2000, A = 64, K = 13`` and under a minute at ``S = 10^4`` on one thread.
+        ``S = 2000, A = 64, K = 13`` and 47-92 s at ``S = 10^4`` on one thread (two
+        machines).
         ``"dense"``: ``J`` formed from :func:`~fourier_sac.fixed_point.projected_blocks`
         (``S*A`` up to :data:`~fourier_sac._limits.NOISE_DENSE_SA_MAX`).
     threads : int, >= 1
