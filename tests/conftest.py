@@ -34,6 +34,19 @@ def _cwd_in_temporary_directory(tmp_path_factory, monkeypatch):
     monkeypatch.chdir(tmp_path_factory.mktemp("cwd"))
 
 
+#: What ``tests/test_docs.py`` needs to build the site; that build executes every notebook
+#: (myst-nb, errors raised), so ``tests/test_notebooks.py`` runs them itself only without it.
+DOCS_BUILD_MODULES = ("sphinx", "numpydoc", "myst_nb", "pydata_sphinx_theme", "ipykernel",
+                      "torch", "gymnasium")
+
+
+def missing_docs_module():
+    """The first of :data:`DOCS_BUILD_MODULES` not installed, or None."""
+    import importlib.util
+
+    return next((m for m in DOCS_BUILD_MODULES if importlib.util.find_spec(m) is None), None)
+
+
 def random_mdp(n_states, n_actions, *, rng=0, discount=0.9, sparse=False, sparsity=None,
                grid="periodic"):
     """A random MDP with every transition row strictly positive (so irreducible)."""

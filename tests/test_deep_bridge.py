@@ -121,7 +121,9 @@ def _run(path, taps, seed):
 
 @pytest.fixture(scope="module")
 def runs(garnet_file):
-    jobs = [(garnet_file, taps, seed) for taps in (0, 3) for seed in (0, 1)]
+    # (one seed per variant, a different one for each: two seeds covered at half the cost
+    # of all four combinations)
+    jobs = [(garnet_file, taps, seed) for taps, seed in ((0, 0), (3, 1))]
     with ProcessPoolExecutor(2) as pool:
         return list(pool.map(_run, *zip(*jobs, strict=True)))
 

@@ -7,7 +7,6 @@ their small size, in temporary directories.
 """
 
 import html
-import importlib.util
 import inspect
 import re
 import shutil
@@ -16,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import missing_docs_module
 
 import fourier_sac as fs
 
@@ -51,10 +51,9 @@ def test_pages_cite_nothing_outside_the_repository():
 
 @pytest.mark.slow
 def test_docs_build(tmp_path):
-    for module in ("sphinx", "numpydoc", "myst_nb", "pydata_sphinx_theme", "ipykernel",
-                   "torch", "gymnasium"):
-        if importlib.util.find_spec(module) is None:
-            pytest.skip(f"building the docs needs {module} (the docs extra)")
+    missing = missing_docs_module()
+    if missing is not None:
+        pytest.skip(f"building the docs needs {missing} (the docs extra)")
     def listing():  # every file under the docs sources and the notebooks, with its mtime
         return {p: p.stat().st_mtime_ns for d in (ROOT / "notebooks", DOCS)
                 for p in d.rglob("*")}
@@ -97,9 +96,12 @@ def test_docs_build(tmp_path):
     assert re.search(r"coupling_norm \d+\.\d{4}\s+radius \d+\.\d{4}", started)
     assert "omega_low    (200, 5)" in started
 
-    # every notebook is rendered executed, and nothing was written into the repository
+    # every notebook is rendered executed (the only run of the notebooks in a suite that
+    # builds the docs: tests/test_notebooks.py leaves them to this build), with no error
+    # output, and nothing was written into the repository
     for nb_path in sorted((ROOT / "notebooks").glob("*.ipynb")):
         rendered = (out / "notebooks" / f"{nb_path.stem}.html").read_text()
         assert 'class="cell_output' in rendered, nb_path.stem
+        assert "Traceback" not in rendered, nb_path.stem
     assert listing() == before
     assert (tmp_path / "jupyter_execute").is_dir()  # myst-nb's outputs stay under tmp_path
