@@ -1449,6 +1449,12 @@ def _reward_features(mdp, n: _Density, features: np.ndarray) -> np.ndarray:
                            for s0, s1 in mdp.state_ranges()])
 
 
+def _policy_reward(mdp, pi: np.ndarray) -> np.ndarray:
+    """``r_pi(s) = sum_a pi(a|s) r(s, a)``, (S,), one block of states at a time."""
+    return np.concatenate([np.einsum("sa,sa->s", pi[s0:s1], mdp.reward_rows(s0, s1))
+                           for s0, s1 in mdp.state_ranges()])
+
+
 def _project_next(mdp, values: np.ndarray, n: _Density, features: np.ndarray) -> np.ndarray:
     """``phi^T (n_s * E[values](s, .))`` per state, (S, k): one pass, reduced per block."""
     return mdp.expect_next(values, reduce=lambda s0, s1, e: (n.rows(s0, s1) * e) @ features)
@@ -1461,14 +1467,26 @@ def _solve(system: ProjectedSystem) -> FixedPoint:
     m = system.mean_features
     # The entropy term enters through the chain: w_s . E[entropy](s) = (P_G entropy)(s), so
     # the soft reward r - discount P_pi Omega = r + discount alpha E[entropy] needs no pass.
-    c = _reward_features(mdp, n, phi)
-    b = np.einsum("sk,sk->s", system.gram_solved, c)
+    # The chain's reward b_s = (V_s^-1 m_s) . Phi^T N_s r_s is w_s . r_s; where the chain is
+    # P_pi (classic, on-policy) w_s = pi_s, so neither the reward features nor the weights
+    # are needed before the solve, and the features of r + discount E[...] are one product.
+    by_policy = system.chain is system.shared.get("state_chain")
+    if by_policy:
+        b = _policy_reward(mdp, system.policy)
+        c = None
+    else:
+        c = _reward_features(mdp, n, phi)
+        b = np.einsum("sk,sk->s", system.gram_solved, c)
     if alpha > 0:
         b = b + gamma * alpha * (system.chain @ system.entropy)
     v = system.solver.solve(b)
     info = system.solver.info
     aH = alpha * system.entropy
-    rhs = c + gamma * _project_next(mdp, aH + v, n, phi)
+    if c is None:
+        rhs = mdp.expect_next(aH + v, reduce=lambda s0, s1, e: (
+            n.rows(s0, s1) * (mdp.reward_rows(s0, s1) + gamma * e)) @ phi)
+    else:
+        rhs = c + gamma * _project_next(mdp, aH + v, n, phi)
     omega = system.solve_gram(rhs)
     # A-posteriori check of Phi^T N (T_G q - q) = 0 from omega alone: with v' = m . omega
     # the block equations leave the residual discount * phi^T (n_s * E[v' - v]), whose norm

@@ -212,13 +212,16 @@ def _entropy(p: np.ndarray) -> np.ndarray:
     """:func:`entropy` of distributions already checked (a projected system's policy)."""
     if p.ndim != 2:
         return entr(p).sum(axis=-1) + 0.0  # -0.0 -> 0.0
-    # rows in blocks: no second (S, A) array (205 MB at S = 2e5, A = 128); log p where
-    # p > 0 (0 log 0 = 0) and one contraction: half the time of scipy's entr and a sum
+    # rows in blocks: no second (S, A) array (205 MB at S = 2e5, A = 128); p log max(p,
+    # tiny), so 0 log 0 = 0 (a subnormal p adds under 1e-305), and one contraction: a
+    # quarter of the time of scipy's entr and a sum (half that of a masked log)
     out = np.empty(p.shape[0])
-    for s0, s1 in row_blocks(*p.shape):
-        block = p[s0:s1]
-        logs = np.log(block, out=np.zeros_like(block), where=block > 0)
-        out[s0:s1] = -np.einsum("sa,sa->s", block, logs)
+    blocks = row_blocks(*p.shape)
+    logs = np.empty((blocks[0][1] - blocks[0][0] if blocks else 0, p.shape[1]))
+    for s0, s1 in blocks:
+        block, log = p[s0:s1], logs[:s1 - s0]
+        np.log(np.maximum(block, np.finfo(float).tiny, out=log), out=log)
+        out[s0:s1] = -np.einsum("sa,sa->s", block, log)
     return out + 0.0
 
 

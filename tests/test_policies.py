@@ -49,7 +49,7 @@ def test_gaussian_policy_moments_and_limits():
 
 
 def test_entropy_is_scipys_entr_summed_blocks_and_zeros_included(monkeypatch):
-    """The entropy of the checked path (log where p > 0, row blocks) against scipy's entr,
+    """The entropy of the checked path (p log max(p, tiny), row blocks) against scipy's entr,
     rows with zeros and a subnormal probability included, in one block and in many."""
     from scipy.special import entr
 
