@@ -110,74 +110,18 @@ def gram_blocks_t(n: np.ndarray, phi: np.ndarray, factors=None) -> np.ndarray:
         upper, position = _tensor_entries(n, factors)
     elif not state_major:
         iu, ju = np.triu_indices(n_features)
-        chosen, mix = _product_columns(phi)
-        if mix is None:
-            upper = (phi[:, iu] * phi[:, ju]).T @ n.T  # (K(K+1)/2, S)
-        else:     # the few independent products, then the rest as their combinations
-            upper = mix.T @ ((phi[:, iu[chosen]] * phi[:, ju[chosen]]).T @ n.T)
+        Z = phi[:, iu] * phi[:, ju]  # (A, K(K+1)/2)
+        upper = Z.T @ n.T  # (K(K+1)/2, S)
         V = np.empty((n_features, n_features, n.shape[0]))
         V[iu, ju] = upper
         V[ju, iu] = upper
         return V
     else:
         iu, ju = np.triu_indices(n_features)
-        chosen, mix = _product_columns(phi)
-        if mix is None:
-            upper = n @ (phi[:, iu] * phi[:, ju])  # (S, K(K+1)/2)
-        else:
-            upper = (n @ (phi[:, iu[chosen]] * phi[:, ju[chosen]])) @ mix
+        upper = n @ (phi[:, iu] * phi[:, ju])  # (S, K(K+1)/2)
         position = np.empty((n_features, n_features), dtype=np.intp)
         position[iu, ju] = position[ju, iu] = np.arange(iu.size)
     return _gather(upper, position.ravel(), n_features, state_major)
-
-
-#: :func:`_product_columns` keeps the products ``phi_j phi_k`` whose pivot exceeds this
-#: many ``A u`` of the largest (``u`` the unit roundoff): what it drops is then below the
-#: rounding of a direct ``A``-term Gram entry. Fourier columns' products are exactly
-#: rank deficient (their pivots end at 1e-16 relative, the kept ones at 1e-2) ...
-PRODUCT_RANK_TOL = 1.0
-#: ... and the low-rank route is taken only when it keeps at most this share of the
-#: ``K(K+1)/2`` products (two products then cost less than one: 33 of 153 for 17 DFT
-#: columns, 2.1x fewer flops) and its mixing weights are at most
-#: ``PRODUCT_MIX_MAX`` in size (so it adds no cancellation: 1 to sqrt(2) for DFT and
-#: DCT columns).
-PRODUCT_RANK_SHARE = 0.5
-PRODUCT_MIX_MAX = 4.0
-_PRODUCT_CACHE: dict[bytes, tuple[np.ndarray, np.ndarray | None]] = {}
-
-
-def _product_columns(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """An interpolative decomposition of the column products of ``phi``, (A, K).
-
-    ``Z = phi[:, iu] * phi[:, ju]``, (A, K(K+1)/2) over the upper triangle, is
-    ``Z[:, chosen] @ mix`` (pivoted QR), so ``n @ Z = (n @ Z[:, chosen]) @ mix``:
-    Fourier columns multiply into sums of a few harmonics. Returns ``(chosen, mix)``,
-    with ``mix`` None where that would not save work (see :data:`PRODUCT_RANK_SHARE`).
-    Cached by the columns' bytes (a basis' columns are fixed).
-    """
-    from scipy.linalg import qr, solve_triangular
-
-    key = phi.shape[1].to_bytes(4, "little") + np.ascontiguousarray(phi).tobytes()
-    hit = _PRODUCT_CACHE.get(key)
-    if hit is not None:
-        return hit
-    iu, ju = np.triu_indices(phi.shape[1])
-    Z = phi[:, iu] * phi[:, ju]
-    chosen, mix = np.arange(iu.size), None
-    if Z.size and np.isfinite(Z).all():
-        _, R, pivots = qr(Z, mode="economic", pivoting=True)
-        d = np.abs(np.diag(R))
-        rank = int((d > PRODUCT_RANK_TOL * Z.shape[0] * np.finfo(float).eps * d[0]).sum())
-        if 0 < rank <= PRODUCT_RANK_SHARE * iu.size:
-            weights = np.zeros((rank, iu.size))
-            weights[:, pivots[:rank]] = np.eye(rank)
-            weights[:, pivots[rank:]] = solve_triangular(R[:rank, :rank], R[:rank, rank:])
-            if np.abs(weights).max() <= PRODUCT_MIX_MAX:   # (row i: product pivots[i])
-                chosen, mix = pivots[:rank], weights
-    if len(_PRODUCT_CACHE) >= 16:
-        _PRODUCT_CACHE.clear()
-    _PRODUCT_CACHE[key] = (chosen, mix)
-    return chosen, mix
 
 
 def _tensor_entries(n: np.ndarray, factors) -> tuple[np.ndarray, np.ndarray]:

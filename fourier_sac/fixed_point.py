@@ -1469,8 +1469,10 @@ def _solve(system: ProjectedSystem) -> FixedPoint:
     # the soft reward r - discount P_pi Omega = r + discount alpha E[entropy] needs no pass.
     # The chain's reward b_s = (V_s^-1 m_s) . Phi^T N_s r_s is w_s . r_s; where the chain is
     # P_pi (classic, on-policy) w_s = pi_s, so neither the reward features nor the weights
-    # are needed before the solve, and the features of r + discount E[...] are one product.
-    by_policy = system.chain is system.shared.get("state_chain")
+    # are needed before the solve, and the features of r + discount E[...] are one product
+    # (in memory, where the rewards are a view: a store would read them twice)
+    by_policy = (system.chain is system.shared.get("state_chain")
+                 and isinstance(mdp, TabularMDP))
     if by_policy:
         b = _policy_reward(mdp, system.policy)
         c = None

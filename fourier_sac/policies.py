@@ -213,7 +213,7 @@ def _entropy(p: np.ndarray) -> np.ndarray:
     if p.ndim != 2:
         return entr(p).sum(axis=-1) + 0.0  # -0.0 -> 0.0
     # rows in blocks: no second (S, A) array (205 MB at S = 2e5, A = 128); p log max(p,
-    # tiny), so 0 log 0 = 0 (a subnormal p adds under 1e-305), and one contraction: a
+    # tiny), so 0 log 0 = 0 (a subnormal p adds under 2e-305), and one contraction: a
     # quarter of the time of scipy's entr and a sum (half that of a masked log)
     out = np.empty(p.shape[0])
     blocks = row_blocks(*p.shape)

@@ -101,43 +101,6 @@ def test_tensor_gram_equals_the_dense_formula(shape, kw):
     assert np.abs(gram_blocks_t(n, phi) - ref).max() <= tol
 
 
-@pytest.mark.parametrize(("A", "kw", "harmonics"), [
-    (128, dict(cutoff=2, max_frequency=8), 4 * 8 + 1),     # cos 0..16, sin 1..16
-    (64, dict(cutoff=3, max_frequency=10), 4 * 10 + 1),
-    (16, dict(cutoff=1, max_frequency=3), 4 * 3 + 1),
-    (128, dict(cutoff=2, max_frequency=8, kind="dct"), 2 * 8 + 1),   # cos 0..16
-    (32, dict(cutoff=1, max_frequency=6, kind="dct"), 2 * 6 + 1),   # 13 of 28
-])
-def test_fourier_column_products_take_the_harmonic_route(A, kw, harmonics):
-    """Products of Fourier columns are sums of the harmonics up to twice the top frequency
-    (counted here by hand): the decomposition keeps exactly that many, with weights of
-    size at most sqrt(2), and the blocks it gives are the definition's to rounding, in
-    both layouts."""
-    basis = fs.FourierBasis(A, **kw)
-    phi = basis.matrix
-    chosen, mix = _batched._product_columns(phi)
-    K = phi.shape[1]
-    assert mix is not None and mix.shape == (harmonics, K * (K + 1) // 2)
-    assert chosen.shape == (harmonics,) and np.abs(mix).max() <= np.sqrt(2) + 1e-12
-    n = _density(23, A, seed=A)
-    tol = _gram_tol(n, phi)
-    assert np.abs(gram_blocks_t(n, phi) - _dense_gram(n, phi)).max() <= tol
-    wide = np.hstack([phi] * (GRAM_STATE_MAJOR_MIN // K + 1))     # the state-major layout
-    V = gram_blocks_t(n, wide)
-    assert _is_state_major(V) and _batched._product_columns(wide)[1] is not None
-    assert np.abs(V - _dense_gram(n, wide)).max() <= _gram_tol(n, wide)
-
-
-def test_products_of_high_rank_take_the_direct_route():
-    rng = np.random.default_rng(3)
-    random = np.linalg.qr(rng.standard_normal((60, 6)))[0]     # 21 products, independent
-    few = fs.FourierBasis(12, cutoff=1, max_frequency=5, kind="dct").matrix  # 11 of 21
-    for phi in (random, few):
-        assert _batched._product_columns(phi)[1] is None
-        n = _density(9, phi.shape[0])
-        assert np.abs(gram_blocks_t(n, phi) - _dense_gram(n, phi)).max() <= _gram_tol(n, phi)
-
-
 @pytest.mark.parametrize("K", [5, 17, 33, GRAM_STATE_MAJOR_MIN - 1])
 def test_narrow_blocks_keep_the_state_last_layout(K):
     rng = np.random.default_rng(K)

@@ -1,11 +1,11 @@
 """Execute every notebook in ``notebooks/`` at its small size and fail on any cell error.
 
 Each notebook reads ``FOURIER_SAC_SMALL`` in its first code cell; the test sets it to 1, so
-the whole set runs in well under two minutes. Where the docs can be built, their build
-(``tests/test_docs.py``) executes the notebooks the same way and fails on a cell error, so
-this run is skipped there. The kernel is started with the interpreter
-running the tests (a temporary kernelspec), so the notebooks import the same
-``fourier_sac`` whatever kernels are installed on the machine.
+the whole set runs in well under two minutes. Where the docs can be built and their build
+(``tests/test_docs.py::test_docs_build``) is part of the run, it executes the notebooks the
+same way and fails on a cell error, so this run is skipped there. The kernel is started
+with the interpreter running the tests (a temporary kernelspec), so the notebooks import
+the same ``fourier_sac`` whatever kernels are installed on the machine.
 """
 
 import importlib.util
@@ -61,10 +61,12 @@ def test_notebook_is_stored_clean(path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_runs(path, jupyter_path, tmp_path, monkeypatch):
-    if missing_docs_module() is None:
-        # (tests/test_docs.py's build executes every notebook, at the same small size,
-        # and fails on a cell error: running them here too doubled their cost)
+def test_notebook_runs(path, jupyter_path, tmp_path, monkeypatch, request):
+    docs_build = any(item.nodeid.endswith("test_docs.py::test_docs_build")
+                     for item in request.session.items)
+    if docs_build and missing_docs_module() is None:
+        # (that build, selected in this run, executes every notebook at the same small
+        # size and fails on a cell error: running them here too doubled their cost)
         pytest.skip("executed by the docs build (tests/test_docs.py::test_docs_build)")
     nb = nbformat.read(path, as_version=4)
     for module in nb.metadata.get("fourier_sac", {}).get("requires", []):
