@@ -14,7 +14,9 @@ Reports, measured in the same run:
    the faster of scipy's and the toolkit's own, so that a faster Krylov method speeds
    the baseline too; the ratio to a GMRES baseline is also given); every ``FixedPoint``
    metric together (the solve, ``omega_lowres``, ``coupling_norm``, ``radius``) as a
-   ratio to the same baseline, and each metric's own time; the peak traced memory.
+   ratio to the same baseline, and each metric's own time; the peak traced memory. Each
+   time is the best of ``--repeat``, all of them timed in rounds, one of each per round
+   (:func:`interleaved`).
 2. At ``S = 200``, ``A = 64``: the speed-up over the dense reference (explicit ``P_pi``,
    ``Phi``, ``numpy.linalg.solve``).
 3. Against QuantEcon's ``DiscreteDP.evaluate_policy`` (sparse) at ``S = 10 000``: the
@@ -59,38 +61,65 @@ def baseline(mdp, pi, krylov: str):
     return v
 
 
+def interleaved(fns: dict, repeat: int) -> dict:
+    """The best of ``repeat`` wall times of each callable, timed in rounds (one call of each
+    per round): this machine's speed drifts over seconds (the same solve took 101 and 155
+    ms in two runs a minute apart), so every ratio compares times taken side by side."""
+    best = dict.fromkeys(fns, np.inf)
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            out = fn()
+            elapsed = out if isinstance(out, Seconds) else time.perf_counter() - t0
+            best[name] = min(best[name], elapsed)
+    return best
+
+
+class Seconds(float):
+    """What a callable given to :func:`interleaved` returns to time a part of itself."""
+
+
 def large(S: int, A: int, repeat: int):
     mdp = fs.garnet(S, A, 5, discount=0.99, sparse=True, rng=0)
     basis = fs.FourierBasis(A, cutoff=2, max_frequency=8, kind="dft")
     pi = fs.boltzmann_policy(mdp.rewards, 0.3)
-    t_gm, _ = best_of(lambda: baseline(mdp, pi, "gmres"), repeat)
-    t_scipy, _ = best_of(lambda: baseline(mdp, pi, "bicgstab"), repeat)
-    t_own, _ = best_of(lambda: baseline(mdp, pi, "toolkit"), repeat)
+    fc = fs.solve_fixed_point(mdp, pi, basis, 0.3, "classic")
+    fb = fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited")
+
+    def solve(target):
+        fs.solve_fixed_point(mdp, pi, basis, 0.3, target)
+
+    def all_metrics(target):  # every FixedPoint metric (issue 9, target 2: within 10x)
+        fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, target)
+        fp.omega_lowres, fp.coupling_norm, fp.radius  # noqa: B018
+
+    def one(target, name):    # one metric of a fresh fixed point, timed alone
+        fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, target)
+        t0 = time.perf_counter()
+        getattr(fp, name)
+        return Seconds(time.perf_counter() - t0)
+
+    fns = {"gmres": lambda: baseline(mdp, pi, "gmres"),
+           "scipy": lambda: baseline(mdp, pi, "bicgstab"),
+           "own": lambda: baseline(mdp, pi, "toolkit"),
+           "q": lambda: fs.exact_soft_q(mdp, pi, 0.3),
+           "classic": lambda: solve("classic"), "bandlimited": lambda: solve("bandlimited"),
+           "low": lambda: fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited").omega_lowres}
+    metric_names = ("omega_lowres", "coupling_norm", "radius")
+    for target in ("classic", "bandlimited"):
+        fns[f"all_{target}"] = lambda t=target: all_metrics(t)
+        for name in metric_names:
+            fns[f"{target}_{name}"] = lambda t=target, m=name: one(t, m)
+    best = interleaved(fns, repeat)
+    t_gm, t_scipy, t_own = best["gmres"], best["scipy"], best["own"]
     # the floor is the faster of the two BiCGSTABs: a faster Krylov method inside the
     # toolkit speeds the floor as much as the solves
     t_base = min(t_scipy, t_own)
-    t_q, _ = best_of(lambda: fs.exact_soft_q(mdp, pi, 0.3), repeat)
-    t_c, fc = best_of(lambda: fs.solve_fixed_point(mdp, pi, basis, 0.3, "classic"), repeat)
-    t_b, fb = best_of(lambda: fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited"), repeat)
-    t_low, _ = best_of(lambda: fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited")
-                       .omega_lowres, repeat)
-    # every FixedPoint metric (issue 9, target 2: within 10x the baseline): the solve,
-    # omega_lowres, coupling_norm and radius from one fresh fixed point, and each alone
-    metrics = {}
-    for target in ("classic", "bandlimited"):
-        def all_metrics(t=target):
-            fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, t)
-            return fp.omega_lowres, fp.coupling_norm, fp.radius
-        t_all, _ = best_of(all_metrics, repeat)
-        parts = {}
-        for name in ("omega_lowres", "coupling_norm", "radius"):
-            def one(t=target, name=name):
-                fp = fs.solve_fixed_point(mdp, pi, basis, 0.3, t)
-                t0 = time.perf_counter()
-                getattr(fp, name)
-                return time.perf_counter() - t0
-            parts[f"{name}_s"] = min(one() for _ in range(repeat))
-        metrics[target] = dict(all_metrics_s=t_all, all_metrics_ratio=t_all / t_base, **parts)
+    t_q, t_c, t_b, t_low = best["q"], best["classic"], best["bandlimited"], best["low"]
+    metrics = {target: dict(all_metrics_s=best[f"all_{target}"],
+                            all_metrics_ratio=best[f"all_{target}"] / t_base,
+                            **{f"{name}_s": best[f"{target}_{name}"] for name in metric_names})
+               for target in ("classic", "bandlimited")}
     tracemalloc.start()
     fs.solve_fixed_point(mdp, pi, basis, 0.3, "bandlimited")
     _, peak = tracemalloc.get_traced_memory()
