@@ -214,7 +214,8 @@ def _entropy(p: np.ndarray) -> np.ndarray:
         return entr(p).sum(axis=-1) + 0.0  # -0.0 -> 0.0
     # rows in blocks: no second (S, A) array (205 MB at S = 2e5, A = 128); p log max(p,
     # tiny), so 0 log 0 = 0 (a subnormal p adds under 2e-305), and one contraction: a
-    # quarter of the time of scipy's entr and a sum (half that of a masked log)
+    # quarter of the time of scipy's entr and a sum (half that of a masked log, on a
+    # policy in cache)
     out = np.empty(p.shape[0])
     blocks = row_blocks(*p.shape)
     logs = np.empty((blocks[0][1] - blocks[0][0] if blocks else 0, p.shape[1]))

@@ -35,7 +35,8 @@ def _cwd_in_temporary_directory(tmp_path_factory, monkeypatch):
 
 
 #: What ``tests/test_docs.py`` needs to build the site; that build executes every notebook
-#: (myst-nb, errors raised), so ``tests/test_notebooks.py`` runs them itself only without it.
+#: (myst-nb, errors raised), so ``tests/test_notebooks.py`` runs them itself only when the
+#: build cannot run or is not part of the session.
 DOCS_BUILD_MODULES = ("sphinx", "numpydoc", "myst_nb", "pydata_sphinx_theme", "ipykernel",
                       "torch", "gymnasium")
 

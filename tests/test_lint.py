@@ -15,6 +15,5 @@ def test_ruff_is_clean():
     if not Path(ruff).exists():
         pytest.skip("ruff is not installed")
     proc = subprocess.run([ruff, "check", "fourier_sac", "tests", "benchmarks", "notebooks"],
-                          cwd=ROOT,
-                          capture_output=True, text=True)
+                          cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
