@@ -1449,15 +1449,17 @@ def _reward_features(mdp, n: _Density, features: np.ndarray) -> np.ndarray:
                            for s0, s1 in mdp.state_ranges()])
 
 
-def _policy_reward(mdp, pi: np.ndarray) -> np.ndarray:
-    """``r_pi(s) = sum_a pi(a|s) r(s, a)``, (S,), one block of states at a time."""
-    return np.concatenate([np.einsum("sa,sa->s", pi[s0:s1], mdp.reward_rows(s0, s1))
-                           for s0, s1 in mdp.state_ranges()])
-
-
-def _project_next(mdp, values: np.ndarray, n: _Density, features: np.ndarray) -> np.ndarray:
-    """``phi^T (n_s * E[values](s, .))`` per state, (S, k): one pass, reduced per block."""
-    return mdp.expect_next(values, reduce=lambda s0, s1, e: (n.rows(s0, s1) * e) @ features)
+def _project_next(mdp, values: np.ndarray, n: _Density, features: np.ndarray,
+                  discount: float | None = None) -> np.ndarray:
+    """``phi^T (n_s * E[values](s, .))`` per state, (S, k): one pass, reduced per block;
+    with ``discount``, ``phi^T (n_s * (r_s + discount E[values](s, .)))``."""
+    if discount is None:
+        def reduce(s0, s1, e):
+            return (n.rows(s0, s1) * e) @ features
+    else:
+        def reduce(s0, s1, e):
+            return (n.rows(s0, s1) * (mdp.reward_rows(s0, s1) + discount * e)) @ features
+    return mdp.expect_next(values, reduce=reduce)
 
 
 def _solve(system: ProjectedSystem) -> FixedPoint:
@@ -1474,7 +1476,7 @@ def _solve(system: ProjectedSystem) -> FixedPoint:
     by_policy = (system.chain is system.shared.get("state_chain")
                  and isinstance(mdp, TabularMDP))
     if by_policy:
-        b = _policy_reward(mdp, system.policy)
+        b = np.einsum("sa,sa->s", system.policy, mdp.rewards)
         c = None
     else:
         c = _reward_features(mdp, n, phi)
@@ -1485,8 +1487,7 @@ def _solve(system: ProjectedSystem) -> FixedPoint:
     info = system.solver.info
     aH = alpha * system.entropy
     if c is None:
-        rhs = mdp.expect_next(aH + v, reduce=lambda s0, s1, e: (
-            n.rows(s0, s1) * (mdp.reward_rows(s0, s1) + gamma * e)) @ phi)
+        rhs = _project_next(mdp, aH + v, n, phi, discount=gamma)
     else:
         rhs = c + gamma * _project_next(mdp, aH + v, n, phi)
     omega = system.solve_gram(rhs)
